@@ -1,0 +1,108 @@
+//! The on-disk dataset format: LeRobot v3.0 with image features.
+//!
+//! ```text
+//! root/
+//!   meta/info.json                          codebase_version "v3.0", fps, features, `handoff` metadata
+//!   meta/stats.json                         min/max/mean/std/count per feature
+//!   meta/tasks.parquet                      task string -> task_index (pandas index, as LeRobot writes it)
+//!   meta/episodes/chunk-000/file-000.parquet one row per episode: length, from/to index, data file
+//!   data/chunk-000/file-000.parquet         one row per frame: wrist PNG, state, action, indices
+//! ```
+//!
+//! Human videos have no `action` column. Simulated human demos keep the simulator's true action
+//! under [`TRUE_ACTION_KEY`], which training never reads: it exists to measure label quality.
+//! Writes go to a temporary sibling folder that is renamed into place, so a failed or
+//! interrupted write never destroys what is already on disk.
+mod columns;
+mod info;
+mod read;
+mod write;
+
+use crate::data::{ActionSpace, CameraInfo, Embodiment, Episode, EpisodeKind};
+use serde::{Deserialize, Serialize};
+
+/// LeRobot codebase version written and accepted.
+pub const FORMAT_VERSION: &str = "v3.0";
+/// Feature key of the wrist image.
+pub const IMAGE_KEY: &str = "observation.images.wrist";
+/// Feature key of the grasp state.
+pub const STATE_KEY: &str = "observation.state";
+/// Feature key of the action.
+pub const ACTION_KEY: &str = "action";
+/// Feature key of the ground-truth action of simulated human demos (never read by training).
+pub const TRUE_ACTION_KEY: &str = "ground_truth.action";
+
+/// How to treat an existing output folder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WriteMode {
+    /// Refuse when the folder exists.
+    CreateNew,
+    /// Replace the folder (the old one is removed only after the new one is complete).
+    Overwrite,
+}
+
+/// handoff's metadata of a dataset (stored under the `handoff` key of `meta/info.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetInfo {
+    /// Control rate in Hz.
+    pub fps: u32,
+    /// Action space.
+    pub action_space: ActionSpace,
+    /// Who recorded it.
+    pub embodiment: Embodiment,
+    /// Play or demos.
+    pub kind: EpisodeKind,
+    /// Task name.
+    pub task: String,
+    /// Variants the episodes come from.
+    pub variants: Vec<String>,
+    /// The camera.
+    pub camera: CameraInfo,
+}
+
+/// A whole dataset in memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dataset {
+    /// Metadata.
+    pub info: DatasetInfo,
+    /// Episodes, in index order.
+    pub episodes: Vec<Episode>,
+}
+
+impl Dataset {
+    /// Total number of frames.
+    pub fn num_frames(&self) -> usize {
+        self.episodes.iter().map(Episode::len).sum()
+    }
+
+    /// Whether every step carries an action (robot data or labeled human data).
+    pub fn has_actions(&self) -> bool {
+        self.all_steps(|s| s.action.is_some())
+    }
+
+    /// Whether every step carries a ground-truth action (simulated human demos).
+    pub fn has_true_actions(&self) -> bool {
+        self.all_steps(|s| s.true_action.is_some())
+    }
+
+    fn all_steps(&self, f: impl Fn(&crate::data::Step) -> bool) -> bool {
+        self.num_frames() > 0 && self.episodes.iter().flat_map(|e| &e.steps).all(f)
+    }
+
+    /// Reads and validates the dataset at `root`.
+    pub fn read(root: &std::path::Path) -> crate::Result<Dataset> {
+        read::read_dataset(root)
+    }
+
+    /// Writes the dataset to `root` atomically (temporary folder, then rename).
+    pub fn write(&self, root: &std::path::Path, mode: WriteMode) -> crate::Result<()> {
+        write::write_dataset(self, root, mode)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod test_data;
+
+#[cfg(test)]
+mod tests;
