@@ -14,6 +14,7 @@
 mod data;
 mod error;
 mod format;
+pub mod media;
 mod traits;
 
 pub use data::{

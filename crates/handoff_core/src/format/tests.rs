@@ -139,3 +139,13 @@ fn wrong_feature_shape_and_version_are_rejected() {
     });
     assert!(Dataset::read(&root).unwrap_err().to_string().contains("codebase_version"));
 }
+
+/// Writes small datasets for `scripts/check_lerobot.py`:
+/// `HANDOFF_LEROBOT_DIR=/tmp/lr cargo test -p handoff_core write_for_lerobot -- --ignored`.
+#[test]
+#[ignore]
+fn write_for_lerobot() {
+    let dir = std::path::PathBuf::from(std::env::var("HANDOFF_LEROBOT_DIR").unwrap());
+    tiny(3, 5, true, false).write(&dir.join("robot"), WriteMode::Overwrite).unwrap();
+    tiny(2, 4, false, true).write(&dir.join("human"), WriteMode::Overwrite).unwrap();
+}
