@@ -1,0 +1,139 @@
+//! `handoff collect`: record episodes in the simulator into a LeRobot-format dataset.
+use anyhow::{bail, Context, Result};
+use handoff_core::{Dataset, DatasetInfo, Embodiment, Episode, EpisodeKind, WriteMode};
+use handoff_sim::{Amount, Catalog, CollectRequest};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `handoff collect`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Task name (see `configs/tasks/`), e.g. `cube_grasping`.
+    #[arg(long)]
+    task: String,
+    /// Variant(s) to collect in, comma-separated; episodes cycle through them. Default: all of the task's variants.
+    #[arg(long, value_delimiter = ',')]
+    variants: Vec<String>,
+    /// Who holds the camera.
+    #[arg(long, value_enum, default_value = "robot")]
+    embodiment: EmbodimentArg,
+    /// Expert demos or task-agnostic play.
+    #[arg(long, value_enum, default_value = "demo")]
+    kind: KindArg,
+    /// Number of episodes.
+    #[arg(long, conflicts_with = "steps")]
+    episodes: Option<usize>,
+    /// Number of steps (frames) in all; the last episode is cut to fit.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Base seed; the same seed gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output dataset folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace an existing dataset at `--out`.
+    #[arg(long)]
+    overwrite: bool,
+    /// Extra task TOML files to load besides the built-in ones.
+    #[arg(long = "task-file")]
+    task_files: Vec<PathBuf>,
+}
+
+/// Embodiment on the command line.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum EmbodimentArg {
+    /// The robot gripper and wrist camera.
+    Robot,
+    /// The human hand and forearm camera.
+    Human,
+}
+
+/// Episode kind on the command line.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum KindArg {
+    /// Scripted expert demonstrations.
+    Demo,
+    /// Task-agnostic play.
+    Play,
+}
+
+/// Collects, writes and summarizes.
+pub fn run(args: Args) -> Result<()> {
+    if args.out.exists() && !args.overwrite {
+        bail!("{} already exists; pass --overwrite to replace it", args.out.display());
+    }
+    let catalog = Catalog::builtin()?.with_files(&args.task_files)?;
+    let task = catalog.task(&args.task)?;
+    let variants = if args.variants.is_empty() { task.variant_names() } else { args.variants.clone() };
+    let embodiment = match args.embodiment {
+        EmbodimentArg::Robot => Embodiment::Robot,
+        EmbodimentArg::Human => Embodiment::Human,
+    };
+    let kind = match args.kind {
+        KindArg::Demo => EpisodeKind::Demo,
+        KindArg::Play => EpisodeKind::Play,
+    };
+    let amount = match (args.episodes, args.steps) {
+        (Some(n), _) => Amount::Episodes(n),
+        (None, Some(n)) => Amount::Steps(n),
+        (None, None) => bail!("say how much to collect: --episodes N or --steps N"),
+    };
+    let request = CollectRequest { task: args.task.clone(), variants: variants.clone(), embodiment, kind, amount, seed: args.seed };
+    let started = Instant::now();
+    let bar = progress(amount);
+    let episodes = handoff_sim::collect(&catalog, &request, &|ep: &Episode| match amount {
+        Amount::Episodes(_) => bar.inc(1),
+        Amount::Steps(_) => bar.inc(ep.len() as u64),
+    })?;
+    bar.finish_and_clear();
+    let simulated = started.elapsed();
+    let info = DatasetInfo {
+        fps: handoff_sim::CONTROL_HZ as u32,
+        action_space: task.action_space,
+        embodiment,
+        kind,
+        task: args.task.clone(),
+        variants,
+        camera: handoff_sim::camera_info(embodiment),
+    };
+    let dataset = Dataset { info, episodes };
+    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    dataset.write(&args.out, mode).with_context(|| format!("writing {}", args.out.display()))?;
+    summarize(&dataset, &args.out, simulated.as_secs_f64(), started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn progress(amount: Amount) -> ProgressBar {
+    let (n, unit) = match amount {
+        Amount::Episodes(n) => (n, "episodes"),
+        Amount::Steps(n) => (n, "steps"),
+    };
+    let bar = ProgressBar::new(n as u64);
+    let template = format!("{{spinner}} collecting [{{bar:40}}] {{pos}}/{{len}} {unit} ({{per_sec}}, eta {{eta}})");
+    bar.set_style(ProgressStyle::with_template(&template).unwrap_or_else(|_| ProgressStyle::default_bar()));
+    bar
+}
+
+fn summarize(ds: &Dataset, out: &std::path::Path, simulated_s: f64, total_s: f64) {
+    let mut per_variant: BTreeMap<&str, (usize, usize)> = BTreeMap::new();
+    for ep in &ds.episodes {
+        let entry = per_variant.entry(ep.variant.as_str()).or_default();
+        entry.0 += 1;
+        entry.1 += usize::from(ep.success == Some(true));
+    }
+    let frames = ds.num_frames();
+    println!(
+        "{}: {} {:?} {:?} episodes of {}, {} frames, in {:.1} s ({:.0} steps/s simulated, {:.1} s writing)",
+        out.display(), ds.episodes.len(), ds.info.embodiment, ds.info.kind, ds.info.task, frames, total_s,
+        frames as f64 / simulated_s.max(1e-9), total_s - simulated_s
+    );
+    if ds.info.kind == EpisodeKind::Demo {
+        println!("{:<20} {:>8} {:>9}", "variant", "episodes", "success");
+        for (variant, (n, ok)) in per_variant {
+            println!("{variant:<20} {n:>8} {:>8.1}%", 100.0 * ok as f64 / n.max(1) as f64);
+        }
+    }
+}

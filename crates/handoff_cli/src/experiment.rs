@@ -1,0 +1,32 @@
+//! `handoff experiment`: the paper's comparison, from one spec file, cached stage by stage.
+use anyhow::{Context, Result};
+use handoff_experiment::{report::terminal_text, run_experiment, ExperimentSpec};
+use handoff_sim::Catalog;
+use std::path::PathBuf;
+
+/// Arguments of `handoff experiment`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The experiment spec (see `configs/experiments/`).
+    spec: PathBuf,
+    /// The experiment folder (default: `experiments/<spec name>`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Plans (validating everything before any work), runs or resumes, and prints the report.
+pub fn run(args: Args) -> Result<()> {
+    let catalog = Catalog::builtin()?;
+    let spec = ExperimentSpec::from_file(&args.spec)?;
+    let out = args.out.unwrap_or_else(|| PathBuf::from("experiments").join(&spec.name));
+    let plan = spec.plan(&args.spec, &catalog)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let outcome = run_experiment(&plan, &catalog, &out)?;
+    println!("{}", terminal_text(&outcome.report));
+    println!(
+        "\n{} stages ran, {} came from the cache, in {:.0} s. Report: {}, {}",
+        outcome.ran.len(), outcome.cached.len(), outcome.report.seconds,
+        out.join("report.md").display(), out.join("report.html").display()
+    );
+    Ok(())
+}

@@ -1,0 +1,46 @@
+//! `handoff label`: give unlabeled human videos actions with a trained inverse model.
+use anyhow::{bail, Context, Result};
+use handoff_core::{Dataset, WriteMode};
+use std::path::PathBuf;
+
+/// Arguments of `handoff label`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The inverse-model run folder (from `handoff train-idm`).
+    #[arg(long)]
+    idm: PathBuf,
+    /// The human dataset to label.
+    #[arg(long)]
+    human: PathBuf,
+    /// The labeled dataset to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Where the label-quality report goes (default: `<out>_report`); written only when the
+    /// human data carries simulator ground truth.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Replace an existing output dataset.
+    #[arg(long)]
+    overwrite: bool,
+}
+
+/// Labels, writes, and prints the label quality where it can be measured.
+pub fn run(args: Args) -> Result<()> {
+    if args.out.exists() && !args.overwrite {
+        bail!("{} already exists; pass --overwrite to replace it", args.out.display());
+    }
+    let human = Dataset::read(&args.human).with_context(|| format!("reading {}", args.human.display()))?;
+    let (labeled, report) = handoff_learn::label(&args.idm, &human)?;
+    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    labeled.write(&args.out, mode).with_context(|| format!("writing {}", args.out.display()))?;
+    println!("{}: {} episodes, {} frames labeled by {}", args.out.display(), labeled.episodes.len(), labeled.num_frames(), args.idm.display());
+    if let Some(report) = report {
+        let dir = args.report.unwrap_or_else(|| PathBuf::from(format!("{}_report", args.out.display())));
+        let files = handoff_learn::write_label_report(&dir, &report, &labeled)?;
+        println!("{report}");
+        for f in files {
+            println!("  wrote {}", f.display());
+        }
+    }
+    Ok(())
+}

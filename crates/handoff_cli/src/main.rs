@@ -1,0 +1,49 @@
+//! `handoff`: teach a robot arm from a few robot demonstrations plus many eye-in-hand human videos.
+//!
+//! One file per subcommand; each parses its arguments, loads its config and calls one library function.
+mod collect;
+mod eval;
+mod experiment;
+mod label;
+mod show;
+mod train;
+
+use clap::{Parser, Subcommand};
+
+/// handoff: learn manipulation from eye-in-hand robot demos and human videos.
+#[derive(Parser)]
+#[command(name = "handoff", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Collect robot demos, robot play or human videos in the simulator into a LeRobot-format dataset.
+    Collect(collect::Args),
+    /// Write a contact sheet (PNG) and animated GIFs of chosen episodes, masked and unmasked.
+    Show(show::Args),
+    /// Train the inverse dynamics model on robot play.
+    TrainIdm(train::Args),
+    /// Label human videos with the inverse model (and measure label quality where ground truth exists).
+    Label(label::Args),
+    /// Train the grasp-conditioned BC policy on robot demos plus labeled human demos.
+    TrainBc(train::Args),
+    /// Roll out a trained policy in simulated variants; success rate ± s.e. per variant, GIFs.
+    Eval(eval::Args),
+    /// Run a whole experiment from a spec file (collect, inverse model, label, BC methods, eval, report).
+    Experiment(experiment::Args),
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Collect(args) => collect::run(args),
+        Command::Show(args) => show::run(args),
+        Command::TrainIdm(args) => train::run_idm(args),
+        Command::Label(args) => label::run(args),
+        Command::TrainBc(args) => train::run_bc(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Experiment(args) => experiment::run(args),
+    }
+}

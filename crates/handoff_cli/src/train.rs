@@ -1,0 +1,66 @@
+//! `handoff train-idm` and `handoff train-bc`: one training loop, two networks.
+use anyhow::{bail, Context, Result};
+use handoff_core::Dataset;
+use handoff_learn::{BcTrainConfig, IdmTrainConfig, Preset, RunOptions};
+use std::path::PathBuf;
+
+/// Arguments shared by both training commands.
+#[derive(clap::Args)]
+pub struct Args {
+    /// A training config TOML (see `configs/idm/`, `configs/bc/`).
+    #[arg(long, conflicts_with = "preset")]
+    config: Option<PathBuf>,
+    /// A preset shipped in `configs/`: `paper` or `cpu`.
+    #[arg(long, default_value = "cpu")]
+    preset: String,
+    /// Dataset folders to train on (repeat or comma-separate).
+    #[arg(long = "data", required = true, value_delimiter = ',')]
+    data: Vec<PathBuf>,
+    /// The run folder to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Train for this many steps instead of the config's.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Replace an existing run folder.
+    #[arg(long, conflicts_with = "resume")]
+    overwrite: bool,
+    /// Continue an interrupted run from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+}
+
+impl Args {
+    fn options(&self) -> RunOptions {
+        RunOptions { overwrite: self.overwrite, resume: self.resume, steps_override: self.steps, progress: true }
+    }
+
+    fn datasets(&self) -> Result<Vec<Dataset>> {
+        if self.data.is_empty() {
+            bail!("give at least one --data folder");
+        }
+        self.data.iter().map(|p| Dataset::read(p).with_context(|| format!("reading dataset {}", p.display()))).collect()
+    }
+}
+
+/// Trains the inverse dynamics model on robot play.
+pub fn run_idm(args: Args) -> Result<()> {
+    let config = match &args.config {
+        Some(path) => IdmTrainConfig::from_toml_file(path)?,
+        None => IdmTrainConfig::preset(Preset::from_name(&args.preset)?)?,
+    };
+    let summary = handoff_learn::train_idm(&config, &args.datasets()?, &args.out, args.options())?;
+    println!("{summary}");
+    Ok(())
+}
+
+/// Trains the BC policy on robot demos plus labeled human demos (or any labeled datasets).
+pub fn run_bc(args: Args) -> Result<()> {
+    let config = match &args.config {
+        Some(path) => BcTrainConfig::from_toml_file(path)?,
+        None => BcTrainConfig::preset(Preset::from_name(&args.preset)?)?,
+    };
+    let summary = handoff_learn::train_bc(&config, &args.datasets()?, &args.out, args.options())?;
+    println!("{summary}");
+    Ok(())
+}

@@ -1,0 +1,31 @@
+//! The paper's experiment as one spec file.
+//!
+//! An [`ExperimentSpec`] (TOML, `configs/experiments/*.toml`) declares the datasets to collect
+//! (robot demos in one variant, human demos in others, robot play across variants), the inverse
+//! model, labeling, and the BC [`Method`]s to compare. [`run_experiment`] runs every stage,
+//! caching each in the experiment folder keyed by its inputs, so an interrupted or extended
+//! experiment resumes instead of starting over, and writes the report (tables computed from the
+//! rollout records).
+//!
+//! ```no_run
+//! use handoff_experiment::{run_experiment, ExperimentSpec};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let catalog = handoff_sim::Catalog::builtin()?;
+//! let path = std::path::Path::new("configs/experiments/quick.toml");
+//! let plan = ExperimentSpec::from_file(path)?.plan(path, &catalog)?;
+//! let outcome = run_experiment(&plan, &catalog, std::path::Path::new("experiments/quick"))?;
+//! println!("{}", handoff_experiment::report::terminal_text(&outcome.report));
+//! # Ok(()) }
+//! ```
+#![deny(missing_docs)]
+
+mod error;
+mod pipeline;
+mod progress;
+pub mod report;
+mod spec;
+pub mod stage;
+
+pub use error::{ExperimentError, Result};
+pub use pipeline::{rollouts, run_experiment, Outcome};
+pub use spec::{ExperimentSpec, Method, NetworkSpec, Plan, TaskSpec};
