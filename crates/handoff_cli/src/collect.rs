@@ -65,9 +65,16 @@ pub fn run(args: Args) -> Result<()> {
     if args.out.exists() && !args.overwrite {
         bail!("{} already exists; pass --overwrite to replace it", args.out.display());
     }
-    let catalog = Catalog::builtin()?.with_files(&args.task_files)?;
+    let mut catalog = Catalog::builtin()?;
+    for file in &args.task_files {
+        catalog.load_file(file)?;
+    }
     let task = catalog.task(&args.task)?;
-    let variants = if args.variants.is_empty() { task.variant_names() } else { args.variants.clone() };
+    let variants: Vec<String> = if args.variants.is_empty() {
+        task.variant_names().into_iter().map(String::from).collect()
+    } else {
+        args.variants.clone()
+    };
     let embodiment = match args.embodiment {
         EmbodimentArg::Robot => Embodiment::Robot,
         EmbodimentArg::Human => Embodiment::Human,
@@ -81,7 +88,8 @@ pub fn run(args: Args) -> Result<()> {
         (None, Some(n)) => Amount::Steps(n),
         (None, None) => bail!("say how much to collect: --episodes N or --steps N"),
     };
-    let request = CollectRequest { task: args.task.clone(), variants: variants.clone(), embodiment, kind, amount, seed: args.seed };
+    let names: Vec<&str> = variants.iter().map(String::as_str).collect();
+    let request = CollectRequest::new(&args.task, &names, embodiment, kind, amount, args.seed);
     let started = Instant::now();
     let bar = progress(amount);
     let episodes = handoff_sim::collect(&catalog, &request, &|ep: &Episode| match amount {

@@ -37,7 +37,15 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(report) = report {
         let dir = args.report.unwrap_or_else(|| PathBuf::from(format!("{}_report", args.out.display())));
         let files = handoff_learn::write_label_report(&dir, &report, &labeled)?;
-        println!("{report}");
+        println!("label quality over {} episodes, {} steps (true actions from the simulator):", report.episodes, report.steps);
+        println!("  gripper accuracy {:.1}%, mean L1 {:.3}", 100.0 * report.gripper_accuracy, report.mean_l1);
+        for (dim, l1) in report.dims.iter().zip(&report.l1_per_dim) {
+            println!("  L1 {dim:<12} {l1:.3}");
+        }
+        for a in &report.sign_agreement {
+            let pct = a.agreement.map(|v| format!("{:.1}%", 100.0 * v)).unwrap_or_else(|| "n/a".into());
+            println!("  sign agreement {:<8} {pct} over {} steps with |true| >= 0.2", a.axis, a.steps);
+        }
         for f in files {
             println!("  wrote {}", f.display());
         }

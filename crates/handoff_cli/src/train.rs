@@ -50,7 +50,7 @@ pub fn run_idm(args: Args) -> Result<()> {
         None => IdmTrainConfig::preset(Preset::from_name(&args.preset)?)?,
     };
     let summary = handoff_learn::train_idm(&config, &args.datasets()?, &args.out, args.options())?;
-    println!("{summary}");
+    print_summary(&summary);
     Ok(())
 }
 
@@ -61,6 +61,15 @@ pub fn run_bc(args: Args) -> Result<()> {
         None => BcTrainConfig::preset(Preset::from_name(&args.preset)?)?,
     };
     let summary = handoff_learn::train_bc(&config, &args.datasets()?, &args.out, args.options())?;
-    println!("{summary}");
+    print_summary(&summary);
     Ok(())
+}
+
+fn print_summary(s: &handoff_learn::RunSummary) {
+    println!(
+        "{}: {} steps, final train loss {:.4}, validation loss {}, {} train / {} validation samples, {:.0} samples/s, {:.0} s",
+        s.run_dir.display(), s.steps, s.final_train_loss,
+        s.final_val_loss.map(|v| format!("{v:.4}")).unwrap_or_else(|| "n/a".into()),
+        s.train_samples, s.val_samples, s.samples_per_s, s.seconds
+    );
 }

@@ -130,7 +130,8 @@ impl Runner<'_> {
         let catalog = self.catalog;
         self.stage(format!("collect {} {what}", t.task), &stage, inputs, |s| {
             let task = catalog.task(&t.task)?;
-            let request = CollectRequest { task: t.task.clone(), variants: variants.clone(), embodiment, kind, amount, seed };
+            let names: Vec<&str> = variants.iter().map(String::as_str).collect();
+            let request = CollectRequest::new(&t.task, &names, embodiment, kind, amount, seed);
             let bar = crate::progress::bar(amount_len(amount), &format!("collect {what}"));
             let episodes = handoff_sim::collect(catalog, &request, &|ep| bar.inc(match amount { Amount::Episodes(_) => 1, Amount::Steps(_) => ep.len() as u64 }))?;
             bar.finish_and_clear();
