@@ -81,14 +81,17 @@ impl Runner<'_> {
     }
 
     /// Runs `work` unless the stage is done; records which happened.
-    fn stage(&mut self, name: String, stage: &Stage, inputs: serde_json::Value, work: impl FnOnce(&Stage) -> Result<()>) -> Result<()> {
+    /// `work` gets the stage and whether an interrupted run of it with the same inputs can be resumed.
+    fn stage(&mut self, name: String, stage: &Stage, inputs: serde_json::Value, work: impl FnOnce(&Stage, bool) -> Result<()>) -> Result<()> {
         if stage.is_done() {
             self.cached.push(name);
             return Ok(());
         }
-        eprintln!("▶ {name}");
+        let resumable = stage.was_started();
+        eprintln!("▶ {name}{}", if resumable { " (resuming)" } else { "" });
         let t = Instant::now();
-        work(stage)?;
+        stage.mark_started()?;
+        work(stage, resumable)?;
         let seconds = t.elapsed().as_secs_f64();
         stage.mark_done(inputs, seconds)?;
         eprintln!("✔ {name} ({seconds:.0} s)");
@@ -128,7 +131,7 @@ impl Runner<'_> {
         let inputs = json!({"stage": "collect", "task": t.task, "embodiment": embodiment, "kind": kind, "variants": variants, "amount": format!("{amount:?}"), "seed": seed, "sim": env!("CARGO_PKG_VERSION")});
         let (stage, inputs) = Stage::new(self.out.join("data").join(&t.task).join(what), &inputs)?;
         let catalog = self.catalog;
-        self.stage(format!("collect {} {what}", t.task), &stage, inputs, |s| {
+        self.stage(format!("collect {} {what}", t.task), &stage, inputs, |s, _| {
             let task = catalog.task(&t.task)?;
             let names: Vec<&str> = variants.iter().map(String::as_str).collect();
             let request = CollectRequest::new(&t.task, &names, embodiment, kind, amount, seed);
@@ -158,9 +161,9 @@ impl Runner<'_> {
         let steps = self.plan.spec.idm.steps;
         let inputs = json!({"stage": "idm", "config": config, "digest": file_digest(&self.plan.idm_config)?, "steps": steps, "play": play.key});
         let (stage, inputs) = Stage::new(self.out.join("idm").join(&t.task).join(mask_name(masked)), &inputs)?;
-        self.stage(format!("train inverse model {} ({})", t.task, mask_name(masked)), &stage, inputs, |s| {
+        self.stage(format!("train inverse model {} ({})", t.task, mask_name(masked)), &stage, inputs, |s, resumable| {
             let play = Dataset::read(&play.dir)?;
-            handoff_learn::train_idm(&config, &[play], &s.dir, train_options(steps))?;
+            handoff_learn::train_idm(&config, &[play], &s.dir, train_options(s, steps, resumable))?;
             Ok(())
         })?;
         Ok(stage)
@@ -169,7 +172,7 @@ impl Runner<'_> {
     fn label(&mut self, t: &TaskSpec, idm: &Stage, human: &Stage, masked: bool) -> Result<Stage> {
         let inputs = json!({"stage": "label", "idm": idm.key, "human": human.key});
         let (stage, inputs) = Stage::new(self.out.join("labeled").join(&t.task).join(mask_name(masked)), &inputs)?;
-        self.stage(format!("label human demos {} ({})", t.task, mask_name(masked)), &stage, inputs, |s| {
+        self.stage(format!("label human demos {} ({})", t.task, mask_name(masked)), &stage, inputs, |s, _| {
             s.clear()?;
             let human = Dataset::read(&human.dir)?;
             let (labeled, report) = handoff_learn::label(&idm.dir, &human)?;
@@ -186,7 +189,7 @@ impl Runner<'_> {
         let path = lab.path("label_report.json");
         let text = std::fs::read_to_string(&path).map_err(|source| ExperimentError::Io { path: path.clone(), source })?;
         let r: handoff_learn::LabelReport = serde_json::from_str(&text).map_err(|e| ExperimentError::Record { path: path.clone(), reason: e.to_string() })?;
-        let traces = lab.path("label_traces.png");
+        let traces = lab.path("label_traces_0.png");
         Ok(LabelQuality {
             task: t.task.clone(),
             masked,
@@ -220,9 +223,9 @@ impl Runner<'_> {
         }
         let inputs = json!({"stage": "bc", "method": method, "config": config, "digest": file_digest(&self.plan.bc_config)?, "steps": steps, "data": keys});
         let (stage, inputs) = Stage::new(self.out.join("bc").join(&t.task).join(method.key()), &inputs)?;
-        self.stage(format!("train BC {} {}", t.task, method.label()), &stage, inputs, |s| {
+        self.stage(format!("train BC {} {}", t.task, method.label()), &stage, inputs, |s, resumable| {
             let datasets = sources.iter().map(|p| Dataset::read(p)).collect::<std::result::Result<Vec<_>, _>>()?;
-            handoff_learn::train_bc(&config, &datasets, &s.dir, train_options(steps))?;
+            handoff_learn::train_bc(&config, &datasets, &s.dir, train_options(s, steps, resumable))?;
             Ok(())
         })?;
         Ok(stage)
@@ -236,7 +239,7 @@ impl Runner<'_> {
         let out = self.out.clone();
         let catalog = self.catalog;
         let seed = self.plan.spec.seed;
-        self.stage(format!("evaluate {} {}", t.task, method.label()), &stage, inputs, |s| {
+        self.stage(format!("evaluate {} {}", t.task, method.label()), &stage, inputs, |s, _| {
             let records = rollouts(catalog, t, method, &bc.dir, &s.dir, &out, seed)?;
             let text = serde_json::to_string_pretty(&records).map_err(|e| ExperimentError::Record { path: records_path.clone(), reason: e.to_string() })?;
             handoff_core::media::write_atomic(&records_path, text.as_bytes())?;
@@ -288,6 +291,8 @@ fn amount_len(amount: Amount) -> u64 {
     }
 }
 
-fn train_options(steps: Option<usize>) -> RunOptions {
-    RunOptions { overwrite: true, resume: false, steps_override: steps, progress: true }
+/// Resume a training run interrupted after a checkpoint; otherwise start it afresh.
+fn train_options(stage: &Stage, steps: Option<usize>, resumable: bool) -> RunOptions {
+    let resume = resumable && stage.path("checkpoint").join("state.json").is_file();
+    RunOptions { overwrite: !resume, resume, steps_override: steps, progress: true }
 }

@@ -51,6 +51,22 @@ impl Stage {
         Ok(())
     }
 
+    fn pending_path(&self) -> PathBuf {
+        let name = self.dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        self.dir.with_file_name(format!(".{name}.pending"))
+    }
+
+    /// Notes that the stage has started with these inputs, so an interrupted run can resume it.
+    pub fn mark_started(&self) -> Result<()> {
+        handoff_core::media::write_atomic(&self.pending_path(), self.key.as_bytes())?;
+        Ok(())
+    }
+
+    /// Whether an earlier, unfinished run of this stage started with the same inputs.
+    pub fn was_started(&self) -> bool {
+        std::fs::read_to_string(self.pending_path()).is_ok_and(|k| k == self.key) && self.dir.exists()
+    }
+
     /// Clears a stale output folder before the stage runs again.
     pub fn clear(&self) -> Result<()> {
         if self.dir.exists() {
@@ -91,6 +107,11 @@ mod tests {
         assert!(!b.is_done());
         a.clear().unwrap();
         assert!(!a.is_done());
+        assert!(!a.was_started());
+        a.mark_started().unwrap();
+        std::fs::create_dir_all(&a.dir).unwrap();
+        assert!(a.was_started());
+        assert!(!b.was_started());
     }
 
     #[test]
