@@ -1,0 +1,174 @@
+//! Scripted demonstrators that act from privileged state.
+//!
+//! The robot expert moves at full speed along straight lines: above the target, down, close,
+//! lift (grasping) or straight to just above the target (reaching). The human demonstrator solves
+//! the same tasks in its own style: a bell-shaped speed profile (slow start, slow finish), the
+//! occasional pause, hand tremor, a diagonal descent and a longer squeeze before lifting. Both
+//! notice a missed grasp (the object stays down while the hand rises), open and try again.
+use crate::env::{PrivilegedState, MAX_STEP_M};
+use crate::task::SuccessSpec;
+use handoff_core::{Action, GRIPPER_CLOSE, GRIPPER_OPEN};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Who is demonstrating.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DemoStyle {
+    /// A scripted robot expert: fast, straight, noiseless.
+    Robot,
+    /// A simulated person: slower, bell-shaped speed, pauses and jitter.
+    Human,
+}
+
+/// Phases of a grasp.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    Approach,
+    Descend,
+    Squeeze(u8),
+    Lift,
+    /// The grasp missed: open and back off before approaching again.
+    Reopen(u8),
+}
+
+/// A scripted demonstrator for the `reach` and `lift` criteria.
+#[derive(Clone, Debug)]
+pub struct Demonstrator {
+    style: DemoStyle,
+    success: SuccessSpec,
+    phase: Phase,
+    rng: ChaCha8Rng,
+    pause_left: u8,
+    /// Fraction of full speed this person moves at (human only).
+    pace: f32,
+}
+
+/// How far above the target's top the fingertips stop when reaching, metres.
+const REACH_CLEARANCE_M: f32 = 0.012;
+/// Fingertip height above the object's bottom when grasping, metres.
+const GRASP_DEPTH_M: f32 = 0.012;
+/// Height above the object's top at which the approach ends, metres.
+const HOVER_M: f32 = 0.05;
+
+impl Demonstrator {
+    /// A demonstrator of `style` for a task judged by `success`, with its own random stream.
+    pub fn new(style: DemoStyle, success: &SuccessSpec, seed: u64) -> Demonstrator {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd3e0_5eed);
+        let pace = match style {
+            DemoStyle::Robot => 1.0,
+            DemoStyle::Human => rng.random_range(0.6..0.85),
+        };
+        Demonstrator { style, success: success.clone(), phase: Phase::Approach, rng, pause_left: 0, pace }
+    }
+
+    /// The next action given the world's privileged state.
+    pub fn act(&mut self, state: &PrivilegedState) -> Action {
+        match self.success {
+            SuccessSpec::Reach { .. } => self.reach(state),
+            SuccessSpec::Lift { .. } => self.grasp(state),
+        }
+    }
+
+    fn reach(&mut self, state: &PrivilegedState) -> Action {
+        let object = &state.objects[state.target];
+        let top = object.position_m[2] + object.half_extents_m[2];
+        let goal = [object.position_m[0], object.position_m[1], top + REACH_CLEARANCE_M];
+        let delta = self.move_towards(state.tcp_m, goal);
+        Action::position(delta, GRIPPER_OPEN)
+    }
+
+    fn grasp(&mut self, state: &PrivilegedState) -> Action {
+        let object = &state.objects[state.target];
+        let [x, y, z] = object.position_m;
+        let bottom = z - object.half_extents_m[2];
+        let top = z + object.half_extents_m[2];
+        let tcp = state.tcp_m;
+        let horizontal = (x - tcp[0]).hypot(y - tcp[1]);
+        let missed = tcp[2] > bottom + GRASP_DEPTH_M + 0.03 && z < object.rest_height_m + 0.01;
+        self.phase = self.next_phase(horizontal, tcp[2], bottom, top, missed);
+        let grasp_z = (bottom + GRASP_DEPTH_M).max(0.014);
+        match self.phase {
+            Phase::Approach => {
+                let hover = top + HOVER_M;
+                // The person descends diagonally; the robot holds its height until it is above.
+                let z_goal = match self.style {
+                    DemoStyle::Robot => tcp[2].max(hover),
+                    DemoStyle::Human => hover + 0.6 * horizontal,
+                };
+                Action::position(self.move_towards(tcp, [x, y, z_goal]), GRIPPER_OPEN)
+            }
+            Phase::Descend => Action::position(self.move_towards(tcp, [x, y, grasp_z]), GRIPPER_OPEN),
+            Phase::Squeeze(_) => Action::position([0.0; 3], GRIPPER_CLOSE),
+            Phase::Reopen(_) => Action::position([0.0, 0.0, 0.5], GRIPPER_OPEN),
+            Phase::Lift => {
+                let goal = [tcp[0], tcp[1], tcp[2] + MAX_STEP_M];
+                let mut delta = self.move_towards(tcp, goal);
+                delta[0] *= 0.2;
+                delta[1] *= 0.2;
+                Action::position(delta, GRIPPER_CLOSE)
+            }
+        }
+    }
+
+    fn next_phase(&self, horizontal: f32, tcp_z: f32, bottom: f32, top: f32, missed: bool) -> Phase {
+        let squeeze_steps = match self.style {
+            DemoStyle::Robot => 1,
+            DemoStyle::Human => 2,
+        };
+        match self.phase {
+            Phase::Approach if horizontal < 0.008 => Phase::Descend,
+            Phase::Descend if horizontal > 0.02 && tcp_z > top => Phase::Approach,
+            Phase::Descend if tcp_z <= (bottom + GRASP_DEPTH_M).max(0.014) + 0.004 => {
+                if horizontal < 0.012 { Phase::Squeeze(0) } else { Phase::Approach }
+            }
+            Phase::Squeeze(n) if n + 1 >= squeeze_steps => Phase::Lift,
+            Phase::Squeeze(n) => Phase::Squeeze(n + 1),
+            Phase::Lift if missed => Phase::Reopen(0),
+            Phase::Reopen(n) if n >= 1 => Phase::Approach,
+            Phase::Reopen(n) => Phase::Reopen(n + 1),
+            other => other,
+        }
+    }
+
+    /// A delta-position action (in action units) moving `from` towards `to` in this style.
+    fn move_towards(&mut self, from: [f32; 3], to: [f32; 3]) -> [f32; 3] {
+        let error = [to[0] - from[0], to[1] - from[1], to[2] - from[2]];
+        let distance = (error[0] * error[0] + error[1] * error[1] + error[2] * error[2]).sqrt();
+        if distance < 1e-6 {
+            return [0.0; 3];
+        }
+        let step_m = match self.style {
+            DemoStyle::Robot => distance.min(MAX_STEP_M),
+            DemoStyle::Human => self.human_step(distance),
+        };
+        let scale = step_m / distance / MAX_STEP_M;
+        let mut delta = error.map(|e| e * scale);
+        if self.style == DemoStyle::Human {
+            for d in &mut delta {
+                *d += self.rng.random_range(-0.06..0.06);
+            }
+        }
+        clamp_max_norm(delta)
+    }
+
+    /// The person's step length: bell-shaped in the remaining distance, with pauses.
+    fn human_step(&mut self, distance: f32) -> f32 {
+        if self.pause_left > 0 {
+            self.pause_left -= 1;
+            return 0.0;
+        }
+        if distance > 0.06 && self.rng.random_bool(0.08) {
+            self.pause_left = self.rng.random_range(0..2);
+            return 0.0;
+        }
+        // Slow down near the goal (about 45 % of the gap per step), never faster than its pace.
+        let near = 0.45 * distance + 0.002;
+        near.min(self.pace * MAX_STEP_M).min(distance)
+    }
+}
+
+/// Scales `delta` so no component exceeds 1 in magnitude.
+fn clamp_max_norm(delta: [f32; 3]) -> [f32; 3] {
+    let largest = delta.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    if largest > 1.0 { delta.map(|v| v / largest) } else { delta }
+}

@@ -1,0 +1,189 @@
+//! What the robot gripper and the human hand are made of, and where their cameras sit.
+//!
+//! Both embodiments share one mechanism: a kinematic wrist whose origin is the point between the
+//! fingertips (the "tool centre point", TCP), and two finger bodies on prismatic joints along the
+//! wrist's y axis, squeezed by force-based motors. They differ in geometry, colour, grip force and
+//! camera (mount pose, field of view and colour response). The hand is always in the top third of
+//! its own camera's image and casts no shadow, so masking the top 36 % hides it completely.
+use handoff_core::{CameraInfo, Embodiment, IMAGE_SIZE};
+use rapier3d::math::Vec3;
+
+/// A part of a finger or palm, in the frame of the body that carries it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum PartShape {
+    /// A box with these half extents.
+    Box(Vec3),
+    /// A sphere of this radius.
+    Sphere(f32),
+}
+
+/// One rigid part: shape, offset from its body's origin and colour.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Part {
+    pub shape: PartShape,
+    pub offset: Vec3,
+    pub color: Vec3,
+}
+
+/// The camera's colour response: white balance, exposure, gamma and contrast.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct ColorResponse {
+    pub gain_rgb: Vec3,
+    pub gamma: f32,
+    pub contrast: f32,
+}
+
+/// Where the eye-in-hand camera sits on the wrist and how it sees.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct CameraMount {
+    /// Camera centre in the wrist frame (x forward, y left, z up), metres.
+    pub offset: Vec3,
+    /// Tilt of the optical axis from straight down towards +x, degrees.
+    pub pitch_deg: f32,
+    /// Vertical (and horizontal: the image is square) field of view, degrees.
+    pub fov_deg: f32,
+    pub response: ColorResponse,
+}
+
+/// A hand: finger parts (for the +y finger; the −y finger mirrors `thumb` or `finger`), grip and camera.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct HandModel {
+    /// Parts of the finger on the +y side, in its body frame.
+    pub finger: Vec<Part>,
+    /// Parts of the finger on the −y side (the thumb for the human), in its body frame.
+    pub thumb: Vec<Part>,
+    /// Parts fixed to the wrist, in the wrist frame.
+    pub palm: Vec<Part>,
+    /// Finger-body offset from the wrist along ±y when fully open, metres.
+    pub open_offset_m: f32,
+    /// Smallest finger-body offset (the fingers touch), metres.
+    pub closed_offset_m: f32,
+    /// Height of the finger bodies' origin above the TCP, metres.
+    pub finger_height_m: f32,
+    /// The squeeze force of each finger motor, newtons.
+    pub max_force_n: f32,
+    /// Mass of each finger body, kg.
+    pub finger_mass_kg: f32,
+    pub camera: CameraMount,
+}
+
+/// The camera of an embodiment, as recorded in datasets.
+pub fn camera_info(embodiment: Embodiment) -> CameraInfo {
+    let model = HandModel::of(embodiment);
+    let name = match embodiment {
+        Embodiment::Robot => "robot_wrist",
+        Embodiment::Human => "human_forearm",
+    };
+    CameraInfo { name: name.into(), fov_deg: model.camera.fov_deg, width: IMAGE_SIZE, height: IMAGE_SIZE }
+}
+
+impl HandModel {
+    /// The model of `embodiment`.
+    pub(crate) fn of(embodiment: Embodiment) -> HandModel {
+        match embodiment {
+            Embodiment::Robot => robot_gripper(),
+            Embodiment::Human => human_hand(),
+        }
+    }
+}
+
+fn part(shape: PartShape, offset: [f32; 3], color: Vec3) -> Part {
+    Part { shape, offset: Vec3::from(offset), color }
+}
+
+fn robot_gripper() -> HandModel {
+    let grey = Vec3::new(0.50, 0.51, 0.53);
+    let pad = Vec3::new(0.08, 0.08, 0.09);
+    // A finger is a 2 cm (x) by 1.2 cm (y) aluminium slab, 7 cm tall, with a rubber pad inside.
+    let finger = vec![
+        part(PartShape::Box(Vec3::new(0.010, 0.004, 0.035)), [0.0, 0.002, 0.035], grey),
+        part(PartShape::Box(Vec3::new(0.009, 0.002, 0.022)), [0.0, -0.004, 0.022], pad),
+    ];
+    let thumb = mirror(&finger);
+    let palm = vec![part(PartShape::Box(Vec3::new(0.02, 0.065, 0.012)), [0.0, 0.0, 0.082], grey)];
+    HandModel {
+        finger,
+        thumb,
+        palm,
+        open_offset_m: 0.046,
+        closed_offset_m: 0.0061,
+        finger_height_m: 0.0,
+        max_force_n: 25.0,
+        finger_mass_kg: 0.15,
+        camera: CameraMount {
+            offset: Vec3::new(-0.075, 0.0, 0.085),
+            pitch_deg: 16.0,
+            fov_deg: 70.0,
+            response: ColorResponse { gain_rgb: Vec3::new(1.0, 1.0, 1.0), gamma: 2.2, contrast: 1.0 },
+        },
+    }
+}
+
+fn human_hand() -> HandModel {
+    let skin = Vec3::new(0.94, 0.74, 0.62);
+    let skin_dark = Vec3::new(0.88, 0.66, 0.54);
+    // Index, middle and ring fingers side by side along x, rounded tips; a thick thumb opposite.
+    let mut finger = Vec::new();
+    for (i, x) in [-0.021f32, 0.0, 0.021].into_iter().enumerate() {
+        let length = [0.034, 0.037, 0.033][i];
+        finger.push(part(PartShape::Box(Vec3::new(0.0095, 0.0085, length)), [x, 0.0, 0.009 + length], skin));
+        finger.push(part(PartShape::Sphere(0.0095), [x, 0.0, 0.0095], skin));
+    }
+    let thumb = vec![
+        part(PartShape::Box(Vec3::new(0.012, 0.0105, 0.036)), [0.0, 0.0, 0.011 + 0.036], skin_dark),
+        part(PartShape::Sphere(0.0115), [0.0, 0.0, 0.0115], skin_dark),
+    ];
+    let palm = vec![part(PartShape::Box(Vec3::new(0.035, 0.07, 0.02)), [0.0, 0.0, 0.105], skin)];
+    HandModel {
+        finger,
+        thumb,
+        palm,
+        open_offset_m: 0.058,
+        closed_offset_m: 0.0106,
+        finger_height_m: 0.0,
+        max_force_n: 18.0,
+        finger_mass_kg: 0.2,
+        camera: CameraMount {
+            offset: Vec3::new(-0.112, 0.01, 0.11),
+            pitch_deg: 18.0,
+            fov_deg: 76.0,
+            response: ColorResponse { gain_rgb: Vec3::new(1.10, 1.0, 0.84), gamma: 2.0, contrast: 1.12 },
+        },
+    }
+}
+
+/// The parts of `finger` reflected to the other side (y ↦ −y).
+fn mirror(finger: &[Part]) -> Vec<Part> {
+    finger.iter().map(|p| Part { offset: p.offset * Vec3::new(1.0, -1.0, 1.0), ..*p }).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embodiments_have_different_cameras() {
+        let robot = camera_info(Embodiment::Robot);
+        let human = camera_info(Embodiment::Human);
+        assert_ne!(robot.name, human.name);
+        assert_ne!(robot.fov_deg, human.fov_deg);
+        assert_eq!((robot.width, robot.height), (IMAGE_SIZE, IMAGE_SIZE));
+    }
+
+    #[test]
+    fn closed_fingers_do_not_interpenetrate() {
+        for embodiment in [Embodiment::Robot, Embodiment::Human] {
+            let model = HandModel::of(embodiment);
+            assert!(model.closed_offset_m < model.open_offset_m);
+            let inner = model
+                .finger
+                .iter()
+                .map(|p| match p.shape {
+                    PartShape::Box(h) => p.offset.y - h.y,
+                    PartShape::Sphere(r) => p.offset.y - r,
+                })
+                .fold(f32::INFINITY, f32::min);
+            assert!(model.closed_offset_m + inner >= -1e-4, "{embodiment:?}: {inner}");
+        }
+    }
+}

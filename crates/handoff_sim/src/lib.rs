@@ -1,0 +1,101 @@
+//! The handoff simulator: rapier3d physics, an eye-in-hand ray renderer written for it, tasks and
+//! variants as TOML data, scripted demonstrators, play, and deterministic parallel collection.
+//!
+//! # The pieces
+//!
+//! - **Tasks** ([`TaskSpec`], [`Catalog`]): TOML files in `configs/tasks/` (embedded as builtins,
+//!   or loaded from a path) declare the instruction, action space, horizon, success criterion
+//!   ([`SuccessSpec`]), the start range of the end-effector and the variants (background and
+//!   objects with placement ranges). Bad files fail with the file and the field named.
+//! - **Physics**: a table, boxes and cylinders with gravity, friction and contacts (5 ms steps, 40
+//!   per 0.2 s control period), an optional fixed plate, and a kinematic wrist moved by
+//!   end-effector deltas with two fingers on prismatic joints driven by force-based motors, so
+//!   grasps hold by friction.
+//! - **Embodiments**: the robot's grey parallel-jaw gripper and wrist camera, or a skin-toned
+//!   human hand with a forearm camera (other mount, field of view and colour response). Either one
+//!   only ever appears in the top third of its image and casts no shadow: masking the top 36 %
+//!   hides it.
+//! - **Renderer**: 100×100 ray casting against the scene's primitives, ambient plus directional
+//!   light with cast shadows, edge anti-aliasing, procedural floral cloths.
+//! - **[`SimEnv`]** implements [`handoff_core::Env`] at [`CONTROL_HZ`]; [`SimEnv::state`] gives
+//!   privileged state to the scripted [`Demonstrator`] and the [`PlayGenerator`].
+//! - **Collection** ([`collect`], [`collect_each`]): demonstrations or play for a
+//!   [`CollectRequest`], on all cores, identical for identical seeds. Robot steps carry
+//!   `Step::action`; human steps leave it `None` and keep the truth in `Step::true_action`.
+//!
+//! World frame: x forward, y left, z up, metres, table top at z = 0.
+//!
+//! # Example
+//!
+//! ```
+//! use handoff_core::{Embodiment, Env, EpisodeKind};
+//! use handoff_sim::{collect, Amount, Catalog, CollectRequest, DemoStyle, Demonstrator, SimEnv};
+//!
+//! let catalog = Catalog::builtin()?;
+//! let task = catalog.task("cube_grasping")?;
+//!
+//! // Drive an environment with the scripted expert.
+//! let mut env = SimEnv::new(task, "rainbow_floral", Embodiment::Robot)?;
+//! let first = env.reset(42)?;
+//! assert_eq!((first.image.width(), first.image.height()), (100, 100));
+//! let mut expert = Demonstrator::new(DemoStyle::Robot, &task.success, 42);
+//! let mut solved = false;
+//! for _ in 0..task.horizon {
+//!     let action = expert.act(&env.state());
+//!     if env.step(&action)?.success {
+//!         solved = true;
+//!         break;
+//!     }
+//! }
+//! assert!(solved);
+//!
+//! // Or collect a small dataset of human demonstrations across two variants.
+//! let request = CollectRequest::new(
+//!     "cube_grasping", &["green_plate", "blue_floral"], Embodiment::Human, EpisodeKind::Demo,
+//!     Amount::Episodes(2), 7,
+//! );
+//! let episodes = collect(&catalog, &request, &|episode| println!("{} steps", episode.len()))?;
+//! assert_eq!(episodes[1].variant, "blue_floral");
+//! assert!(episodes[0].steps.iter().all(|s| s.action.is_none() && s.true_action.is_some()));
+//! # Ok::<(), handoff_sim::SimError>(())
+//! ```
+//!
+//! # Checks
+//!
+//! - `cargo test -p handoff_sim`: unit and integration tests (a few seconds).
+//! - `HANDOFF_UPDATE_GOLDEN=1 cargo test -p handoff_sim --test golden`: regenerates the golden
+//!   renders in `tests/golden/` after an intended change.
+//! - `cargo test -p handoff_sim --test demo_success -- --ignored --nocapture`: success rates of
+//!   the scripted demonstrators, 40 episodes per variant and embodiment.
+//! - `cargo test -p handoff_sim --test play -- --ignored --nocapture`: play statistics and the
+//!   time to collect 20,000 play steps.
+//! - `cargo bench --profile dev -p handoff_sim --bench step_rate`: control steps per second on
+//!   one core (physics of 0.2 s plus one rendered frame per step).
+//! - `cargo test -p handoff_sim --test samples -- --ignored`: sample renders in /tmp/sim_samples.
+#![deny(missing_docs)]
+
+mod collect;
+mod demo;
+mod embodiment;
+mod env;
+mod error;
+mod physics;
+mod play;
+mod render;
+mod task;
+
+pub use collect::{
+    collect, collect_each, episode_seed, record_demo, record_play, Amount, CollectRequest, PLAY_EPISODE_STEPS,
+};
+pub use demo::{DemoStyle, Demonstrator};
+pub use embodiment::camera_info;
+pub use env::{
+    ObjectState, PrivilegedState, SimEnv, CONTROL_HZ, CONTROL_PERIOD_S, MAX_ROTATION_STEP_RAD, MAX_STEP_M,
+};
+pub use error::{Result, SimError};
+pub use physics::{PHYSICS_DT_S, WORKSPACE_MAX, WORKSPACE_MIN};
+pub use play::PlayGenerator;
+pub use task::{
+    Background, Catalog, FloralPalette, ObjectSpec, PlacementRange, Interval, Rgb, ShapeKind, SuccessSpec, TaskSpec,
+    VariantSpec,
+};

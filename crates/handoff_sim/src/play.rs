@@ -1,0 +1,207 @@
+//! Task-agnostic play (appendix A.4): a random sequence of behaviour primitives in one long,
+//! continuous episode: waving the end-effector around, reaching towards each object, grasping
+//! and lifting, carrying (sometimes over another object, to stack it), releasing and dropping,
+//! pausing, opening and closing the gripper.
+use crate::demo::{DemoStyle, Demonstrator};
+use crate::env::{PrivilegedState, MAX_STEP_M};
+use crate::physics::{WORKSPACE_MAX, WORKSPACE_MIN};
+use crate::task::SuccessSpec;
+use handoff_core::{Action, GRIPPER_CLOSE, GRIPPER_OPEN};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// One behaviour primitive with its parameters and remaining budget of steps.
+#[derive(Clone, Debug)]
+enum Primitive {
+    /// Move to a random point with the gripper as it is.
+    Wave { goal: [f32; 3] },
+    /// Move to just above an object.
+    Reach { object: usize, expert: Box<Demonstrator> },
+    /// Approach, descend, close and lift an object to `lift_to_m`.
+    Grasp { object: usize, expert: Box<Demonstrator>, lift_to_m: f32 },
+    /// Move to a random point keeping the gripper closed (carry whatever is held).
+    Carry { goal: [f32; 3] },
+    /// Open the gripper where it is (drops what is held).
+    Release,
+    /// Hold still.
+    Pause,
+    /// Close the gripper on nothing (or on whatever is there).
+    Squeeze,
+}
+
+/// A generator of play actions from privileged state.
+#[derive(Clone, Debug)]
+pub struct PlayGenerator {
+    rng: ChaCha8Rng,
+    current: Primitive,
+    steps_left: u32,
+    speed: f32,
+    closed: bool,
+}
+
+impl PlayGenerator {
+    /// A generator with its own random stream.
+    pub fn new(seed: u64) -> PlayGenerator {
+        PlayGenerator {
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x91a7_5eed),
+            current: Primitive::Pause,
+            steps_left: 0,
+            speed: 1.0,
+            closed: false,
+        }
+    }
+
+    /// The next play action.
+    pub fn act(&mut self, state: &PrivilegedState) -> Action {
+        if self.steps_left == 0 || self.finished(state) {
+            self.choose(state);
+        }
+        self.steps_left = self.steps_left.saturating_sub(1);
+        let action = self.primitive_action(state);
+        self.closed = action.closes();
+        self.with_noise(action)
+    }
+
+    fn finished(&self, state: &PrivilegedState) -> bool {
+        match &self.current {
+            Primitive::Wave { goal } | Primitive::Carry { goal } => distance(state.tcp_m, *goal) < 0.01,
+            Primitive::Grasp { object, lift_to_m, .. } => {
+                let o = &state.objects[*object];
+                self.closed && o.position_m[2] > o.rest_height_m + 0.02 && state.tcp_m[2] >= *lift_to_m
+            }
+            Primitive::Reach { object, .. } => {
+                let o = &state.objects[*object];
+                let top = o.position_m[2] + o.half_extents_m[2];
+                distance(state.tcp_m, [o.position_m[0], o.position_m[1], top + 0.012]) < 0.012
+            }
+            Primitive::Release | Primitive::Pause | Primitive::Squeeze => false,
+        }
+    }
+
+    fn choose(&mut self, state: &PrivilegedState) {
+        let holding = self.closed && is_holding(state);
+        let reachable: Vec<usize> = (0..state.objects.len()).filter(|&i| within_reach(state.objects[i].position_m)).collect();
+        let mut roll: f32 = self.rng.random();
+        if reachable.is_empty() && !holding {
+            roll = 0.0;
+        }
+        let object = reachable.get(self.rng.random_range(0..reachable.len().max(1))).copied().unwrap_or(0);
+        self.speed = self.rng.random_range(0.4..1.0);
+        let stack_goal = held_object(state).and_then(|held| stack_goal(state, held, &reachable));
+        let (primitive, steps) = if holding {
+            match (roll, stack_goal) {
+                (r, Some(goal)) if r < 0.25 => (Primitive::Carry { goal }, 14),
+                (r, _) if r < 0.45 => (Primitive::Carry { goal: self.random_point(0.05) }, 14),
+                (r, _) if r < 0.8 => (Primitive::Release, self.rng.random_range(1..4)),
+                (r, _) if r < 0.9 => (Primitive::Wave { goal: self.random_point(0.08) }, 10),
+                _ => (Primitive::Pause, self.rng.random_range(1..4)),
+            }
+        } else {
+            match roll {
+                r if r < 0.22 => (Primitive::Wave { goal: self.random_point(0.04) }, 14),
+                r if r < 0.42 => (Primitive::Reach { object, expert: self.expert(true) }, 16),
+                r if r < 0.84 => {
+                    let lift_to_m = self.rng.random_range(0.09..0.25);
+                    (Primitive::Grasp { object, expert: self.expert(false), lift_to_m }, 28)
+                }
+                r if r < 0.92 => (Primitive::Pause, self.rng.random_range(1..4)),
+                r if r < 0.96 => (Primitive::Squeeze, self.rng.random_range(1..3)),
+                _ => (Primitive::Release, self.rng.random_range(1..3)),
+            }
+        };
+        self.current = primitive;
+        self.steps_left = steps;
+    }
+
+    /// A robot-style scripted expert used as the hand-eye routine of a reach or a grasp; the
+    /// object it works on is set per step from the primitive.
+    fn expert(&mut self, reach: bool) -> Box<Demonstrator> {
+        let name = String::new();
+        let success = if reach {
+            SuccessSpec::Reach { object: name, max_distance_m: 0.02 }
+        } else {
+            SuccessSpec::Lift { object: name, min_lift_m: 0.05 }
+        };
+        Box::new(Demonstrator::new(DemoStyle::Robot, &success, self.rng.random()))
+    }
+
+    /// A random goal well inside the workspace (so dropped objects stay within reach).
+    fn random_point(&mut self, z_min: f32) -> [f32; 3] {
+        let margin = 0.12;
+        let mut axis = |i: usize, lo: f32| self.rng.random_range(lo..WORKSPACE_MAX[i] - margin);
+        [axis(0, WORKSPACE_MIN[0] + margin), axis(1, WORKSPACE_MIN[1] + margin), axis(2, z_min)]
+    }
+
+    fn primitive_action(&mut self, state: &PrivilegedState) -> Action {
+        let gripper = if self.closed { GRIPPER_CLOSE } else { GRIPPER_OPEN };
+        let speed = self.speed;
+        match &mut self.current {
+            Primitive::Wave { goal } => Action::position(towards(state.tcp_m, *goal, speed), gripper),
+            Primitive::Carry { goal } => Action::position(towards(state.tcp_m, *goal, speed), GRIPPER_CLOSE),
+            Primitive::Reach { object, expert } | Primitive::Grasp { object, expert, .. } => {
+                let mut aimed = state.clone();
+                aimed.target = *object;
+                let a = expert.act(&aimed);
+                Action::position(a.delta_position.map(|v| v * speed.max(0.7)), a.gripper)
+            }
+            Primitive::Release => Action::position([0.0; 3], GRIPPER_OPEN),
+            Primitive::Pause => Action::position([0.0; 3], gripper),
+            Primitive::Squeeze => Action::position([0.0; 3], GRIPPER_CLOSE),
+        }
+    }
+
+    /// Teleoperator noise on the motion (the gripper command stays binary).
+    fn with_noise(&mut self, action: Action) -> Action {
+        let mut noisy = action;
+        for d in &mut noisy.delta_position {
+            *d = (*d + self.rng.random_range(-0.08..0.08)).clamp(-1.0, 1.0);
+        }
+        noisy
+    }
+}
+
+/// True when the gripper can get around an object at `position` without leaving the workspace.
+fn within_reach(position: [f32; 3]) -> bool {
+    let inside = |i: usize| position[i] > WORKSPACE_MIN[i] + 0.03 && position[i] < WORKSPACE_MAX[i] - 0.03;
+    inside(0) && inside(1)
+}
+
+/// The lifted object nearest the fingertips, if any.
+fn held_object(state: &PrivilegedState) -> Option<usize> {
+    (0..state.objects.len())
+        .filter(|&i| state.objects[i].position_m[2] > state.objects[i].rest_height_m + 0.015)
+        .min_by(|&a, &b| {
+            distance(state.objects[a].position_m, state.tcp_m).total_cmp(&distance(state.objects[b].position_m, state.tcp_m))
+        })
+}
+
+/// A fingertip goal that puts the held object just above another reachable object (to stack it).
+fn stack_goal(state: &PrivilegedState, held: usize, reachable: &[usize]) -> Option<[f32; 3]> {
+    let below = reachable.iter().copied().find(|&i| i != held)?;
+    let o = &state.objects[below];
+    let held_bottom_below_tcp = state.tcp_m[2] - (state.objects[held].position_m[2] - state.objects[held].half_extents_m[2]);
+    let top = o.position_m[2] + o.half_extents_m[2];
+    Some([o.position_m[0], o.position_m[1], top + held_bottom_below_tcp.max(0.0) + 0.015])
+}
+
+/// True when an object is lifted off its rest height near the fingertips.
+fn is_holding(state: &PrivilegedState) -> bool {
+    state.objects.iter().any(|o| {
+        o.position_m[2] > o.rest_height_m + 0.015 && distance(o.position_m, state.tcp_m) < 0.06
+    })
+}
+
+fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// A delta-position action moving `from` towards `to` at `speed` (fraction of the maximum step).
+fn towards(from: [f32; 3], to: [f32; 3], speed: f32) -> [f32; 3] {
+    let d = distance(from, to);
+    if d < 1e-6 {
+        return [0.0; 3];
+    }
+    let step = d.min(speed * MAX_STEP_M);
+    let scale = step / d / MAX_STEP_M;
+    [(to[0] - from[0]) * scale, (to[1] - from[1]) * scale, (to[2] - from[2]) * scale]
+}

@@ -1,0 +1,616 @@
+//! The eye-in-hand renderer: a CPU ray caster written for this simulator's scenes.
+//!
+//! Scenes are a textured table plane plus boxes, spheres and upright cylinders. Each pixel casts
+//! one ray through its centre; pixels whose hit (primitive or shadow) differs from a neighbour's
+//! are re-sampled with four more rays, which anti-aliases edges at a fraction of the cost of full
+//! supersampling. Light is ambient plus one directional light from above with cast shadows. Every
+//! primitive's screen-space bounding rectangle is computed once per frame, so a ray only tests the
+//! primitives that can cover its pixel; shadow rays reject casters by a bounding sphere first.
+pub(crate) mod texture;
+
+use crate::embodiment::{ColorResponse, CameraMount};
+use handoff_core::Frame;
+use rapier3d::math::{Mat3, Pose, Vec3};
+use std::sync::Arc;
+use texture::Texture;
+
+/// Ambient light level.
+const AMBIENT: f32 = 0.36;
+/// Directional light level.
+const DIFFUSE: f32 = 0.72;
+/// Id of the table in the id buffer.
+const TABLE_ID: u16 = 0;
+/// Id bit marking a shadowed sample.
+const SHADOW_BIT: u16 = 0x8000;
+/// Offsets (in pixels) of the four extra samples at edges (rotated grid).
+const EDGE_SAMPLES: [[f32; 2]; 4] = [[-0.125, -0.375], [0.375, -0.125], [0.125, 0.375], [-0.375, 0.125]];
+
+/// The geometry of a primitive, in its local frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Geometry {
+    /// A box with these half extents.
+    Box(Vec3),
+    /// A sphere.
+    Sphere(f32),
+    /// A cylinder along local z.
+    Cylinder {
+        /// Radius.
+        radius: f32,
+        /// Half height.
+        half_height: f32,
+    },
+}
+
+/// One primitive of a scene.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Prim {
+    geometry: Geometry,
+    center: Vec3,
+    world_from_local: Mat3,
+    local_from_world: Mat3,
+    color: Vec3,
+    bound_radius: f32,
+    /// Part of the embodiment: never shadowed, casts no shadow.
+    hand: bool,
+    /// Whether the primitive casts shadows.
+    casts_shadow: bool,
+}
+
+impl Prim {
+    /// A primitive at `pose` with display colour `color`; `hand` parts neither cast nor receive shadows.
+    pub fn new(geometry: Geometry, pose: &Pose, color: Vec3, hand: bool) -> Prim {
+        let world_from_local = Mat3::from_quat(pose.rotation);
+        let bound_radius = match geometry {
+            Geometry::Box(h) => h.length(),
+            Geometry::Sphere(r) => r,
+            Geometry::Cylinder { radius, half_height } => (radius * radius + half_height * half_height).sqrt(),
+        };
+        Prim {
+            geometry,
+            center: pose.translation,
+            world_from_local,
+            local_from_world: world_from_local.transpose(),
+            color: texture::srgb_to_linear(color),
+            bound_radius,
+            hand,
+            casts_shadow: !hand,
+        }
+    }
+
+    /// The same primitive, casting no shadow (for flat fixtures such as plates).
+    pub fn without_shadow(self) -> Prim {
+        Prim { casts_shadow: false, ..self }
+    }
+
+    /// The table rectangle [x0, x1, y0, y1] that the primitive's shadow can fall on.
+    fn shadow_footprint(&self, light: Vec3) -> [f32; 4] {
+        let half = self.half_box();
+        let mut r = [f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY];
+        for corner in 0..8 {
+            let sign = |bit: usize| if corner & bit == 0 { -1.0 } else { 1.0 };
+            let p = self.center + self.world_from_local * Vec3::new(sign(1) * half.x, sign(2) * half.y, sign(4) * half.z);
+            let on_table = p - light * (p.z.max(0.0) / light.z);
+            r = [r[0].min(on_table.x), r[1].max(on_table.x), r[2].min(on_table.y), r[3].max(on_table.y)];
+        }
+        r
+    }
+
+    /// Half extents of the primitive's oriented bounding box.
+    fn half_box(&self) -> Vec3 {
+        match self.geometry {
+            Geometry::Box(h) => h,
+            Geometry::Sphere(r) => Vec3::splat(r),
+            Geometry::Cylinder { radius, half_height } => Vec3::new(radius, radius, half_height),
+        }
+    }
+
+    /// Distance along the (unit) ray to the first hit in front of `origin`, with the world normal.
+    #[inline(always)]
+    fn intersect(&self, origin: Vec3, dir: Vec3) -> Option<(f32, Vec3)> {
+        let o = self.local_from_world * (origin - self.center);
+        let d = self.local_from_world * dir;
+        let (t, n) = match self.geometry {
+            Geometry::Box(h) => intersect_box(o, d, h)?,
+            Geometry::Sphere(r) => intersect_sphere(o, d, r)?,
+            Geometry::Cylinder { radius, half_height } => intersect_cylinder(o, d, radius, half_height)?,
+        };
+        Some((t, self.world_from_local * n))
+    }
+
+    /// True when the ray from `origin` along `dir` may come within the bounding sphere.
+    #[inline]
+    fn may_block(&self, origin: Vec3, dir: Vec3) -> bool {
+        let to_center = self.center - origin;
+        let along = to_center.dot(dir);
+        if along < -self.bound_radius {
+            return false;
+        }
+        to_center.length_squared() - along * along.max(0.0) <= self.bound_radius * self.bound_radius
+    }
+}
+
+fn intersect_box(o: Vec3, d: Vec3, h: Vec3) -> Option<(f32, Vec3)> {
+    let inv = d.recip();
+    let t0 = (-h - o) * inv;
+    let t1 = (h - o) * inv;
+    let near = t0.min(t1);
+    let far = t0.max(t1);
+    let t_near = near.max_element();
+    let t_far = far.min_element();
+    if !(t_near <= t_far && t_near > 1e-5) {
+        return None;
+    }
+    let normal = if t_near == near.x {
+        Vec3::new(-d.x.signum(), 0.0, 0.0)
+    } else if t_near == near.y {
+        Vec3::new(0.0, -d.y.signum(), 0.0)
+    } else {
+        Vec3::new(0.0, 0.0, -d.z.signum())
+    };
+    Some((t_near, normal))
+}
+
+fn intersect_sphere(o: Vec3, d: Vec3, r: f32) -> Option<(f32, Vec3)> {
+    let b = o.dot(d);
+    let c = o.length_squared() - r * r;
+    let disc = b * b - c;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = -b - disc.sqrt();
+    (t > 1e-5).then(|| (t, (o + d * t) / r))
+}
+
+fn intersect_cylinder(o: Vec3, d: Vec3, r: f32, hh: f32) -> Option<(f32, Vec3)> {
+    // A ray from outside that enters through a cap meets nothing earlier: try the cap first.
+    if d.z.abs() > 1e-12 {
+        let cap = -d.z.signum() * hh;
+        let t = (cap - o.z) / d.z;
+        let (x, y) = (o.x + d.x * t, o.y + d.y * t);
+        if t > 1e-5 && x * x + y * y <= r * r {
+            return Some((t, Vec3::new(0.0, 0.0, cap.signum())));
+        }
+    }
+    let a = d.x * d.x + d.y * d.y;
+    if a <= 1e-12 {
+        return None;
+    }
+    let b = o.x * d.x + o.y * d.y;
+    let c = o.x * o.x + o.y * o.y - r * r;
+    let disc = b * b - a * c;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = (-b - disc.sqrt()) / a;
+    let z = o.z + t * d.z;
+    (t > 1e-5 && z.abs() <= hh).then(|| {
+        let p = o + d * t;
+        (t, Vec3::new(p.x / r, p.y / r, 0.0))
+    })
+}
+
+/// What the table top looks like.
+#[derive(Clone, Debug)]
+pub(crate) enum TableLook {
+    /// One linear colour.
+    Plain(Vec3),
+    /// A baked texture.
+    Textured(Arc<Texture>),
+}
+
+impl TableLook {
+    /// A plain table of display colour `color`.
+    pub fn plain(color: Vec3) -> TableLook {
+        TableLook::Plain(texture::srgb_to_linear(color))
+    }
+}
+
+/// A pinhole camera.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Camera {
+    eye: Vec3,
+    right: Vec3,
+    up: Vec3,
+    forward: Vec3,
+    tan_half_fov: f32,
+    /// Angle subtended by one pixel of a 100-pixel image, radians.
+    pixel_angle: f32,
+}
+
+impl Camera {
+    /// The camera of `mount` on a wrist at `wrist` (x forward, y left, z up in the wrist frame).
+    pub fn on_wrist(wrist: &Pose, mount: &CameraMount) -> Camera {
+        let pitch = mount.pitch_deg.to_radians();
+        let forward_local = Vec3::new(pitch.sin(), 0.0, -pitch.cos());
+        let up_local = Vec3::new(pitch.cos(), 0.0, pitch.sin());
+        let forward = wrist.rotation * forward_local;
+        let up = wrist.rotation * up_local;
+        Camera {
+            eye: wrist.transform_point(mount.offset),
+            right: forward.cross(up),
+            up,
+            forward,
+            tan_half_fov: (0.5 * mount.fov_deg.to_radians()).tan(),
+            pixel_angle: mount.fov_deg.to_radians() / handoff_core::IMAGE_SIZE as f32,
+        }
+    }
+
+    /// The unit ray direction through image point (px, py), in pixels from the top-left corner.
+    #[inline]
+    fn ray(&self, px: f32, py: f32, size: f32) -> Vec3 {
+        let u = (2.0 * px / size - 1.0) * self.tan_half_fov;
+        let v = (1.0 - 2.0 * py / size) * self.tan_half_fov;
+        (self.forward + self.right * u + self.up * v).normalize()
+    }
+
+    /// A conservative pixel rectangle [x0, x1, y0, y1] covering `prim` (the projection of its
+    /// oriented bounding box), or the whole image when the box reaches behind the camera.
+    fn bounds(&self, prim: &Prim, size: f32) -> [f32; 4] {
+        let half = prim.half_box();
+        let (mut x0, mut x1, mut y0, mut y1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+        for corner in 0..8 {
+            let sign = |bit: usize| if corner & bit == 0 { -1.0 } else { 1.0 };
+            let local = Vec3::new(sign(1) * half.x, sign(2) * half.y, sign(4) * half.z);
+            let rel = prim.center + prim.world_from_local * local - self.eye;
+            let z = rel.dot(self.forward);
+            if z < 1e-3 {
+                return [-1e9, 1e9, -1e9, 1e9];
+            }
+            let (u, v) = (rel.dot(self.right) / z, rel.dot(self.up) / z);
+            x0 = x0.min(u);
+            x1 = x1.max(u);
+            y0 = y0.min(v);
+            y1 = y1.max(v);
+        }
+        let to_px = |t: f32| (t / self.tan_half_fov + 1.0) * 0.5 * size;
+        let to_py = |t: f32| (1.0 - t / self.tan_half_fov) * 0.5 * size;
+        let margin = 1.0;
+        [to_px(x0) - margin, to_px(x1) + margin, to_py(y1) - margin, to_py(y0) + margin]
+    }
+}
+
+/// A camera's colour response baked into per-channel lookup tables.
+#[derive(Clone, Debug)]
+pub(crate) struct ResponseLut {
+    tables: Box<[[u8; LUT_SIZE]; 3]>,
+}
+
+/// Entries of each response table (input 0..=1 after white balance).
+const LUT_SIZE: usize = 1024;
+
+impl ResponseLut {
+    /// Bakes `response`.
+    pub fn new(response: &ColorResponse) -> ResponseLut {
+        let gains = response.gain_rgb.to_array();
+        let table = |gain: f32| {
+            std::array::from_fn(|i| {
+                let linear = i as f32 / (LUT_SIZE - 1) as f32;
+                let display = (linear * gain).clamp(0.0, 1.0).powf(1.0 / response.gamma);
+                let contrasted = response.contrast * (display - 0.5) + 0.5;
+                (contrasted.clamp(0.0, 1.0) * 255.0).round() as u8
+            })
+        };
+        ResponseLut { tables: Box::new(gains.map(table)) }
+    }
+
+    #[inline]
+    fn map(&self, c: Vec3) -> [u8; 3] {
+        let scaled = (c * (LUT_SIZE - 1) as f32 + 0.5).clamp(Vec3::ZERO, Vec3::splat((LUT_SIZE - 1) as f32));
+        let [r, g, b] = scaled.to_array().map(|v| v as u32 as usize & (LUT_SIZE - 1));
+        [self.tables[0][r], self.tables[1][g], self.tables[2][b]]
+    }
+}
+
+/// The primitives, table and light of one frame.
+#[derive(Clone, Debug)]
+pub(crate) struct Scene {
+    /// The primitives (objects, plate, hand parts).
+    pub prims: Vec<Prim>,
+    /// The table top (the plane z = 0).
+    pub table: TableLook,
+}
+
+/// Unit vector towards the light (above, slightly to the front-left): (0.32, 0.22, 1) normalized.
+const LIGHT: Vec3 = Vec3::new(0.298_299, 0.205_081, 0.932_185);
+
+fn light_dir() -> Vec3 {
+    LIGHT
+}
+
+/// A renderer with reusable buffers for `size`×`size` images.
+#[derive(Clone, Debug)]
+pub(crate) struct Renderer {
+    size: usize,
+    linear: Vec<Vec3>,
+    ids: Vec<u16>,
+    rects: Vec<[f32; 4]>,
+    row_prims: Vec<u16>,
+    casters: Vec<Caster>,
+    /// Unit pixel-centre ray directions in camera coordinates (right, up, forward), for `rays_fov`.
+    rays: Vec<Vec3>,
+    rays_fov: f32,
+}
+
+/// A shadow-casting primitive and the table rectangle its shadow can reach.
+#[derive(Clone, Copy, Debug)]
+struct Caster {
+    prim: u16,
+    footprint: [f32; 4],
+}
+
+/// One sample's result: linear colour and hit id (primitive index + 1, table 0, shadow bit).
+struct Sample {
+    color: Vec3,
+    id: u16,
+}
+
+impl Renderer {
+    /// A renderer for square images of `size` pixels.
+    pub fn new(size: usize) -> Renderer {
+        Renderer {
+            size,
+            linear: vec![Vec3::ZERO; size * size],
+            ids: vec![0; size * size],
+            rects: Vec::new(),
+            row_prims: Vec::new(),
+            casters: Vec::new(),
+            rays: Vec::new(),
+            rays_fov: f32::NAN,
+        }
+    }
+
+    /// Renders `scene` from `camera` and maps it through `lut`.
+    pub fn render(&mut self, scene: &Scene, camera: &Camera, lut: &ResponseLut) -> handoff_core::Result<Frame> {
+        let size_f = self.size as f32;
+        self.rects.clear();
+        self.rects.extend(scene.prims.iter().map(|p| camera.bounds(p, size_f)));
+        self.casters.clear();
+        let light = light_dir();
+        for (i, p) in scene.prims.iter().enumerate().filter(|(_, p)| p.casts_shadow) {
+            self.casters.push(Caster { prim: i as u16, footprint: p.shadow_footprint(light) });
+        }
+        self.primary_pass(scene, camera);
+        self.edge_pass(scene, camera);
+        let mut pixels = vec![0u8; self.size * self.size * 3];
+        for (out, c) in pixels.chunks_exact_mut(3).zip(&self.linear) {
+            out.copy_from_slice(&lut.map(*c));
+        }
+        let side = self.size as u32;
+        Frame::new(side, side, pixels)
+    }
+
+    /// Whether each pixel of the last render shows the embodiment (row-major).
+    pub fn hand_mask(&self, scene: &Scene) -> Vec<bool> {
+        self.ids
+            .iter()
+            .map(|&id| {
+                let index = (id & !SHADOW_BIT) as usize;
+                index > 0 && scene.prims.get(index - 1).is_some_and(|p| p.hand)
+            })
+            .collect()
+    }
+
+    fn prepare_rays(&mut self, camera: &Camera) {
+        if self.rays_fov == camera.tan_half_fov {
+            return;
+        }
+        let size = self.size as f32;
+        let t = camera.tan_half_fov;
+        self.rays = (0..self.size * self.size)
+            .map(|i| {
+                let (px, py) = ((i % self.size) as f32 + 0.5, (i / self.size) as f32 + 0.5);
+                Vec3::new((2.0 * px / size - 1.0) * t, (1.0 - 2.0 * py / size) * t, 1.0).normalize()
+            })
+            .collect();
+        self.rays_fov = t;
+    }
+
+    fn primary_pass(&mut self, scene: &Scene, camera: &Camera) {
+        self.prepare_rays(camera);
+        for row in 0..self.size {
+            let py = row as f32 + 0.5;
+            self.row_prims.clear();
+            for (i, r) in self.rects.iter().enumerate() {
+                if py >= r[2] && py <= r[3] {
+                    self.row_prims.push(i as u16);
+                }
+            }
+            for col in 0..self.size {
+                let px = col as f32 + 0.5;
+                let view = View { scene, camera, rects: &self.rects, casters: &self.casters };
+                let d = self.rays[row * self.size + col];
+                let dir = camera.right * d.x + camera.up * d.y + camera.forward * d.z;
+                let sample = view.trace(&self.row_prims, px, py, dir);
+                self.linear[row * self.size + col] = sample.color;
+                self.ids[row * self.size + col] = sample.id;
+            }
+        }
+    }
+
+    fn edge_pass(&mut self, scene: &Scene, camera: &Camera) {
+        let n = self.size;
+        let all: Vec<u16> = (0..scene.prims.len() as u16).collect();
+        let mut edges = Vec::new();
+        for row in 0..n {
+            for col in 0..n {
+                if self.is_edge(row, col) {
+                    edges.push((row, col));
+                }
+            }
+        }
+        let view = View { scene, camera, rects: &self.rects, casters: &self.casters };
+        for (row, col) in edges {
+            let mut sum = self.linear[row * n + col];
+            for [dx, dy] in EDGE_SAMPLES {
+                let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
+                sum += view.trace(&all, px, py, camera.ray(px, py, n as f32)).color;
+            }
+            self.linear[row * n + col] = sum / (1 + EDGE_SAMPLES.len()) as f32;
+        }
+    }
+
+    #[inline]
+    fn is_edge(&self, row: usize, col: usize) -> bool {
+        let n = self.size;
+        let i = row * n + col;
+        let id = self.ids[i];
+        let left = if col > 0 { self.ids[i - 1] } else { id };
+        let right = if col + 1 < n { self.ids[i + 1] } else { id };
+        let up = if row > 0 { self.ids[i - n] } else { id };
+        let down = if row + 1 < n { self.ids[i + n] } else { id };
+        (left ^ id) | (right ^ id) | (up ^ id) | (down ^ id) != 0
+    }
+}
+
+/// What one frame's rays are cast against.
+struct View<'a> {
+    scene: &'a Scene,
+    camera: &'a Camera,
+    rects: &'a [[f32; 4]],
+    casters: &'a [Caster],
+}
+
+impl View<'_> {
+    /// Traces one primary ray through image point (px, py) among the `candidates` whose rectangle holds it.
+    #[inline]
+    fn trace(&self, candidates: &[u16], px: f32, py: f32, dir: Vec3) -> Sample {
+        let camera = self.camera;
+        let mut best_t = if dir.z < -1e-6 { -camera.eye.z / dir.z } else { f32::INFINITY };
+        let mut best: Option<(usize, Vec3)> = None;
+        for &i in candidates {
+            let r = self.rects[i as usize];
+            if px < r[0] || px > r[1] || py < r[2] || py > r[3] {
+                continue;
+            }
+            if let Some((t, n)) = self.scene.prims[i as usize].intersect(camera.eye, dir) {
+                if t < best_t {
+                    best_t = t;
+                    best = Some((i as usize, n));
+                }
+            }
+        }
+        if !best_t.is_finite() {
+            return Sample { color: Vec3::splat(0.02), id: u16::MAX };
+        }
+        let point = camera.eye + dir * best_t;
+        match best {
+            Some((i, normal)) => self.shade_prim(i, point, normal),
+            None => {
+                let albedo = match &self.scene.table {
+                    TableLook::Plain(c) => *c,
+                    TableLook::Textured(t) => {
+                        // The pixel's footprint on the table: distance × pixel angle, stretched by the slant.
+                        let footprint = best_t * camera.pixel_angle / (-dir.z).max(0.05).sqrt();
+                        t.sample(point.x, point.y, footprint)
+                    }
+                };
+                self.shade_table(point, albedo)
+            }
+        }
+    }
+
+    fn shade_prim(&self, i: usize, point: Vec3, normal: Vec3) -> Sample {
+        let prim = &self.scene.prims[i];
+        let light = light_dir();
+        let lambert = normal.dot(light).max(0.0);
+        let lit = prim.hand || lambert <= 0.0 || !self.shadowed(point + normal * 1e-4, light, Some(i));
+        let id = i as u16 + 1;
+        let (shade, id) = if lit { (AMBIENT + DIFFUSE * lambert, id) } else { (AMBIENT, id | SHADOW_BIT) };
+        Sample { color: prim.color * shade, id }
+    }
+
+    fn shade_table(&self, point: Vec3, albedo: Vec3) -> Sample {
+        let light = light_dir();
+        let blocked = self.casters.iter().any(|c| {
+            let f = c.footprint;
+            point.x >= f[0] && point.x <= f[1] && point.y >= f[2] && point.y <= f[3]
+                && self.scene.prims[c.prim as usize].intersect(Vec3::new(point.x, point.y, 1e-4), light).is_some()
+        });
+        if blocked {
+            Sample { color: albedo * AMBIENT, id: TABLE_ID | SHADOW_BIT }
+        } else {
+            Sample { color: albedo * (AMBIENT + DIFFUSE * light.z), id: TABLE_ID }
+        }
+    }
+
+    /// True when a shadow caster (other than `skip`) blocks the light from `point`.
+    #[inline]
+    fn shadowed(&self, point: Vec3, light: Vec3, skip: Option<usize>) -> bool {
+        self.casters.iter().any(|c| {
+            let i = c.prim as usize;
+            let p = &self.scene.prims[i];
+            Some(i) != skip && p.may_block(point, light) && p.intersect(point, light).is_some()
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rapier3d::math::Rotation;
+
+    fn looking_down(height: f32) -> Camera {
+        Camera {
+            eye: Vec3::new(0.0, 0.0, height),
+            right: Vec3::new(0.0, -1.0, 0.0),
+            up: Vec3::X,
+            forward: Vec3::new(0.0, 0.0, -1.0),
+            tan_half_fov: 0.5,
+            pixel_angle: 0.01,
+        }
+    }
+
+    fn lut() -> ResponseLut {
+        ResponseLut::new(&ColorResponse { gain_rgb: Vec3::ONE, gamma: 2.2, contrast: 1.0 })
+    }
+
+    #[test]
+    fn box_hit_has_outward_normal() {
+        let (t, n) = intersect_box(Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0), Vec3::splat(0.1)).unwrap();
+        assert!((t - 0.9).abs() < 1e-5);
+        assert_eq!(n, Vec3::Z);
+        assert!(intersect_box(Vec3::new(0.5, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0), Vec3::splat(0.1)).is_none());
+    }
+
+    #[test]
+    fn cylinder_cap_and_side_hits() {
+        let (t, n) = intersect_cylinder(Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0), 0.2, 0.01).unwrap();
+        assert!((t - 0.99).abs() < 1e-5 && n == Vec3::Z);
+        let (t, n) = intersect_cylinder(Vec3::new(1.0, 0.0, 0.0), Vec3::new(-1.0, 0.0, 0.0), 0.2, 0.01).unwrap();
+        assert!((t - 0.8).abs() < 1e-5 && (n - Vec3::X).length() < 1e-5);
+    }
+
+    #[test]
+    fn cube_is_centred_and_casts_a_shadow() {
+        let pose = Pose::from_parts(Vec3::new(0.0, 0.0, 0.1), Rotation::IDENTITY);
+        let cube = Prim::new(Geometry::Box(Vec3::splat(0.025)), &pose, Vec3::new(0.8, 0.1, 0.1), false);
+        let scene = Scene { prims: vec![cube], table: TableLook::plain(Vec3::splat(0.9)) };
+        let mut renderer = Renderer::new(100);
+        let frame = renderer.render(&scene, &looking_down(0.4), &lut()).unwrap();
+        let centre = frame.get(50, 50);
+        assert!(centre[0] > 150 && centre[1] < 80, "{centre:?}");
+        // The light comes from +x, +y: the shadow falls towards −x (image bottom), −y (image right).
+        let mut darkest = (255u8, 0u32, 0u32);
+        for y in 50..100 {
+            for x in 50..100 {
+                let p = frame.get(x, y);
+                if p[1] < darkest.0 && p[0] < 200 {
+                    darkest = (p[1], x, y);
+                }
+            }
+        }
+        assert!(darkest.0 < 170, "no shadow: {darkest:?}");
+        let lit = frame.get(5, 5);
+        assert!(lit[1] > 210, "table is not lit: {lit:?}");
+    }
+
+    #[test]
+    fn edges_are_anti_aliased() {
+        let pose = Pose::from_parts(Vec3::new(0.0, 0.0, 0.1), Rotation::from_rotation_z(0.3));
+        let cube = Prim::new(Geometry::Box(Vec3::splat(0.04)), &pose, Vec3::new(0.0, 0.0, 0.0), false);
+        let scene = Scene { prims: vec![cube], table: TableLook::plain(Vec3::splat(1.0)) };
+        let frame = Renderer::new(100).render(&scene, &looking_down(0.4), &lut()).unwrap();
+        let intermediate = frame.pixels().chunks(3).filter(|p| p[0] > 30 && p[0] < 150).count();
+        assert!(intermediate > 20, "only {intermediate} blended edge pixels");
+    }
+}

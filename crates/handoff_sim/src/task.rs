@@ -1,0 +1,474 @@
+//! Tasks and their variants as data: the TOML schema, its validation and the [`Catalog`].
+//!
+//! A task file declares the instruction, action space, horizon, success criterion, the range of
+//! the initial end-effector placement and a list of variants (background and objects). Builtin
+//! task files live in `configs/tasks/` and are embedded with `include_str!`; others load with
+//! [`Catalog::load_file`]. Unknown fields are errors, and every value is range-checked, with the
+//! file and the dotted field path in the message. Lengths are metres, angles degrees, colours
+//! display RGB in [0, 1].
+//!
+//! ```toml
+//! name = "cube_grasping"
+//! instruction = "Grasp the red cube and lift it off the table."
+//! action_space = "position"            # or "position_rotation"
+//! horizon = 40                         # most control steps of a demonstration
+//!
+//! [success]                            # or { kind = "reach", object, max_distance_m }
+//! kind = "lift"
+//! object = "red_cube"
+//! min_lift_m = 0.05                    # rise of the object's centre above its rest height
+//!
+//! [start]                              # fingertip point of the end-effector
+//! x_m = [-0.05, 0.05]
+//! y_m = [-0.05, 0.05]
+//! z_m = [0.20, 0.24]
+//!
+//! [[variants]]
+//! name = "green_plate"                 # plain { color } | floral { palette } | plate {...}
+//! background = { kind = "plate", table_color = [0.9, 0.9, 0.88], color = [0.2, 0.62, 0.25],
+//!                radius_m = 0.26, thickness_m = 0.012, center_m = [0.0, 0.0] }
+//! objects = [                          # shape "box" or "cylinder"; density and friction optional
+//!   { name = "red_cube", shape = "box", size_m = [0.05, 0.05, 0.05], color = [0.75, 0.07, 0.06],
+//!     placement = { x_m = [-0.15, 0.15], y_m = [-0.15, 0.15] }, yaw_deg = [-45.0, 45.0] },
+//! ]
+//! ```
+//! (Real files keep each inline table on one line, as TOML 1.0 requires.)
+use crate::error::{Result, SimError};
+use handoff_core::ActionSpace;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// The builtin task files: (name, TOML text).
+const BUILTIN_TASKS: [(&str, &str); 2] = [
+    ("reaching", include_str!("../../../configs/tasks/reaching.toml")),
+    ("cube_grasping", include_str!("../../../configs/tasks/cube_grasping.toml")),
+];
+
+/// A closed interval `[min, max]`, in the unit its field name says.
+pub type Interval = [f32; 2];
+
+/// An RGB colour in linear [0, 1] units.
+pub type Rgb = [f32; 3];
+
+/// One task: what to do, how it is judged and the environments it comes in.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSpec {
+    /// Task name (for example `cube_grasping`).
+    pub name: String,
+    /// The instruction a person would be given.
+    pub instruction: String,
+    /// The action space of the task.
+    pub action_space: ActionSpace,
+    /// Maximum number of control steps of a demonstration.
+    pub horizon: usize,
+    /// How success is judged from privileged state.
+    pub success: SuccessSpec,
+    /// Where the end-effector (the point between the fingertips) starts.
+    pub start: PlacementRange,
+    /// The environment variants.
+    pub variants: Vec<VariantSpec>,
+}
+
+/// How a task's success is judged from privileged state.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SuccessSpec {
+    /// The fingertip point comes within `max_distance_m` of the object's surface.
+    Reach {
+        /// The object to reach (an object name of every variant).
+        object: String,
+        /// Largest fingertip-to-surface distance that counts, in metres.
+        max_distance_m: f32,
+    },
+    /// The object's centre rises `min_lift_m` above where it rested at the start.
+    Lift {
+        /// The object to lift (an object name of every variant).
+        object: String,
+        /// Smallest rise that counts, in metres.
+        min_lift_m: f32,
+    },
+}
+
+impl SuccessSpec {
+    /// The object the criterion is about.
+    pub fn object(&self) -> &str {
+        match self {
+            SuccessSpec::Reach { object, .. } | SuccessSpec::Lift { object, .. } => object,
+        }
+    }
+}
+
+/// A box-shaped range of positions on or above the table, in metres (world frame: x forward,
+/// y left, z up, table top at z = 0).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlacementRange {
+    /// Range of x, in metres.
+    pub x_m: Interval,
+    /// Range of y, in metres.
+    pub y_m: Interval,
+    /// Range of z, in metres (for the end-effector: the fingertip height above the table).
+    #[serde(default)]
+    pub z_m: Option<Interval>,
+}
+
+/// One environment variant of a task.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VariantSpec {
+    /// Variant name (for example `rainbow_floral`).
+    pub name: String,
+    /// What the table looks like.
+    pub background: Background,
+    /// The movable objects.
+    pub objects: Vec<ObjectSpec>,
+}
+
+/// The table's appearance.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Background {
+    /// A plain table of one colour.
+    Plain {
+        /// The table colour.
+        color: Rgb,
+    },
+    /// A floral printed cloth.
+    Floral {
+        /// Which colours the flowers come in.
+        palette: FloralPalette,
+    },
+    /// A plain table with a round plate (fixed) centred under the objects' range.
+    Plate {
+        /// The table colour around the plate.
+        table_color: Rgb,
+        /// The plate colour.
+        color: Rgb,
+        /// Plate radius, in metres.
+        radius_m: f32,
+        /// Plate thickness, in metres.
+        thickness_m: f32,
+        /// Plate centre (x, y) on the table, in metres.
+        center_m: [f32; 2],
+    },
+}
+
+/// The colour schemes of the floral cloths.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FloralPalette {
+    /// Flowers of every hue on a cream cloth.
+    Rainbow,
+    /// Green and yellow-green flowers on a pale green cloth.
+    Green,
+    /// Blue and violet flowers on a pale blue cloth.
+    Blue,
+}
+
+/// Object shapes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShapeKind {
+    /// A box; `size_m` is (length x, width y, height z).
+    Box,
+    /// An upright cylinder; `size_m` is (diameter, diameter, height) and the first two must match.
+    Cylinder,
+}
+
+/// One movable object.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSpec {
+    /// Object name, unique in the variant (the success criterion refers to it).
+    pub name: String,
+    /// The object's shape.
+    pub shape: ShapeKind,
+    /// Full size (x, y, z), in metres.
+    pub size_m: [f32; 3],
+    /// The object's colour.
+    pub color: Rgb,
+    /// Density, in kg/m³ (wood ≈ 600, foam sponge ≈ 80).
+    #[serde(default = "default_density")]
+    pub density_kg_m3: f32,
+    /// Friction coefficient.
+    #[serde(default = "default_friction")]
+    pub friction: f32,
+    /// Where the object's centre may start (z is ignored: objects start resting on their support).
+    pub placement: PlacementRange,
+    /// Interval of the initial yaw, in degrees.
+    #[serde(default)]
+    pub yaw_deg: Interval,
+}
+
+fn default_density() -> f32 {
+    600.0
+}
+
+fn default_friction() -> f32 {
+    0.9
+}
+
+impl TaskSpec {
+    /// Parses and validates a task from TOML text; `path` names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<TaskSpec> {
+        let spec: TaskSpec = toml::from_str(text)
+            .map_err(|e| SimError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+        spec.validate(path)?;
+        Ok(spec)
+    }
+
+    /// Reads, parses and validates a task file.
+    pub fn from_file(path: &Path) -> Result<TaskSpec> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
+        TaskSpec::from_toml_str(&text, path)
+    }
+
+    /// The variant called `name`.
+    pub fn variant(&self, name: &str) -> Result<&VariantSpec> {
+        self.variants.iter().find(|v| v.name == name).ok_or_else(|| SimError::UnknownVariant {
+            task: self.name.clone(),
+            variant: name.to_string(),
+            known: self.variant_names().join(", "),
+        })
+    }
+
+    /// The variant names, in file order.
+    pub fn variant_names(&self) -> Vec<&str> {
+        self.variants.iter().map(|v| v.name.as_str()).collect()
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        let bad = |field: String, reason: String| SimError::Invalid { path: path.to_path_buf(), field, reason };
+        if self.name.trim().is_empty() {
+            return Err(bad("name".into(), "must not be empty".into()));
+        }
+        if self.horizon == 0 || self.horizon > 10_000 {
+            return Err(bad("horizon".into(), format!("must be in 1..=10000, got {}", self.horizon)));
+        }
+        self.validate_success(path)?;
+        validate_range("start.x_m", self.start.x_m, -0.35, 0.35).map_err(|(f, r)| bad(f, r))?;
+        validate_range("start.y_m", self.start.y_m, -0.35, 0.35).map_err(|(f, r)| bad(f, r))?;
+        let z = self.start.z_m.ok_or_else(|| bad("start.z_m".into(), "is required for the end-effector".into()))?;
+        validate_range("start.z_m", z, 0.02, 0.35).map_err(|(f, r)| bad(f, r))?;
+        if self.variants.is_empty() {
+            return Err(bad("variants".into(), "at least one variant is needed".into()));
+        }
+        for (i, variant) in self.variants.iter().enumerate() {
+            if self.variants[..i].iter().any(|v| v.name == variant.name) {
+                return Err(bad(format!("variants[{i}].name"), format!("duplicate variant `{}`", variant.name)));
+            }
+            variant.validate(i, self.success.object()).map_err(|(f, r)| bad(f, r))?;
+        }
+        Ok(())
+    }
+
+    fn validate_success(&self, path: &Path) -> Result<()> {
+        let (field, value, lo, hi) = match &self.success {
+            SuccessSpec::Reach { max_distance_m, .. } => ("success.max_distance_m", *max_distance_m, 0.001, 0.2),
+            SuccessSpec::Lift { min_lift_m, .. } => ("success.min_lift_m", *min_lift_m, 0.005, 0.25),
+        };
+        if !(lo..=hi).contains(&value) {
+            return Err(SimError::Invalid {
+                path: path.to_path_buf(),
+                field: field.into(),
+                reason: format!("must be in [{lo}, {hi}], got {value}"),
+            });
+        }
+        Ok(())
+    }
+}
+
+type FieldError = (String, String);
+
+impl VariantSpec {
+    fn validate(&self, i: usize, success_object: &str) -> std::result::Result<(), FieldError> {
+        let at = |f: &str| format!("variants[{i}].{f}");
+        if self.name.trim().is_empty() {
+            return Err((at("name"), "must not be empty".into()));
+        }
+        self.validate_background().map_err(|(f, r)| (at(&f), r))?;
+        if self.objects.is_empty() || self.objects.len() > 8 {
+            return Err((at("objects"), format!("needs 1 to 8 objects, got {}", self.objects.len())));
+        }
+        for (j, object) in self.objects.iter().enumerate() {
+            if self.objects[..j].iter().any(|o| o.name == object.name) {
+                return Err((at(&format!("objects[{j}].name")), format!("duplicate object `{}`", object.name)));
+            }
+            object.validate().map_err(|(f, r)| (at(&format!("objects[{j}].{f}")), r))?;
+        }
+        if !self.objects.iter().any(|o| o.name == success_object) {
+            let names: Vec<&str> = self.objects.iter().map(|o| o.name.as_str()).collect();
+            return Err((
+                at("objects"),
+                format!("the success object `{success_object}` is missing (objects: {})", names.join(", ")),
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate_background(&self) -> std::result::Result<(), FieldError> {
+        match &self.background {
+            Background::Plain { color } => validate_color("background.color", *color),
+            Background::Floral { .. } => Ok(()),
+            Background::Plate { table_color, color, radius_m, thickness_m, center_m } => {
+                validate_color("background.table_color", *table_color)?;
+                validate_color("background.color", *color)?;
+                validate_range("background.radius_m", [*radius_m, *radius_m], 0.03, 0.4)?;
+                validate_range("background.thickness_m", [*thickness_m, *thickness_m], 0.002, 0.05)?;
+                validate_range("background.center_m", *center_m, -0.3, 0.3).map(|_| ())
+            }
+        }
+    }
+}
+
+impl ObjectSpec {
+    fn validate(&self) -> std::result::Result<(), FieldError> {
+        if self.name.trim().is_empty() {
+            return Err(("name".into(), "must not be empty".into()));
+        }
+        for (axis, size) in self.size_m.iter().enumerate() {
+            if !(0.005..=0.3).contains(size) {
+                return Err((format!("size_m[{axis}]"), format!("must be in [0.005, 0.3] m, got {size}")));
+            }
+        }
+        if self.shape == ShapeKind::Cylinder && (self.size_m[0] - self.size_m[1]).abs() > 1e-6 {
+            return Err(("size_m".into(), "a cylinder needs equal x and y sizes (its diameter)".into()));
+        }
+        validate_color("color", self.color)?;
+        if !(10.0..=20_000.0).contains(&self.density_kg_m3) {
+            return Err(("density_kg_m3".into(), format!("must be in [10, 20000], got {}", self.density_kg_m3)));
+        }
+        if !(0.0..=3.0).contains(&self.friction) {
+            return Err(("friction".into(), format!("must be in [0, 3], got {}", self.friction)));
+        }
+        validate_range("placement.x_m", self.placement.x_m, -0.35, 0.35)?;
+        validate_range("placement.y_m", self.placement.y_m, -0.35, 0.35)?;
+        validate_range("yaw_deg", self.yaw_deg, -180.0, 180.0)
+    }
+}
+
+fn validate_range(field: &str, range: Interval, lo: f32, hi: f32) -> std::result::Result<(), FieldError> {
+    let [a, b] = range;
+    if !(a.is_finite() && b.is_finite()) || a > b || a < lo || b > hi {
+        return Err((field.into(), format!("must be an ordered range inside [{lo}, {hi}], got [{a}, {b}]")));
+    }
+    Ok(())
+}
+
+fn validate_color(field: &str, color: Rgb) -> std::result::Result<(), FieldError> {
+    if color.iter().any(|c| !(0.0..=1.0).contains(c)) {
+        return Err((field.into(), format!("components must be in [0, 1], got {color:?}")));
+    }
+    Ok(())
+}
+
+/// The tasks the simulator knows: the builtins, plus any loaded from files.
+#[derive(Clone, Debug)]
+pub struct Catalog {
+    tasks: Vec<TaskSpec>,
+}
+
+impl Catalog {
+    /// The builtin tasks (`reaching`, `cube_grasping`).
+    pub fn builtin() -> Result<Catalog> {
+        let tasks = BUILTIN_TASKS
+            .iter()
+            .map(|(name, text)| TaskSpec::from_toml_str(text, &PathBuf::from(format!("builtin:{name}.toml"))))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Catalog { tasks })
+    }
+
+    /// Adds (or replaces, by name) a task read from `path`; returns its name.
+    pub fn load_file(&mut self, path: &Path) -> Result<String> {
+        let spec = TaskSpec::from_file(path)?;
+        let name = spec.name.clone();
+        self.tasks.retain(|t| t.name != name);
+        self.tasks.push(spec);
+        Ok(name)
+    }
+
+    /// The task called `name`.
+    pub fn task(&self, name: &str) -> Result<&TaskSpec> {
+        self.tasks.iter().find(|t| t.name == name).ok_or_else(|| SimError::UnknownTask {
+            name: name.to_string(),
+            known: self.names().join(", "),
+        })
+    }
+
+    /// The task names, in load order.
+    pub fn names(&self) -> Vec<&str> {
+        self.tasks.iter().map(|t| t.name.as_str()).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_tasks_parse_with_the_paper_variants() {
+        let catalog = Catalog::builtin().unwrap();
+        assert_eq!(catalog.names(), vec!["reaching", "cube_grasping"]);
+        let reaching = catalog.task("reaching").unwrap();
+        assert_eq!(
+            reaching.variant_names(),
+            vec!["no_distractors", "blue_cube", "green_sponge", "both_distractors"]
+        );
+        let grasping = catalog.task("cube_grasping").unwrap();
+        assert_eq!(grasping.variants.len(), 7);
+    }
+
+    #[test]
+    fn unknown_task_and_variant_list_the_known_ones() {
+        let catalog = Catalog::builtin().unwrap();
+        let err = catalog.task("juggling").unwrap_err().to_string();
+        assert!(err.contains("juggling") && err.contains("cube_grasping"), "{err}");
+        let err = catalog.task("reaching").unwrap().variant("purple").unwrap_err().to_string();
+        assert!(err.contains("purple") && err.contains("blue_cube"), "{err}");
+    }
+
+    #[test]
+    fn unknown_field_is_named_with_the_file() {
+        let text = BUILTIN_TASKS[0].1.replacen("horizon", "horizen", 1);
+        let err = TaskSpec::from_toml_str(&text, Path::new("my_task.toml")).unwrap_err().to_string();
+        assert!(err.contains("my_task.toml") && err.contains("horizen"), "{err}");
+    }
+
+    #[test]
+    fn unknown_field_inside_a_tagged_table_is_rejected() {
+        let text = BUILTIN_TASKS[1].1.replacen("kind = \"plain\",", "kind = \"plain\", shiny = true,", 1);
+        let err = TaskSpec::from_toml_str(&text, Path::new("shiny.toml")).unwrap_err().to_string();
+        assert!(err.contains("shiny.toml") && err.contains("shiny"), "{err}");
+        let text = BUILTIN_TASKS[1].1.replacen("kind = \"lift\"", "kind = \"juggle\"", 1);
+        let err = TaskSpec::from_toml_str(&text, Path::new("j.toml")).unwrap_err().to_string();
+        assert!(err.contains("juggle"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_the_field() {
+        let text = BUILTIN_TASKS[1].1.replacen("size_m = [0.05, 0.05, 0.05]", "size_m = [0.05, 0.9, 0.05]", 1);
+        let err = TaskSpec::from_toml_str(&text, Path::new("cube.toml")).unwrap_err().to_string();
+        assert!(err.contains("cube.toml") && err.contains("variants[0].objects[0].size_m[1]"), "{err}");
+    }
+
+    #[test]
+    fn missing_success_object_is_reported() {
+        let text = BUILTIN_TASKS[0].1.replacen("object = \"red_cube\"", "object = \"gold_cube\"", 1);
+        let err = TaskSpec::from_toml_str(&text, Path::new("r.toml")).unwrap_err().to_string();
+        assert!(err.contains("gold_cube"), "{err}");
+    }
+
+    #[test]
+    fn load_file_reads_a_user_task() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("mine.toml");
+        std::fs::write(&path, BUILTIN_TASKS[0].1.replacen("name = \"reaching\"", "name = \"my_reach\"", 1)).unwrap();
+        let mut catalog = Catalog::builtin().unwrap();
+        assert_eq!(catalog.load_file(&path).unwrap(), "my_reach");
+        assert!(catalog.task("my_reach").is_ok());
+        let missing = catalog.load_file(&dir.path().join("nope.toml")).unwrap_err().to_string();
+        assert!(missing.contains("nope.toml"), "{missing}");
+    }
+}

@@ -1,0 +1,69 @@
+//! Scripted demonstrators must solve every variant: a fast check with a few episodes, and the
+//! full measurement (`cargo test -p handoff_sim --test demo_success -- --ignored --nocapture`),
+//! which prints first-attempt success rates for 40 episodes per variant and embodiment.
+use handoff_core::Embodiment;
+use handoff_sim::{episode_seed, record_demo, Catalog, SimEnv};
+
+/// First-attempt success count and mean length of `episodes` demonstrations.
+fn rate(catalog: &Catalog, task: &str, variant: &str, embodiment: Embodiment, episodes: u64) -> (u64, f32) {
+    let spec = catalog.task(task).unwrap();
+    let mut env = SimEnv::new(spec, variant, embodiment).unwrap();
+    let salt = spec.variant_names().iter().position(|v| *v == variant).unwrap() as u64;
+    let mut successes = 0;
+    let mut steps = 0;
+    for i in 0..episodes {
+        let e = record_demo(&mut env, episode_seed(1234 + 7919 * salt, i)).unwrap();
+        successes += u64::from(e.success == Some(true));
+        steps += e.len();
+    }
+    (successes, steps as f32 / episodes as f32)
+}
+
+fn all_variants(catalog: &Catalog) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for task in catalog.names() {
+        for variant in catalog.task(task).unwrap().variant_names() {
+            out.push((task.to_string(), variant.to_string()));
+        }
+    }
+    out
+}
+
+#[test]
+fn demonstrators_solve_every_variant() {
+    let catalog = Catalog::builtin().unwrap();
+    for (task, variant) in all_variants(&catalog) {
+        for embodiment in [Embodiment::Robot, Embodiment::Human] {
+            let (ok, _) = rate(&catalog, &task, &variant, embodiment, 3);
+            assert!(ok >= 2, "{task}/{variant}/{embodiment:?}: {ok}/3 successes");
+        }
+    }
+}
+
+#[test]
+#[ignore]
+fn demonstrator_success_rates() {
+    let catalog = Catalog::builtin().unwrap();
+    let jobs = all_variants(&catalog);
+    let rows: Vec<String> = std::thread::scope(|s| {
+        let handles: Vec<_> = [Embodiment::Robot, Embodiment::Human]
+            .into_iter()
+            .map(|embodiment| {
+                let (catalog, jobs) = (&catalog, &jobs);
+                s.spawn(move || {
+                    jobs.iter()
+                        .map(|(task, variant)| {
+                            let (ok, len) = rate(catalog, task, variant, embodiment, 40);
+                            assert!(ok >= 38, "{task}/{variant}/{embodiment:?}: {ok}/40");
+                            format!("{task:<14} {variant:<17} {embodiment:<6?} {ok:>2}/40 = {:>5.1} %  mean length {len:.1} steps", ok as f32 * 2.5)
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
+    });
+    for row in rows {
+        println!("{row}");
+    }
+}
