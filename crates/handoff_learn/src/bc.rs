@@ -1,0 +1,66 @@
+//! Training the BC policy: Gaussian negative log-likelihood on robot and labeled human demos.
+use crate::config::BcTrainConfig;
+use crate::data::{bc_samples, image_tensor, rows_tensor, BcSample};
+use crate::error::Result;
+use crate::nets::bc::BcPolicyNet;
+use crate::run::{self, ModelCard, ModelKind, Normalization, RunOptions, RunSummary};
+use crate::train::TrainTask;
+use burn::prelude::*;
+use handoff_core::Dataset;
+use handoff_vision::{MaskSpec, Shift, ShiftSpec};
+use rand_chacha::ChaCha8Rng;
+use std::marker::PhantomData;
+use std::path::Path;
+
+/// The policy's batch loss: mean NLL of the recorded (or inferred) actions.
+pub struct BcTask<'a> {
+    /// Mask applied to every image.
+    pub mask: MaskSpec,
+    /// Augmentation.
+    pub shift: ShiftSpec,
+    /// Ties the task to the samples' borrow.
+    pub samples: PhantomData<&'a ()>,
+}
+
+impl<'a> TrainTask for BcTask<'a> {
+    type Model = BcPolicyNet;
+    type Sample = BcSample<'a>;
+
+    fn batch_loss(&self, model: &BcPolicyNet, batch: &[&BcSample<'a>], augment: Option<&mut ChaCha8Rng>, device: &Device) -> Tensor<1> {
+        let shifts: Vec<Shift> = match augment {
+            Some(rng) => batch.iter().map(|_| self.shift.sample(rng)).collect(),
+            None => vec![Shift::NONE; batch.len()],
+        };
+        let frames: Vec<_> = batch.iter().map(|s| s.image).collect();
+        let images = image_tensor(&frames, &self.mask, &shifts, device); // [batch, 3, h, w]
+        let grasp: Vec<[f32; 1]> = batch.iter().map(|s| [s.grasp_state]).collect();
+        let grasp_rows: Vec<&[f32]> = grasp.iter().map(|g| g.as_slice()).collect();
+        let grasp = rows_tensor(&grasp_rows, 1, device); // [batch, 1]
+        let rows: Vec<&[f32]> = batch.iter().map(|s| s.action.as_slice()).collect();
+        let actions = rows_tensor(&rows, rows.first().map_or(0, |r| r.len()), device); // [batch, dim]
+        model.forward(images, grasp).nll(actions) // [1]
+    }
+}
+
+/// Trains a BC policy on `datasets` (robot demos and/or labeled human demos; steps without an
+/// action are skipped) and writes the run folder `out_dir`.
+pub fn train_bc(config: &BcTrainConfig, datasets: &[Dataset], out_dir: &Path, opts: RunOptions) -> Result<RunSummary> {
+    let mut config = config.clone();
+    if let Some(steps) = opts.steps_override {
+        config.train.steps = steps;
+    }
+    config.validate()?;
+    let (splits, shape) = bc_samples(datasets, config.train.validation_fraction, config.train.seed)?;
+    let network = config.resolve(shape.image_size, shape.action_space.dim())?;
+    let card = ModelCard {
+        kind: ModelKind::BcPolicy,
+        action_space: shape.action_space,
+        mask: config.mask,
+        normalization: Normalization::handoff(),
+        inverse_model: None,
+        policy: Some(network.clone()),
+    };
+    let task = BcTask { mask: config.mask, shift: config.shift, samples: PhantomData };
+    let plan = run::RunPlan { config: &config, train: &config.train, card, steps_of: |c: &mut BcTrainConfig| &mut c.train.steps };
+    run::execute(plan, &task, |device| network.init(device), &splits, out_dir, &opts)
+}

@@ -1,0 +1,65 @@
+//! Training the inverse dynamics model: L1 loss on `(o_t, o_{t+1}) -> a_t` from robot play.
+use crate::config::IdmTrainConfig;
+use crate::data::{idm_samples, pair_tensor, rows_tensor, IdmSample};
+use crate::error::Result;
+use crate::nets::idm::InverseModel;
+use crate::run::{self, ModelCard, ModelKind, Normalization, RunOptions, RunSummary};
+use crate::train::TrainTask;
+use burn::prelude::*;
+use handoff_core::Dataset;
+use handoff_vision::{MaskSpec, Shift, ShiftSpec};
+use rand_chacha::ChaCha8Rng;
+use std::marker::PhantomData;
+use std::path::Path;
+
+/// The inverse model's batch loss: mean absolute error over batch and action components.
+pub struct IdmTask<'a> {
+    /// Mask applied to both frames.
+    pub mask: MaskSpec,
+    /// Augmentation (the same shift on both frames of a pair).
+    pub shift: ShiftSpec,
+    /// Ties the task to the samples' borrow.
+    pub samples: PhantomData<&'a ()>,
+}
+
+impl<'a> TrainTask for IdmTask<'a> {
+    type Model = InverseModel;
+    type Sample = IdmSample<'a>;
+
+    fn batch_loss(&self, model: &InverseModel, batch: &[&IdmSample<'a>], augment: Option<&mut ChaCha8Rng>, device: &Device) -> Tensor<1> {
+        let shifts: Vec<Shift> = match augment {
+            Some(rng) => batch.iter().map(|_| self.shift.sample(rng)).collect(),
+            None => vec![Shift::NONE; batch.len()],
+        };
+        let pairs: Vec<_> = batch.iter().map(|s| (s.first, s.second)).collect();
+        let input = pair_tensor(&pairs, &self.mask, &shifts, device); // [batch, 6, h, w]
+        let rows: Vec<&[f32]> = batch.iter().map(|s| s.action.as_slice()).collect();
+        let target = rows_tensor(&rows, rows.first().map_or(0, |r| r.len()), device); // [batch, dim]
+        (model.forward(input) - target).abs().mean() // [1]
+    }
+}
+
+/// Trains an inverse model on robot play and writes the run folder `out_dir`.
+///
+/// Transitions are consecutive steps of every episode whose first step has an action; 
+/// `train.validation_fraction` of the episodes are held out.
+pub fn train_idm(config: &IdmTrainConfig, play: &[Dataset], out_dir: &Path, opts: RunOptions) -> Result<RunSummary> {
+    let mut config = config.clone();
+    if let Some(steps) = opts.steps_override {
+        config.train.steps = steps;
+    }
+    config.validate()?;
+    let (splits, shape) = idm_samples(play, config.train.validation_fraction, config.train.seed)?;
+    let network = config.resolve(shape.image_size, shape.action_space.dim())?;
+    let card = ModelCard {
+        kind: ModelKind::InverseModel,
+        action_space: shape.action_space,
+        mask: config.mask,
+        normalization: Normalization::handoff(),
+        inverse_model: Some(network.clone()),
+        policy: None,
+    };
+    let task = IdmTask { mask: config.mask, shift: config.shift, samples: PhantomData };
+    let plan = run::RunPlan { config: &config, train: &config.train, card, steps_of: |c: &mut IdmTrainConfig| &mut c.train.steps };
+    run::execute(plan, &task, |device| network.init(device), &splits, out_dir, &opts)
+}

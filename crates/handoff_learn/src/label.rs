@@ -1,0 +1,212 @@
+//! Labeling human video with a trained inverse model, and measuring label quality where the
+//! simulator's true actions exist.
+//!
+//! Every consecutive pair `(o_t, o_{t+1})` of an episode gets the prediction `a_t`. The last
+//! frame has no successor: it gets a copy of the last prediction, so the labeled episode keeps
+//! every frame (a one-frame episode stays unlabeled, and BC skips it). Predictions are clamped
+//! to [-1, 1] and kept continuous (the gripper too); the grasp state written into each
+//! observation follows the paper's rule: the previous step's predicted gripper action binarized
+//! to ±1, open at t = 0 ([`handoff_core::grasp_state_from_previous`]).
+use crate::data::{pair_tensor, tensor_rows};
+use crate::error::{LearnError, Result};
+use crate::nets::idm::InverseModel;
+use crate::plot::{write_panels, Series, BLUE, RED};
+use crate::run::{load_weights, write_json, ModelCard, ModelKind};
+use burn::prelude::*;
+use handoff_core::{grasp_state_from_previous, Action, ActionSpace, Dataset, Episode, Frame};
+use handoff_vision::{MaskSpec, Shift};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Pairs per inference batch.
+const LABEL_BATCH: usize = 64;
+/// Translation commands at least this large count for sign agreement.
+pub const SIGN_THRESHOLD: f32 = 0.2;
+
+/// A trained inverse model with its mask, ready to label.
+pub struct Labeler {
+    model: InverseModel,
+    card: ModelCard,
+    device: Device,
+}
+
+impl Labeler {
+    /// Loads the inverse model of a run folder (`model.toml` + `model.safetensors`).
+    pub fn load(run_dir: &Path) -> Result<Self> {
+        let card = ModelCard::read(run_dir, ModelKind::InverseModel)?;
+        let network = card.inverse_model.clone().ok_or_else(|| LearnError::MissingRunFile {
+            run: run_dir.to_path_buf(),
+            file: "model.toml: [inverse_model]".into(),
+        })?;
+        let device = crate::inference_device();
+        let model = load_weights(network.init(&device), &run_dir.join("model.safetensors"))?;
+        Ok(Labeler { model, card, device })
+    }
+
+    /// The mask this model was trained with.
+    pub fn mask(&self) -> MaskSpec {
+        self.card.mask
+    }
+
+    /// Predicts the action between each pair of frames (clamped to [-1, 1]).
+    pub fn predict(&self, pairs: &[(&Frame, &Frame)]) -> Result<Vec<Action>> {
+        let mut actions = Vec::with_capacity(pairs.len());
+        for chunk in pairs.chunks(LABEL_BATCH) {
+            let shifts = vec![Shift::NONE; chunk.len()];
+            let input = pair_tensor(chunk, &self.card.mask, &shifts, &self.device); // [batch, 6, h, w]
+            for row in tensor_rows(self.model.forward(input))? {
+                let clamped: Vec<f32> = row.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
+                actions.push(Action::from_slice(self.card.action_space, &clamped)?);
+            }
+        }
+        Ok(actions)
+    }
+
+    fn label_episode(&self, episode: &Episode) -> Result<Episode> {
+        let pairs: Vec<_> = episode.steps.windows(2).map(|w| (&w[0].observation.image, &w[1].observation.image)).collect();
+        let mut labels = self.predict(&pairs)?;
+        if let Some(last) = labels.last().copied() {
+            labels.push(last);
+        }
+        let grasp = grasp_states(&labels);
+        let mut out = episode.clone();
+        for (t, step) in out.steps.iter_mut().enumerate() {
+            step.action = labels.get(t).copied();
+            step.observation.grasp_state = grasp.get(t).copied().unwrap_or(handoff_core::GRIPPER_OPEN);
+        }
+        Ok(out)
+    }
+}
+
+/// The grasp state of every step from the labels: `s_0 = open`, `s_t = sign(a_{t-1}.gripper)`.
+pub fn grasp_states(labels: &[Action]) -> Vec<f32> {
+    (0..labels.len()).map(|t| grasp_state_from_previous(t.checked_sub(1).map(|p| &labels[p]))).collect()
+}
+
+/// Labels every episode of `human` with the inverse model of `run_dir`; also measures label
+/// quality when the episodes carry true actions.
+pub fn label(run_dir: &Path, human: &Dataset) -> Result<(Dataset, Option<LabelReport>)> {
+    let labeler = Labeler::load(run_dir)?;
+    if human.info.action_space != labeler.card.action_space {
+        let reason = format!("dataset has {:?}, the inverse model predicts {:?}", human.info.action_space, labeler.card.action_space);
+        return Err(LearnError::Data { dataset: 0, episode: 0, step: 0, reason });
+    }
+    let episodes = human.episodes.iter().map(|e| labeler.label_episode(e)).collect::<Result<Vec<_>>>()?;
+    let labeled = Dataset { info: human.info.clone(), episodes };
+    let report = LabelReport::measure(&labeled);
+    Ok((labeled, report))
+}
+
+/// Sign agreement of one translation axis.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AxisAgreement {
+    /// Axis name (`delta_x`, ...).
+    pub axis: String,
+    /// Fraction of counted steps whose predicted sign matches the true one (none if no steps).
+    pub agreement: Option<f32>,
+    /// Steps whose true command has magnitude ≥ [`SIGN_THRESHOLD`].
+    pub steps: usize,
+}
+
+/// Label quality against the simulator's true actions (`label_report.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LabelReport {
+    /// Episodes measured.
+    pub episodes: usize,
+    /// Labeled pairs with a true action (the repeated last label is not counted).
+    pub steps: usize,
+    /// Action component names.
+    pub dims: Vec<String>,
+    /// Mean absolute error of each component.
+    pub l1_per_dim: Vec<f32>,
+    /// Mean of `l1_per_dim`.
+    pub mean_l1: f32,
+    /// Fraction of steps whose gripper sign matches the true command.
+    pub gripper_accuracy: f32,
+    /// Sign agreement of each translation axis on steps with a large true command.
+    pub sign_agreement: Vec<AxisAgreement>,
+}
+
+impl LabelReport {
+    /// Compares `action` with `true_action` over every labeled pair; none without true actions.
+    pub fn measure(labeled: &Dataset) -> Option<Self> {
+        let space = labeled.info.action_space;
+        let pairs: Vec<(Vec<f32>, Vec<f32>)> = labeled
+            .episodes
+            .iter()
+            .flat_map(|e| e.steps.iter().take(e.steps.len().saturating_sub(1)))
+            .filter_map(|s| Some((s.action?.to_vec(), s.true_action?.to_vec())))
+            .collect();
+        if pairs.is_empty() {
+            return None;
+        }
+        let dim = space.dim();
+        let n = pairs.len() as f32;
+        let l1_per_dim: Vec<f32> = (0..dim).map(|d| pairs.iter().map(|(p, t)| (p[d] - t[d]).abs()).sum::<f32>() / n).collect();
+        let gripper_ok = pairs.iter().filter(|(p, t)| (p[dim - 1] < 0.0) == (t[dim - 1] < 0.0)).count();
+        Some(LabelReport {
+            episodes: labeled.episodes.len(),
+            steps: pairs.len(),
+            dims: space.names().iter().map(|s| s.to_string()).collect(),
+            mean_l1: l1_per_dim.iter().sum::<f32>() / dim as f32,
+            l1_per_dim,
+            gripper_accuracy: gripper_ok as f32 / n,
+            sign_agreement: (0..3).map(|d| axis_agreement(space, d, &pairs)).collect(),
+        })
+    }
+}
+
+fn axis_agreement(space: ActionSpace, d: usize, pairs: &[(Vec<f32>, Vec<f32>)]) -> AxisAgreement {
+    let counted: Vec<_> = pairs.iter().filter(|(_, t)| t[d].abs() >= SIGN_THRESHOLD).collect();
+    let agree = counted.iter().filter(|(p, t)| p[d].signum() == t[d].signum()).count();
+    AxisAgreement {
+        axis: space.names()[d].to_string(),
+        agreement: (!counted.is_empty()).then(|| agree as f32 / counted.len() as f32),
+        steps: counted.len(),
+    }
+}
+
+/// Episodes drawn in trace plots.
+const TRACE_EPISODES: usize = 3;
+
+/// Writes `label_report.json` and, for the first few episodes with true actions,
+/// `label_traces_<episode>.png`: one panel per action component, prediction red, truth blue.
+pub fn write_label_report(dir: &Path, report: &LabelReport, labeled: &Dataset) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
+    let json = dir.join("label_report.json");
+    write_json(&json, report)?;
+    let mut written = vec![json];
+    let with_truth = labeled.episodes.iter().enumerate().filter(|(_, e)| e.steps.iter().any(|s| s.true_action.is_some()));
+    for (index, episode) in with_truth.take(TRACE_EPISODES) {
+        let path = dir.join(format!("label_traces_{index}.png"));
+        write_panels(&path, &trace_panels(episode, labeled.info.action_space.dim()))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn trace_panels(episode: &Episode, dim: usize) -> Vec<Vec<Series>> {
+    let series = |d: usize, truth: bool, color| Series {
+        points: episode
+            .steps
+            .iter()
+            .enumerate()
+            .filter_map(|(t, s)| Some((t as f32, if truth { s.true_action? } else { s.action? }.to_vec()[d])))
+            .collect(),
+        color,
+    };
+    (0..dim).map(|d| vec![series(d, true, BLUE), series(d, false, RED)]).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grasp_state_is_previous_predicted_gripper_binarized() {
+        let a = |g: f32| Action::position([0.0; 3], g);
+        let labels = [a(0.9), a(-0.3), a(-0.8), a(0.1), a(0.4)];
+        assert_eq!(grasp_states(&labels), vec![1.0, 1.0, -1.0, -1.0, 1.0]);
+        assert!(grasp_states(&[]).is_empty());
+    }
+}

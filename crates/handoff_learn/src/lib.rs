@@ -1,0 +1,65 @@
+//! Networks, the one training loop, human-video labeling, the trained policy and evaluation for
+//! handoff, on burn (Flex CPU backend by default; `--features cuda` for CUDA).
+//!
+//! The pipeline of the paper ("Giving Robots a Hand", CoRL 2023):
+//! 1. [`train_idm`]: an inverse dynamics model on robot play, `(o_t, o_{t+1}) -> a_t`, L1 loss.
+//! 2. [`label`]: the inverse model labels human demos; the grasp state of each labeled
+//!    observation is the previous predicted gripper action. [`write_label_report`] writes the
+//!    label quality (where simulated humans carry true actions).
+//! 3. [`train_bc`]: a BC policy (Gaussian NLL) on robot demos plus labeled human demos.
+//! 4. [`TrainedPolicy::load`] + [`evaluate`]: roll the policy out in any [`handoff_core::Env`].
+//!
+//! Both networks are trained by the same loop ([`train::train`], one [`train::TrainTask`] impl
+//! each); every run writes a run folder (see [`run`]).
+//!
+//! ```no_run
+//! use handoff_learn::{label, train_bc, train_idm, BcTrainConfig, IdmTrainConfig, Preset, RunOptions, TrainedPolicy};
+//! # fn main() -> handoff_learn::Result<()> {
+//! # let (play, robot_demos, human_demos): (Vec<handoff_core::Dataset>, handoff_core::Dataset, handoff_core::Dataset) = todo!();
+//! use std::path::Path;
+//! let opts = RunOptions { progress: true, ..RunOptions::default() };
+//! train_idm(&IdmTrainConfig::preset(Preset::Cpu)?, &play, Path::new("runs/idm"), opts)?;
+//! let (labeled, _report) = label(Path::new("runs/idm"), &human_demos)?;
+//! train_bc(&BcTrainConfig::preset(Preset::Cpu)?, &[robot_demos, labeled], Path::new("runs/bc"), opts)?;
+//! let policy = TrainedPolicy::load(Path::new("runs/bc"))?;
+//! # let _ = policy; Ok(()) }
+//! ```
+#![deny(missing_docs)]
+
+pub mod bc;
+pub mod config;
+pub mod data;
+mod error;
+pub mod eval;
+pub mod idm;
+pub mod label;
+pub mod nets;
+pub mod plot;
+pub mod policy;
+pub mod run;
+pub mod train;
+
+pub use bc::train_bc;
+pub use config::{BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, Preset, TrainConfig};
+pub use error::{LearnError, Result};
+pub use eval::{evaluate, Rollout};
+pub use handoff_vision::{MaskSpec, ShiftSpec};
+pub use idm::train_idm;
+pub use label::{label, write_label_report, LabelReport, Labeler};
+pub use policy::TrainedPolicy;
+pub use run::{ModelCard, RunOptions, RunSummary};
+
+use burn::prelude::Device;
+
+/// The device networks run on for inference: Flex (pure-Rust CPU), or CUDA 0 with `--features cuda`.
+pub fn inference_device() -> Device {
+    #[cfg(feature = "cuda")]
+    return Device::cuda(0);
+    #[cfg(not(feature = "cuda"))]
+    Device::flex()
+}
+
+/// The training device: [`inference_device`] with autodiff.
+pub fn training_device() -> Device {
+    inference_device().autodiff()
+}

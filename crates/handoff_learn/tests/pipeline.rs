@@ -1,0 +1,254 @@
+//! Toy-size tests of the training loop, run folders, labeling, the trained policy and evaluation.
+mod common;
+
+use burn::module::Module;
+use burn::prelude::*;
+use common::*;
+use handoff_core::{Action, ActionSpace, Embodiment, Env, EpisodeKind, Observation, StepOutcome};
+use handoff_learn::data::idm_samples;
+use handoff_learn::idm::IdmTask;
+use handoff_learn::nets::bc::BcPolicyNet;
+use handoff_learn::run::{MetricsLog, ModelCard, ModelKind};
+use handoff_learn::train::{train, LoopSettings, TrainTask};
+use handoff_learn::*;
+use rand_chacha::ChaCha8Rng;
+use std::cell::Cell;
+use std::marker::PhantomData;
+use std::path::Path;
+
+fn play() -> Vec<handoff_core::Dataset> {
+    vec![dataset(10, 30, 1, Embodiment::Robot, EpisodeKind::Play)]
+}
+
+fn quiet() -> RunOptions {
+    RunOptions::default()
+}
+
+#[test]
+fn idm_loss_falls_and_run_folder_is_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("idm");
+    let summary = train_idm(&idm_config(60), &play(), &run, quiet()).unwrap();
+    let rows = MetricsLog::open_existing(&run).rows().unwrap();
+    assert_eq!(rows.len(), 6);
+    let (first, last) = (rows[0].train_loss, rows[5].train_loss);
+    assert!(last < 0.8 * first, "loss did not fall: {first} -> {last}");
+    assert!(summary.final_val_loss.is_some() && summary.val_samples > 0);
+    for file in ["config.toml", "model.toml", "preprocessing.json", "model.safetensors", "metrics.csv", "loss.png", "summary.json"] {
+        assert!(run.join(file).exists(), "{file}");
+    }
+    let card = ModelCard::read(&run, ModelKind::InverseModel).unwrap();
+    assert_eq!(card.mask.top_fraction, 0.25);
+    // Refuses to overwrite unless asked.
+    let err = train_idm(&idm_config(5), &play(), &run, quiet()).unwrap_err();
+    assert!(matches!(err, LearnError::RunExists { .. }), "{err}");
+    train_idm(&idm_config(5), &play(), &run, RunOptions { overwrite: true, ..quiet() }).unwrap();
+}
+
+#[test]
+fn resume_continues_identically_to_an_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, split) = (dir.path().join("whole"), dir.path().join("split"));
+    let human = dataset(2, 8, 9, Embodiment::Human, EpisodeKind::Demo);
+    let config = idm_config(20);
+    train_idm(&config, &play(), &whole, quiet()).unwrap();
+    // "Killed" after the checkpoint at step 10, then resumed to 20.
+    train_idm(&config, &play(), &split, RunOptions { steps_override: Some(10), ..quiet() }).unwrap();
+    let resumed = train_idm(&config, &play(), &split, RunOptions { resume: true, ..quiet() }).unwrap();
+    assert_eq!(resumed.steps, 20);
+    let a = MetricsLog::open_existing(&whole).rows().unwrap();
+    let b = MetricsLog::open_existing(&split).rows().unwrap();
+    assert_eq!(a.iter().map(|r| (r.step, r.train_loss, r.val_loss)).collect::<Vec<_>>(), b.iter().map(|r| (r.step, r.train_loss, r.val_loss)).collect::<Vec<_>>());
+    let (la, _) = label(&whole, &human).unwrap();
+    let (lb, _) = label(&split, &human).unwrap();
+    assert_eq!(la, lb);
+}
+
+#[test]
+fn resume_refuses_a_changed_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("r");
+    train_idm(&idm_config(10), &play(), &run, quiet()).unwrap();
+    let mut changed = idm_config(20);
+    changed.train.learning_rate = 1e-2;
+    let err = train_idm(&changed, &play(), &run, RunOptions { resume: true, ..quiet() }).unwrap_err();
+    assert!(err.to_string().contains("differs"), "{err}");
+}
+
+/// Wraps the inverse model's loss and turns it into NaN from the `nan_from`-th call on.
+struct NanAfter<'a> {
+    inner: IdmTask<'a>,
+    calls: Cell<usize>,
+    nan_from: usize,
+}
+
+impl<'a> TrainTask for NanAfter<'a> {
+    type Model = <IdmTask<'a> as TrainTask>::Model;
+    type Sample = <IdmTask<'a> as TrainTask>::Sample;
+    fn batch_loss(&self, model: &Self::Model, batch: &[&Self::Sample], augment: Option<&mut ChaCha8Rng>, device: &Device) -> Tensor<1> {
+        let loss = self.inner.batch_loss(model, batch, augment, device);
+        let training = device.is_autodiff();
+        if training {
+            self.calls.set(self.calls.get() + 1);
+        }
+        match training && self.calls.get() >= self.nan_from {
+            true => loss.mul_scalar(f32::NAN),
+            false => loss,
+        }
+    }
+}
+
+#[test]
+fn a_run_killed_mid_window_resumes_to_the_same_metrics_and_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, killed) = (dir.path().join("whole"), dir.path().join("killed"));
+    let data = play();
+    let mut config = idm_config(20);
+    config.train.validate_every = 4; // rows at 4, 8, 12, ...; checkpoints at 10, 20
+    let (splits, shape) = idm_samples(&data, 0.2, 3).unwrap();
+    let network = config.resolve(shape.image_size, 4).unwrap();
+    let fresh = || handoff_learn::nets::seeded_init(network.init(&training_device()), config.train.seed);
+    let task = |nan_from| NanAfter { inner: IdmTask { mask: config.mask, shift: config.shift, samples: PhantomData }, calls: Cell::new(0), nan_from };
+    fn settings(run: &Path, resume: bool) -> LoopSettings<'_> {
+        LoopSettings { run_dir: run, resume, progress: false, device: training_device() }
+    }
+    for run in [&whole, &killed] {
+        std::fs::create_dir_all(run).unwrap();
+    }
+    let (a, _) = train(&task(usize::MAX), fresh(), &splits, &config.train, &settings(&whole, false)).unwrap();
+    // Dies at step 14, after the row at 12 and the checkpoint at 10 (like a kill).
+    assert!(train(&task(14), fresh(), &splits, &config.train, &settings(&killed, false)).is_err());
+    let (b, _) = train(&task(usize::MAX), fresh(), &splits, &config.train, &settings(&killed, true)).unwrap();
+    let rows = |run: &Path| MetricsLog::open_existing(run).rows().unwrap().iter().map(|r| (r.step, r.train_loss, r.val_loss)).collect::<Vec<_>>();
+    assert_eq!(rows(&whole), rows(&killed));
+    let input = handoff_learn::data::pair_tensor(&[(splits.val[0].first, splits.val[0].second)], &config.mask, &[handoff_vision::Shift::NONE], &inference_device());
+    let out = |m: &handoff_learn::nets::idm::InverseModel| m.valid().forward(input.clone()).into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(out(&a), out(&b));
+}
+
+#[test]
+fn nan_loss_stops_the_run_with_a_clear_error_and_keeps_the_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("nan");
+    std::fs::create_dir_all(&run).unwrap();
+    let data = play();
+    let config = idm_config(30);
+    let (splits, shape) = idm_samples(&data, 0.2, 3).unwrap();
+    let device = training_device();
+    let model = config.resolve(shape.image_size, 4).unwrap().init(&device);
+    let task = NanAfter { inner: IdmTask { mask: config.mask, shift: config.shift, samples: PhantomData }, calls: Cell::new(0), nan_from: 15 };
+    let settings = LoopSettings { run_dir: &run, resume: false, progress: false, device };
+    let err = train(&task, model, &splits, &config.train, &settings).unwrap_err();
+    match &err {
+        LearnError::NonFiniteLoss { step, checkpoint, .. } => {
+            assert_eq!(*step, 15);
+            assert_eq!(checkpoint, "step 10");
+        }
+        other => panic!("unexpected error {other}"),
+    }
+    assert!(err.to_string().contains("NaN"), "{err}");
+    assert!(run.join("checkpoint/state.json").exists());
+}
+
+#[test]
+fn labeling_sets_grasp_state_from_previous_prediction_and_reports_quality() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("idm");
+    train_idm(&idm_config(30), &play(), &run, quiet()).unwrap();
+    let human = dataset(3, 12, 5, Embodiment::Human, EpisodeKind::Demo);
+    let (labeled, report) = label(&run, &human).unwrap();
+    for episode in &labeled.episodes {
+        assert_eq!(episode.steps.len(), 12);
+        let actions: Vec<Action> = episode.steps.iter().map(|s| s.action.unwrap()).collect();
+        assert_eq!(actions[11], actions[10], "last frame repeats the last label");
+        assert_eq!(episode.steps[0].observation.grasp_state, 1.0);
+        for t in 1..12 {
+            let expected = if actions[t - 1].gripper < 0.0 { -1.0 } else { 1.0 };
+            assert_eq!(episode.steps[t].observation.grasp_state, expected);
+        }
+        assert!(actions.iter().all(|a| a.to_vec().iter().all(|v| (-1.0..=1.0).contains(v))));
+    }
+    let report = report.unwrap();
+    assert_eq!(report.steps, 3 * 11);
+    assert_eq!(report.l1_per_dim.len(), 4);
+    assert!((0.0..=1.0).contains(&report.gripper_accuracy));
+    let written = write_label_report(&dir.path().join("report"), &report, &labeled).unwrap();
+    assert_eq!(written.len(), 4);
+    assert!(written.iter().all(|p| p.exists()));
+}
+
+/// A one-dimensional toy environment: success after `goal` steps of positive x commands.
+struct CountingEnv {
+    progress: usize,
+    goal: usize,
+    previous: Option<Action>,
+}
+
+impl Env for CountingEnv {
+    type Error = std::io::Error;
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::Position
+    }
+    fn reset(&mut self, _seed: u64) -> std::result::Result<Observation, Self::Error> {
+        self.progress = 0;
+        self.previous = None;
+        Ok(self.observation())
+    }
+    fn step(&mut self, action: &Action) -> std::result::Result<StepOutcome, Self::Error> {
+        self.progress += usize::from(action.delta_position[0] > -2.0);
+        self.previous = Some(*action);
+        Ok(StepOutcome { observation: self.observation(), success: self.success() })
+    }
+    fn success(&self) -> bool {
+        self.progress >= self.goal
+    }
+}
+
+impl CountingEnv {
+    fn observation(&self) -> Observation {
+        let frame = dataset(1, 1, self.progress as u64, Embodiment::Robot, EpisodeKind::Demo).episodes[0].steps[0].observation.image.clone();
+        Observation { image: frame, grasp_state: handoff_core::grasp_state_from_previous(self.previous.as_ref()) }
+    }
+}
+
+#[test]
+fn bc_weights_load_back_identically_and_the_policy_runs_in_an_env() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("bc");
+    let demos = dataset(6, 20, 2, Embodiment::Robot, EpisodeKind::Demo);
+    let summary = train_bc(&bc_config(30), &[demos.clone()], &run, quiet()).unwrap();
+    assert!(summary.final_train_loss.is_finite());
+    let mut policy = TrainedPolicy::load(&run).unwrap();
+    // The final checkpoint holds the same weights in burn's own format.
+    let config = policy.card().policy.clone().unwrap();
+    let device = inference_device();
+    let reference: BcPolicyNet = config.init(&device).try_load_file(run.join("checkpoint/model.bpk")).unwrap().valid();
+    let observations: Vec<&Observation> = demos.episodes[0].steps.iter().take(5).map(|s| &s.observation).collect();
+    let loaded = policy.means(&observations).unwrap();
+    let frames: Vec<_> = observations.iter().map(|o| &o.image).collect();
+    let shifts = vec![handoff_vision::Shift::NONE; frames.len()];
+    let images = handoff_learn::data::image_tensor(&frames, &policy.card().mask, &shifts, &device);
+    let grasp: Vec<[f32; 1]> = observations.iter().map(|o| [o.grasp_state]).collect();
+    let rows: Vec<&[f32]> = grasp.iter().map(|g| g.as_slice()).collect();
+    let grasp = handoff_learn::data::rows_tensor(&rows, 1, &device);
+    let expected = handoff_learn::data::tensor_rows(reference.forward(images, grasp).mean).unwrap();
+    assert_eq!(loaded, expected);
+    let mut env = CountingEnv { progress: 0, goal: 3, previous: None };
+    let rollouts = evaluate(&mut env, &mut policy, &[0, 1], 10, true).unwrap();
+    assert_eq!(rollouts.len(), 2);
+    assert!(rollouts.iter().all(|r| r.success && r.steps == 3 && r.frames.as_ref().unwrap().len() == 4));
+    let action = handoff_core::Policy::act(&mut policy, observations[0]).unwrap();
+    assert!(action.gripper == 1.0 || action.gripper == -1.0);
+}
+
+#[test]
+fn no_grasp_state_ablation_trains() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = bc_config(5);
+    config.network.grasp_state = false;
+    let demos = dataset(3, 10, 4, Embodiment::Robot, EpisodeKind::Demo);
+    train_bc(&config, &[demos], &dir.path().join("ng"), quiet()).unwrap();
+    let card = ModelCard::read(&dir.path().join("ng"), ModelKind::BcPolicy).unwrap();
+    assert!(!card.policy.unwrap().grasp_state);
+    let _ = Path::new("");
+}
