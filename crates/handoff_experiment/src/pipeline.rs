@@ -34,126 +34,187 @@ pub struct Outcome {
     pub cached: Vec<String>,
 }
 
+/// Training and evaluation jobs run this many at a time: Flex trains on one core per job.
+const WORKERS: usize = 2;
+
 /// Runs (or resumes) the experiment of `plan` in `out`.
+///
+/// Every stage's key is computed up front from its inputs and its upstream stages' keys; then
+/// the stages run phase by phase (collect, inverse models, labels, policies, evaluations), the
+/// independent jobs of a phase two at a time, each skipped when its record says it is done.
 pub fn run_experiment(plan: &Plan, catalog: &Catalog, out: &Path) -> Result<Outcome> {
     let started = Instant::now();
-    let mut runner = Runner { plan, catalog, out: out.to_path_buf(), ran: vec![], cached: vec![] };
-    let mut tables = vec![];
-    let mut labels = vec![];
-    let mut loss_curves = vec![];
-    let mut gifs = vec![];
+    let planner = Planner { plan, catalog, out: out.to_path_buf() };
+    let mut tasks = Vec::new();
+    let mut phases: [Vec<Job>; 5] = Default::default();
+    for t in &plan.spec.tasks {
+        tasks.push(planner.task(t, &mut phases)?);
+    }
+    let mut log = Log::default();
+    for (i, jobs) in phases.into_iter().enumerate() {
+        let workers = if i == 0 || i == 2 { 1 } else { WORKERS };
+        run_jobs(jobs, workers, &mut log)?;
+    }
+    let methods: Vec<Method> = Method::ALL.into_iter().filter(|m| plan.spec.methods.contains(m)).collect();
+    let mut report = Report { name: plan.spec.name.clone(), tables: vec![], labels: vec![], loss_curves: vec![], gifs: vec![], seconds: 0.0 };
     let mut all_records = vec![];
-    for task in &plan.spec.tasks {
-        let done = runner.task(task)?;
-        let methods: Vec<Method> = Method::ALL.into_iter().filter(|m| plan.spec.methods.contains(m)).collect();
-        tables.push(task_table(&task.task, &task.robot_variant, &task.eval_variants(), &methods, &done.records));
-        labels.extend(done.labels);
-        loss_curves.extend(done.loss_curves);
-        gifs.extend(done.records.iter().filter_map(|r| r.gif.clone().map(|g| (format!("{} {} {} seed {} ({})", r.task, r.method.key(), r.variant, r.seed, if r.success { "success" } else { "failure" }), g))));
-        all_records.extend(done.records);
+    for (t, planned) in plan.spec.tasks.iter().zip(&tasks) {
+        let records = planned.records()?;
+        report.tables.push(task_table(&t.task, &t.robot_variant, &t.eval_variants(), &methods, &records));
+        for (masked, lab) in &planned.labeled {
+            report.labels.push(planner.label_quality(t, lab, *masked)?);
+        }
+        report.loss_curves.extend(planned.loss_curves.iter().map(|(title, p)| (title.clone(), planner.rel(p))));
+        report.gifs.extend(records.iter().filter_map(|r| r.gif.clone().map(|g| (format!("{} {} {} seed {} ({})", r.task, r.method.key(), r.variant, r.seed, if r.success { "success" } else { "failure" }), g))));
+        all_records.extend(records);
     }
     let records_path = out.join("rollouts.json");
     let text = serde_json::to_string_pretty(&all_records).map_err(|e| ExperimentError::Record { path: records_path.clone(), reason: e.to_string() })?;
     handoff_core::media::write_atomic(&records_path, text.as_bytes())?;
-    let report = Report { name: plan.spec.name.clone(), tables, labels, loss_curves, gifs, seconds: started.elapsed().as_secs_f64() };
+    report.seconds = started.elapsed().as_secs_f64();
     write_report(&report, out)?;
-    Ok(Outcome { report, ran: runner.ran, cached: runner.cached })
+    Ok(Outcome { report, ran: log.ran, cached: log.cached })
 }
 
-/// What one task's stages produced.
-struct TaskResults {
-    records: Vec<RolloutRecord>,
-    labels: Vec<LabelQuality>,
-    loss_curves: Vec<(String, String)>,
-}
-
-struct Runner<'a> {
-    plan: &'a Plan,
-    catalog: &'a Catalog,
-    out: PathBuf,
+/// Which stages ran and which came from the cache.
+#[derive(Default)]
+struct Log {
     ran: Vec<String>,
     cached: Vec<String>,
 }
 
-impl Runner<'_> {
+/// The work of one stage; it gets the stage and whether an interrupted run of it can be resumed.
+type Work<'a> = Box<dyn FnOnce(&Stage, bool) -> Result<()> + Send + 'a>;
+
+/// One stage to run unless its record says it is done.
+struct Job<'a> {
+    name: String,
+    stage: Stage,
+    inputs: serde_json::Value,
+    work: Work<'a>,
+}
+
+impl Job<'_> {
+    fn run(self) -> Result<String> {
+        let resumable = self.stage.was_started();
+        eprintln!("▶ {}{}", self.name, if resumable { " (resuming)" } else { "" });
+        let t = Instant::now();
+        self.stage.mark_started()?;
+        (self.work)(&self.stage, resumable)?;
+        let seconds = t.elapsed().as_secs_f64();
+        self.stage.mark_done(self.inputs, seconds)?;
+        eprintln!("✔ {} ({seconds:.0} s)", self.name);
+        Ok(self.name)
+    }
+}
+
+/// Runs the jobs not yet done, `workers` at a time; the first error stops the phase.
+fn run_jobs(jobs: Vec<Job>, workers: usize, log: &mut Log) -> Result<()> {
+    let (done, todo): (Vec<Job>, Vec<Job>) = jobs.into_iter().partition(|j| j.stage.is_done());
+    log.cached.extend(done.into_iter().map(|j| j.name));
+    let queue = std::sync::Mutex::new(todo.into_iter());
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..workers.max(1) {
+            s.spawn(|| loop {
+                let next = queue.lock().ok().and_then(|mut q| q.next());
+                let Some(job) = next else { break };
+                let result = job.run();
+                let failed = result.is_err();
+                if let Ok(mut r) = results.lock() {
+                    r.push(result);
+                }
+                if failed {
+                    break;
+                }
+            });
+        }
+    });
+    for r in results.into_inner().unwrap_or_default() {
+        log.ran.push(r?);
+    }
+    Ok(())
+}
+
+/// The stages of one task, planned.
+struct Planned {
+    labeled: Vec<(bool, Stage)>,
+    evals: Vec<Stage>,
+    loss_curves: Vec<(String, PathBuf)>,
+}
+
+impl Planned {
+    fn records(&self) -> Result<Vec<RolloutRecord>> {
+        let mut out = vec![];
+        for e in &self.evals {
+            let path = e.path("rollouts.json");
+            let text = std::fs::read_to_string(&path).map_err(|source| ExperimentError::Io { path: path.clone(), source })?;
+            let records: Vec<RolloutRecord> = serde_json::from_str(&text).map_err(|err| ExperimentError::Record { path, reason: err.to_string() })?;
+            out.extend(records);
+        }
+        Ok(out)
+    }
+}
+
+struct Planner<'a> {
+    plan: &'a Plan,
+    catalog: &'a Catalog,
+    out: PathBuf,
+}
+
+impl<'a> Planner<'a> {
     fn rel(&self, p: &Path) -> String {
         p.strip_prefix(&self.out).unwrap_or(p).to_string_lossy().to_string()
     }
 
-    /// Runs `work` unless the stage is done; records which happened.
-    /// `work` gets the stage and whether an interrupted run of it with the same inputs can be resumed.
-    fn stage(&mut self, name: String, stage: &Stage, inputs: serde_json::Value, work: impl FnOnce(&Stage, bool) -> Result<()>) -> Result<()> {
-        if stage.is_done() {
-            self.cached.push(name);
-            return Ok(());
-        }
-        let resumable = stage.was_started();
-        eprintln!("▶ {name}{}", if resumable { " (resuming)" } else { "" });
-        let t = Instant::now();
-        stage.mark_started()?;
-        work(stage, resumable)?;
-        let seconds = t.elapsed().as_secs_f64();
-        stage.mark_done(inputs, seconds)?;
-        eprintln!("✔ {name} ({seconds:.0} s)");
-        self.ran.push(name);
-        Ok(())
-    }
-
-    fn task(&mut self, t: &TaskSpec) -> Result<TaskResults> {
+    /// Plans every stage of task `t` into the five phases.
+    fn task(&self, t: &'a TaskSpec, phases: &mut [Vec<Job<'a>>; 5]) -> Result<Planned> {
         let seed = self.plan.spec.seed;
         let human_amount = t.human_demos_per_variant * t.human_variants.len();
-        let robot = self.collect(t, "robot_demos", Embodiment::Robot, EpisodeKind::Demo, vec![t.robot_variant.clone()], Amount::Episodes(t.robot_demos), seed)?;
-        let human = self.collect(t, "human_demos", Embodiment::Human, EpisodeKind::Demo, t.human_variants.clone(), Amount::Episodes(human_amount), seed + 1)?;
-        let play = self.collect(t, "play", Embodiment::Robot, EpisodeKind::Play, t.play_variants.clone(), Amount::Steps(t.play_steps), seed + 2)?;
-        let mut results = TaskResults { records: vec![], labels: vec![], loss_curves: vec![] };
-        let mut labeled: Vec<Option<Stage>> = vec![None, None];
+        let robot = self.collect(t, "robot_demos", Embodiment::Robot, EpisodeKind::Demo, vec![t.robot_variant.clone()], Amount::Episodes(t.robot_demos), seed, &mut phases[0])?;
+        let human = self.collect(t, "human_demos", Embodiment::Human, EpisodeKind::Demo, t.human_variants.clone(), Amount::Episodes(human_amount), seed + 1, &mut phases[0])?;
+        let play = self.collect(t, "play", Embodiment::Robot, EpisodeKind::Play, t.play_variants.clone(), Amount::Steps(t.play_steps), seed + 2, &mut phases[0])?;
+        let mut planned = Planned { labeled: vec![], evals: vec![], loss_curves: vec![] };
         for masked in [true, false] {
             if !self.plan.spec.methods.iter().any(|m| m.human_labels() == Some(masked)) {
                 continue;
             }
-            let idm = self.idm(t, &play, masked)?;
-            results.loss_curves.push((format!("{} inverse model ({})", t.task, mask_name(masked)), self.rel(&idm.path("loss.png"))));
-            let lab = self.label(t, &idm, &human, masked)?;
-            results.labels.push(self.label_quality(t, &lab, masked)?);
-            labeled[usize::from(!masked)] = Some(lab);
+            let idm = self.idm(t, &play, masked, &mut phases[1])?;
+            planned.loss_curves.push((format!("{} inverse model ({})", t.task, mask_name(masked)), idm.path("loss.png")));
+            let lab = self.label(t, &idm, &human, masked, &mut phases[2])?;
+            planned.labeled.push((masked, lab));
         }
         for &method in Method::ALL.iter().filter(|m| self.plan.spec.methods.contains(m)) {
-            let human_data = method.human_labels().and_then(|masked| labeled[usize::from(!masked)].clone());
-            let bc = self.bc(t, method, &robot, &play, human_data.as_ref())?;
-            results.loss_curves.push((format!("{} BC {}", t.task, method.label()), self.rel(&bc.path("loss.png"))));
-            results.records.extend(self.eval(t, method, &bc)?);
+            let human_data = method.human_labels().and_then(|masked| planned.labeled.iter().find(|l| l.0 == masked).map(|l| l.1.clone()));
+            let bc = self.bc(t, method, &robot, &play, human_data.as_ref(), &mut phases[3])?;
+            planned.loss_curves.push((format!("{} BC {}", t.task, method.label()), bc.path("loss.png")));
+            planned.evals.push(self.eval(t, method, &bc, &mut phases[4])?);
         }
-        Ok(results)
+        Ok(planned)
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn collect(&mut self, t: &TaskSpec, what: &str, embodiment: Embodiment, kind: EpisodeKind, variants: Vec<String>, amount: Amount, seed: u64) -> Result<Stage> {
+    fn collect(&self, t: &'a TaskSpec, what: &'static str, embodiment: Embodiment, kind: EpisodeKind, variants: Vec<String>, amount: Amount, seed: u64, jobs: &mut Vec<Job<'a>>) -> Result<Stage> {
         let inputs = json!({"stage": "collect", "task": t.task, "embodiment": embodiment, "kind": kind, "variants": variants, "amount": format!("{amount:?}"), "seed": seed, "sim": env!("CARGO_PKG_VERSION")});
         let (stage, inputs) = Stage::new(self.out.join("data").join(&t.task).join(what), &inputs)?;
         let catalog = self.catalog;
-        self.stage(format!("collect {} {what}", t.task), &stage, inputs, |s, _| {
+        let work: Work = Box::new(move |s, _| {
             let task = catalog.task(&t.task)?;
             let names: Vec<&str> = variants.iter().map(String::as_str).collect();
             let request = CollectRequest::new(&t.task, &names, embodiment, kind, amount, seed);
             let bar = crate::progress::bar(amount_len(amount), &format!("collect {what}"));
             let episodes = handoff_sim::collect(catalog, &request, &|ep| bar.inc(match amount { Amount::Episodes(_) => 1, Amount::Steps(_) => ep.len() as u64 }))?;
             bar.finish_and_clear();
-            let info = DatasetInfo {
-                fps: handoff_sim::CONTROL_HZ as u32,
-                action_space: task.action_space,
-                embodiment,
-                kind,
-                task: t.task.clone(),
-                variants,
-                camera: handoff_sim::camera_info(embodiment),
-            };
+            let camera = handoff_sim::camera_info(embodiment);
+            let info = DatasetInfo { fps: handoff_sim::CONTROL_HZ as u32, action_space: task.action_space, embodiment, kind, task: t.task.clone(), variants, camera };
             Dataset { info, episodes }.write(&s.dir, WriteMode::Overwrite)?;
             Ok(())
-        })?;
+        });
+        jobs.push(Job { name: format!("collect {} {what}", t.task), stage: stage.clone(), inputs, work });
         Ok(stage)
     }
 
-    fn idm(&mut self, t: &TaskSpec, play: &Stage, masked: bool) -> Result<Stage> {
+    fn idm(&self, t: &TaskSpec, play: &Stage, masked: bool, jobs: &mut Vec<Job<'a>>) -> Result<Stage> {
         let mut config = IdmTrainConfig::from_toml_file(&self.plan.idm_config)?;
         if !masked {
             config.mask = MaskSpec::none();
@@ -161,27 +222,30 @@ impl Runner<'_> {
         let steps = self.plan.spec.idm.steps;
         let inputs = json!({"stage": "idm", "config": config, "digest": file_digest(&self.plan.idm_config)?, "steps": steps, "play": play.key});
         let (stage, inputs) = Stage::new(self.out.join("idm").join(&t.task).join(mask_name(masked)), &inputs)?;
-        self.stage(format!("train inverse model {} ({})", t.task, mask_name(masked)), &stage, inputs, |s, resumable| {
-            let play = Dataset::read(&play.dir)?;
+        let play_dir = play.dir.clone();
+        let work: Work = Box::new(move |s, resumable| {
+            let play = Dataset::read(&play_dir)?;
             handoff_learn::train_idm(&config, &[play], &s.dir, train_options(s, steps, resumable))?;
             Ok(())
-        })?;
+        });
+        jobs.push(Job { name: format!("train inverse model {} ({})", t.task, mask_name(masked)), stage: stage.clone(), inputs, work });
         Ok(stage)
     }
 
-    fn label(&mut self, t: &TaskSpec, idm: &Stage, human: &Stage, masked: bool) -> Result<Stage> {
+    fn label(&self, t: &TaskSpec, idm: &Stage, human: &Stage, masked: bool, jobs: &mut Vec<Job<'a>>) -> Result<Stage> {
         let inputs = json!({"stage": "label", "idm": idm.key, "human": human.key});
         let (stage, inputs) = Stage::new(self.out.join("labeled").join(&t.task).join(mask_name(masked)), &inputs)?;
-        self.stage(format!("label human demos {} ({})", t.task, mask_name(masked)), &stage, inputs, |s, _| {
-            s.clear()?;
-            let human = Dataset::read(&human.dir)?;
-            let (labeled, report) = handoff_learn::label(&idm.dir, &human)?;
+        let (idm_dir, human_dir) = (idm.dir.clone(), human.dir.clone());
+        let work: Work = Box::new(move |s, _| {
+            let human = Dataset::read(&human_dir)?;
+            let (labeled, report) = handoff_learn::label(&idm_dir, &human)?;
             labeled.write(&s.path("dataset"), WriteMode::Overwrite)?;
             if let Some(report) = report {
                 handoff_learn::write_label_report(&s.dir, &report, &labeled)?;
             }
             Ok(())
-        })?;
+        });
+        jobs.push(Job { name: format!("label human demos {} ({})", t.task, mask_name(masked)), stage: stage.clone(), inputs, work });
         Ok(stage)
     }
 
@@ -200,7 +264,7 @@ impl Runner<'_> {
         })
     }
 
-    fn bc(&mut self, t: &TaskSpec, method: Method, robot: &Stage, play: &Stage, human: Option<&Stage>) -> Result<Stage> {
+    fn bc(&self, t: &TaskSpec, method: Method, robot: &Stage, play: &Stage, human: Option<&Stage>, jobs: &mut Vec<Job<'a>>) -> Result<Stage> {
         let mut config = BcTrainConfig::from_toml_file(&self.plan.bc_config)?;
         if !method.masked() {
             config.mask = MaskSpec::none();
@@ -223,30 +287,29 @@ impl Runner<'_> {
         }
         let inputs = json!({"stage": "bc", "method": method, "config": config, "digest": file_digest(&self.plan.bc_config)?, "steps": steps, "data": keys});
         let (stage, inputs) = Stage::new(self.out.join("bc").join(&t.task).join(method.key()), &inputs)?;
-        self.stage(format!("train BC {} {}", t.task, method.label()), &stage, inputs, |s, resumable| {
+        let work: Work = Box::new(move |s, resumable| {
             let datasets = sources.iter().map(|p| Dataset::read(p)).collect::<std::result::Result<Vec<_>, _>>()?;
             handoff_learn::train_bc(&config, &datasets, &s.dir, train_options(s, steps, resumable))?;
             Ok(())
-        })?;
+        });
+        jobs.push(Job { name: format!("train BC {} {}", t.task, method.label()), stage: stage.clone(), inputs, work });
         Ok(stage)
     }
 
-    fn eval(&mut self, t: &TaskSpec, method: Method, bc: &Stage) -> Result<Vec<RolloutRecord>> {
+    fn eval(&self, t: &'a TaskSpec, method: Method, bc: &Stage, jobs: &mut Vec<Job<'a>>) -> Result<Stage> {
         let variants = t.eval_variants();
         let inputs = json!({"stage": "eval", "bc": bc.key, "variants": variants, "trials": t.trials, "seed": self.plan.spec.seed});
         let (stage, inputs) = Stage::new(bc.path("eval"), &inputs)?;
-        let records_path = stage.path("rollouts.json");
-        let out = self.out.clone();
-        let catalog = self.catalog;
-        let seed = self.plan.spec.seed;
-        self.stage(format!("evaluate {} {}", t.task, method.label()), &stage, inputs, |s, _| {
-            let records = rollouts(catalog, t, method, &bc.dir, &s.dir, &out, seed)?;
-            let text = serde_json::to_string_pretty(&records).map_err(|e| ExperimentError::Record { path: records_path.clone(), reason: e.to_string() })?;
-            handoff_core::media::write_atomic(&records_path, text.as_bytes())?;
+        let (out, catalog, seed, bc_dir) = (self.out.clone(), self.catalog, self.plan.spec.seed, bc.dir.clone());
+        let work: Work = Box::new(move |s, _| {
+            let records = rollouts(catalog, t, method, &bc_dir, &s.dir, &out, seed)?;
+            let path = s.path("rollouts.json");
+            let text = serde_json::to_string_pretty(&records).map_err(|e| ExperimentError::Record { path: path.clone(), reason: e.to_string() })?;
+            handoff_core::media::write_atomic(&path, text.as_bytes())?;
             Ok(())
-        })?;
-        let text = std::fs::read_to_string(&records_path).map_err(|source| ExperimentError::Io { path: records_path.clone(), source })?;
-        serde_json::from_str(&text).map_err(|e| ExperimentError::Record { path: records_path, reason: e.to_string() })
+        });
+        jobs.push(Job { name: format!("evaluate {} {}", t.task, method.label()), stage: stage.clone(), inputs, work });
+        Ok(stage)
     }
 }
 
@@ -256,12 +319,10 @@ pub fn rollouts(catalog: &Catalog, t: &TaskSpec, method: Method, run_dir: &Path,
     let mut policy = TrainedPolicy::load(run_dir)?;
     let mut records = vec![];
     let variants = t.eval_variants();
-    let bar = crate::progress::bar((variants.len() * t.trials) as u64, &format!("evaluate {}", method.key()));
     for variant in &variants {
         let mut env = SimEnv::new(task, variant, Embodiment::Robot)?;
         let seeds: Vec<u64> = (0..t.trials as u64).map(|i| EVAL_SEED_BASE + seed * 10_000 + i).collect();
         let rolls = handoff_learn::evaluate(&mut env, &mut policy, &seeds, task.horizon, true)?;
-        bar.inc(rolls.len() as u64);
         let mut kept = (false, false);
         for r in rolls {
             let slot = if r.success { &mut kept.0 } else { &mut kept.1 };
@@ -277,7 +338,6 @@ pub fn rollouts(catalog: &Catalog, t: &TaskSpec, method: Method, run_dir: &Path,
             records.push(RolloutRecord { task: t.task.clone(), method, variant: variant.clone(), seed: r.seed, success: r.success, steps: r.steps, gif });
         }
     }
-    bar.finish_and_clear();
     Ok(records)
 }
 
@@ -294,5 +354,5 @@ fn amount_len(amount: Amount) -> u64 {
 /// Resume a training run interrupted after a checkpoint; otherwise start it afresh.
 fn train_options(stage: &Stage, steps: Option<usize>, resumable: bool) -> RunOptions {
     let resume = resumable && stage.path("checkpoint").join("state.json").is_file();
-    RunOptions { overwrite: !resume, resume, steps_override: steps, progress: true }
+    RunOptions { overwrite: !resume, resume, steps_override: steps, progress: false }
 }
