@@ -188,19 +188,24 @@ fn train_step<T: TrainTask>(
 }
 
 /// Mean loss over the validation samples (inference mode, no augmentation), `None` if there are none.
+/// Validation passes look at most this many held-out samples (evenly spaced through the split),
+/// so that frequent validation does not cost more than training on large datasets.
+pub const MAX_VALIDATION_SAMPLES: usize = 1024;
+
 fn validate<T: TrainTask>(task: &T, model: &T::Model, val: &[T::Sample], batch_size: usize, device: &Device) -> Option<f32> {
     if val.is_empty() {
         return None;
     }
     let valid = model.valid();
     let inner = device.clone().inner();
+    let stride = val.len().div_ceil(MAX_VALIDATION_SAMPLES);
+    let picked: Vec<&T::Sample> = val.iter().step_by(stride).collect();
     let mut total = 0.0f64;
-    for chunk in val.chunks(batch_size) {
-        let batch: Vec<&T::Sample> = chunk.iter().collect();
-        let loss: f32 = task.batch_loss(&valid, &batch, None, &inner).into_scalar();
-        total += loss as f64 * chunk.len() as f64;
+    for batch in picked.chunks(batch_size) {
+        let loss: f32 = task.batch_loss(&valid, batch, None, &inner).into_scalar();
+        total += loss as f64 * batch.len() as f64;
     }
-    Some((total / val.len() as f64) as f32)
+    Some((total / picked.len() as f64) as f32)
 }
 
 fn progress_bar(show: bool, steps: usize, start: usize) -> ProgressBar {
