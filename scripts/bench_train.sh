@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 STEPS="${1:-3}"
 PRESET="${2:-both}"
-PYTHON="${PYTHON:-/work/pyenv/bin/python}"
+PYTHON="${PYTHON:-python3}"
 out=$(mktemp -d)
 if [ "$PRESET" = both ]; then BP=""; else BP="$PRESET"; fi
 BENCH_STEPS="$STEPS" BENCH_PRESET="$BP" cargo bench --profile dev -p handoff_learn --bench train_speed 2>/dev/null | tee "$out/handoff.txt"

@@ -3,7 +3,7 @@
 sizes) and compares eval-mode outputs with burn's on the same inputs.
 
   cargo run --profile dev -p handoff_learn --example torch_parity -- /tmp/handoff_parity
-  /work/pyenv/bin/python scripts/check_torch_parity.py /tmp/handoff_parity
+  python3 scripts/check_torch_parity.py /tmp/handoff_parity
 """
 import sys
 from pathlib import Path
