@@ -34,6 +34,9 @@ pub struct Outcome {
     pub cached: Vec<String>,
 }
 
+/// Methods whose rollout GIFs the report inlines (all GIFs stay in each method's `eval/` folder).
+const REPORT_GIF_METHODS: [Method; 2] = [Method::Robot, Method::Ours];
+
 /// Training and evaluation jobs run this many at a time: Flex trains on one core per job.
 const WORKERS: usize = 2;
 
@@ -65,7 +68,7 @@ pub fn run_experiment(plan: &Plan, catalog: &Catalog, out: &Path) -> Result<Outc
             report.labels.push(planner.label_quality(t, lab, *masked)?);
         }
         report.loss_curves.extend(planned.loss_curves.iter().map(|(title, p)| (title.clone(), planner.rel(p))));
-        report.gifs.extend(records.iter().filter_map(|r| r.gif.clone().map(|g| (format!("{} {} {} seed {} ({})", r.task, r.method.key(), r.variant, r.seed, if r.success { "success" } else { "failure" }), g))));
+        report.gifs.extend(records.iter().filter(|r| REPORT_GIF_METHODS.contains(&r.method)).filter_map(|r| r.gif.clone().map(|g| (format!("{} {} {} seed {} ({})", r.task, r.method.key(), r.variant, r.seed, if r.success { "success" } else { "failure" }), g))));
         all_records.extend(records);
     }
     let records_path = out.join("rollouts.json");
@@ -330,7 +333,7 @@ pub fn rollouts(catalog: &Catalog, t: &TaskSpec, method: Method, run_dir: &Path,
                 (Some(frames), false) if GIFS_PER_VARIANT > 0 => {
                     *slot = true;
                     let path = eval_dir.join(format!("{variant}_seed{}_{}.gif", r.seed, if r.success { "success" } else { "failure" }));
-                    handoff_core::media::write_gif(&path, frames, handoff_sim::CONTROL_HZ as u32, 2)?;
+                    handoff_core::media::write_gif(&path, frames, handoff_sim::CONTROL_HZ as u32, 1)?;
                     Some(path.strip_prefix(root).unwrap_or(&path).to_string_lossy().to_string())
                 }
                 _ => None,

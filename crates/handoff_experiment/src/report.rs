@@ -113,8 +113,10 @@ pub struct Report {
     pub seconds: f64,
 }
 
+/// The best mean of a row; a row where every method failed has no best (nothing is bold).
 fn best(rates: &[Rate]) -> f64 {
-    rates.iter().map(|r| r.mean).fold(f64::NEG_INFINITY, f64::max)
+    let top = rates.iter().map(|r| r.mean).fold(f64::NEG_INFINITY, f64::max);
+    if top > 0.0 { top } else { f64::NAN }
 }
 
 /// The paper-style comparison lines: ours against each other method on out-of-distribution variants.
@@ -241,7 +243,7 @@ pub fn html(report: &Report, root: &Path) -> String {
     let mut s = format!("<!doctype html><html><head><meta charset='utf-8'><title>handoff experiment {}</title><style>\
         body{{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}} table{{border-collapse:collapse;margin:1em 0}}\
         td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}} td:first-child,th:first-child{{text-align:left}}\
-        tr.robot td{{color:#888;font-style:italic}} tr.ood td{{border-top:2px solid #444}} img{{margin:4px;image-rendering:pixelated}}\
+        tr.robot td{{color:#888;font-style:italic}} tr.ood td{{border-top:2px solid #444}} img{{margin:4px;image-rendering:pixelated;min-width:200px}}\
         </style></head><body><h1>Experiment <code>{}</code></h1><p>Success rate (%) ± standard error over closed-loop rollouts. \
         Rows are environment variants; the robot-demo variant is grey; the best method per row is bold.</p>", report.name, report.name);
     for t in &report.tables {
