@@ -48,7 +48,7 @@ pub fn run(args: Args) -> Result<()> {
     let root = out.parent().map(PathBuf::from).unwrap_or_default();
     let records = handoff_experiment::rollouts(&catalog, &spec, Method::Ours, &args.policy, &out, &root, args.seed)?;
     let path = out.join("rollouts.json");
-    handoff_core::media::write_atomic(&path, serde_json::to_string_pretty(&records)?.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    handoff_experiment::write_json(&path, &records).with_context(|| format!("writing {}", path.display()))?;
     let table = task_table(&args.task, &variants[0], &variants, &[Method::Ours], &records);
     let report = Report { name: args.policy.display().to_string(), tables: vec![table], labels: vec![], loss_curves: vec![], gifs: vec![], seconds: 0.0 };
     println!("{}", terminal_text(&report).replace("ours", "policy"));

@@ -27,5 +27,5 @@ mod spec;
 pub mod stage;
 
 pub use error::{ExperimentError, Result};
-pub use pipeline::{rollouts, run_experiment, Outcome};
+pub use pipeline::{rollouts, run_experiment, write_json, Outcome};
 pub use spec::{ExperimentSpec, Method, NetworkSpec, Plan, TaskSpec};

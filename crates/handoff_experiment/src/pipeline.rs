@@ -71,9 +71,7 @@ pub fn run_experiment(plan: &Plan, catalog: &Catalog, out: &Path) -> Result<Outc
         report.gifs.extend(records.iter().filter(|r| REPORT_GIF_METHODS.contains(&r.method)).filter_map(|r| r.gif.clone().map(|g| (format!("{} {} {} seed {} ({})", r.task, r.method.key(), r.variant, r.seed, if r.success { "success" } else { "failure" }), g))));
         all_records.extend(records);
     }
-    let records_path = out.join("rollouts.json");
-    let text = serde_json::to_string_pretty(&all_records).map_err(|e| ExperimentError::Record { path: records_path.clone(), reason: e.to_string() })?;
-    handoff_core::media::write_atomic(&records_path, text.as_bytes())?;
+    write_json(&out.join("rollouts.json"), &all_records)?;
     report.seconds = started.elapsed().as_secs_f64();
     write_report(&report, out)?;
     Ok(Outcome { report, ran: log.ran, cached: log.cached })
@@ -150,10 +148,7 @@ impl Planned {
     fn records(&self) -> Result<Vec<RolloutRecord>> {
         let mut out = vec![];
         for e in &self.evals {
-            let path = e.path("rollouts.json");
-            let text = std::fs::read_to_string(&path).map_err(|source| ExperimentError::Io { path: path.clone(), source })?;
-            let records: Vec<RolloutRecord> = serde_json::from_str(&text).map_err(|err| ExperimentError::Record { path, reason: err.to_string() })?;
-            out.extend(records);
+            out.extend(read_json::<Vec<RolloutRecord>>(&e.path("rollouts.json"))?);
         }
         Ok(out)
     }
@@ -253,9 +248,7 @@ impl<'a> Planner<'a> {
     }
 
     fn label_quality(&self, t: &TaskSpec, lab: &Stage, masked: bool) -> Result<LabelQuality> {
-        let path = lab.path("label_report.json");
-        let text = std::fs::read_to_string(&path).map_err(|source| ExperimentError::Io { path: path.clone(), source })?;
-        let r: handoff_learn::LabelReport = serde_json::from_str(&text).map_err(|e| ExperimentError::Record { path: path.clone(), reason: e.to_string() })?;
+        let r: handoff_learn::LabelReport = read_json(&lab.path("label_report.json"))?;
         let traces = lab.path("label_traces_0.png");
         Ok(LabelQuality {
             task: t.task.clone(),
@@ -305,11 +298,7 @@ impl<'a> Planner<'a> {
         let (stage, inputs) = Stage::new(bc.path("eval"), &inputs)?;
         let (out, catalog, seed, bc_dir) = (self.out.clone(), self.catalog, self.plan.spec.seed, bc.dir.clone());
         let work: Work = Box::new(move |s, _| {
-            let records = rollouts(catalog, t, method, &bc_dir, &s.dir, &out, seed)?;
-            let path = s.path("rollouts.json");
-            let text = serde_json::to_string_pretty(&records).map_err(|e| ExperimentError::Record { path: path.clone(), reason: e.to_string() })?;
-            handoff_core::media::write_atomic(&path, text.as_bytes())?;
-            Ok(())
+            write_json(&s.path("rollouts.json"), &rollouts(catalog, t, method, &bc_dir, &s.dir, &out, seed)?)
         });
         jobs.push(Job { name: format!("evaluate {} {}", t.task, method.label()), stage: stage.clone(), inputs, work });
         Ok(stage)
@@ -342,6 +331,19 @@ pub fn rollouts(catalog: &Catalog, t: &TaskSpec, method: Method, run_dir: &Path,
         }
     }
     Ok(records)
+}
+
+/// Reads a JSON record written by an earlier stage.
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Io { path: path.into(), source })?;
+    serde_json::from_str(&text).map_err(|e| ExperimentError::Record { path: path.into(), reason: e.to_string() })
+}
+
+/// Writes a JSON record atomically.
+pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| ExperimentError::Record { path: path.into(), reason: e.to_string() })?;
+    handoff_core::media::write_atomic(path, text.as_bytes())?;
+    Ok(())
 }
 
 fn mask_name(masked: bool) -> &'static str {

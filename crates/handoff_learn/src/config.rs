@@ -148,9 +148,7 @@ impl Preset {
 impl IdmTrainConfig {
     /// Reads and validates a TOML file.
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let config: Self = read_toml(path)?;
-        config.validate()?;
-        Ok(config)
+        read_toml(path).and_then(Self::validated)
     }
 
     /// A shipped preset (the same text as `configs/idm/<name>.toml`).
@@ -159,9 +157,11 @@ impl IdmTrainConfig {
             Preset::Paper => include_str!("../../../configs/idm/paper.toml"),
             Preset::Cpu => include_str!("../../../configs/idm/cpu.toml"),
         };
-        let config: Self = parse_toml(text, Path::new("configs/idm (preset)"))?;
-        config.validate()?;
-        Ok(config)
+        parse_toml(text, Path::new("configs/idm (preset)")).and_then(Self::validated)
+    }
+
+    fn validated(self) -> Result<Self> {
+        self.validate().map(|()| self)
     }
 
     /// Checks every field.
@@ -182,9 +182,7 @@ impl IdmTrainConfig {
 impl BcTrainConfig {
     /// Reads and validates a TOML file.
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let config: Self = read_toml(path)?;
-        config.validate()?;
-        Ok(config)
+        read_toml(path).and_then(Self::validated)
     }
 
     /// A shipped preset (the same text as `configs/bc/<name>.toml`).
@@ -193,9 +191,11 @@ impl BcTrainConfig {
             Preset::Paper => include_str!("../../../configs/bc/paper.toml"),
             Preset::Cpu => include_str!("../../../configs/bc/cpu.toml"),
         };
-        let config: Self = parse_toml(text, Path::new("configs/bc (preset)"))?;
-        config.validate()?;
-        Ok(config)
+        parse_toml(text, Path::new("configs/bc (preset)")).and_then(Self::validated)
+    }
+
+    fn validated(self) -> Result<Self> {
+        self.validate().map(|()| self)
     }
 
     /// Checks every field.
