@@ -10,7 +10,7 @@
 use crate::data::{pair_tensor, tensor_rows};
 use crate::error::{LearnError, Result};
 use crate::nets::idm::InverseModel;
-use crate::plot::{write_panels, Series, BLUE, RED};
+use crate::plot::{write_panels, Panel, Series, BLUE, RED};
 use crate::run::{load_weights, write_json, ModelCard, ModelKind};
 use burn::prelude::*;
 use handoff_core::{grasp_state_from_previous, Action, ActionSpace, Dataset, Episode, Frame};
@@ -179,14 +179,15 @@ pub fn write_label_report(dir: &Path, report: &LabelReport, labeled: &Dataset) -
     let with_truth = labeled.episodes.iter().enumerate().filter(|(_, e)| e.steps.iter().any(|s| s.true_action.is_some()));
     for (index, episode) in with_truth.take(TRACE_EPISODES) {
         let path = dir.join(format!("label_traces_{index}.png"));
-        write_panels(&path, &trace_panels(episode, labeled.info.action_space.dim()))?;
+        write_panels(&path, &trace_panels(index, episode, &labeled.info.action_space.names()))?;
         written.push(path);
     }
     Ok(written)
 }
 
-fn trace_panels(episode: &Episode, dim: usize) -> Vec<Vec<Series>> {
+fn trace_panels(index: usize, episode: &Episode, names: &[&str]) -> Vec<Panel> {
     let series = |d: usize, truth: bool, color| Series {
+        label: if truth { "true" } else { "predicted" }.into(),
         points: episode
             .steps
             .iter()
@@ -195,7 +196,12 @@ fn trace_panels(episode: &Episode, dim: usize) -> Vec<Vec<Series>> {
             .collect(),
         color,
     };
-    (0..dim).map(|d| vec![series(d, true, BLUE), series(d, false, RED)]).collect()
+    let panel = |(d, name): (usize, &&str)| Panel {
+        title: format!("episode {index}: {name}"),
+        x_label: "step".into(),
+        series: vec![series(d, true, BLUE), series(d, false, RED)],
+    };
+    names.iter().enumerate().map(panel).collect()
 }
 
 #[cfg(test)]

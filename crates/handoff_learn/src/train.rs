@@ -7,7 +7,7 @@
 use crate::config::TrainConfig;
 use crate::data::Splits;
 use crate::error::{LearnError, Result};
-use crate::plot::{write_panels, Series, BLUE, RED};
+use crate::plot::{write_panels, Panel, Series, BLUE, RED};
 use crate::run::{MetricsLog, MetricsRow, RunSummary};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -267,6 +267,10 @@ fn write_loss_plot(run_dir: &Path, metrics: &MetricsLog) -> Result<()> {
     let rows = metrics.rows()?;
     let train = rows.iter().map(|r| (r.step as f32, r.train_loss)).collect();
     let val = rows.iter().filter_map(|r| r.val_loss.map(|v| (r.step as f32, v))).collect();
-    let panel = vec![Series { points: train, color: RED }, Series { points: val, color: BLUE }];
+    let series = vec![
+        Series { label: "train".into(), points: train, color: RED },
+        Series { label: "validation".into(), points: val, color: BLUE },
+    ];
+    let panel = Panel { title: "loss".into(), x_label: "step".into(), series };
     write_panels(&run_dir.join("loss.png"), &[panel])
 }

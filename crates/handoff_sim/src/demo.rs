@@ -3,7 +3,9 @@
 //! The robot expert moves at full speed along straight lines: above the target, down, close,
 //! lift (grasping) or straight to just above the target (reaching). The human demonstrator solves
 //! the same tasks in its own style: a bell-shaped speed profile (slow start, slow finish), the
-//! occasional pause, hand tremor, a diagonal descent and a longer squeeze before lifting. Both
+//! occasional pause, hand tremor, a diagonal descent, a pinch about halfway up the object, a
+//! little off centre (so the closing fingers push the object into place), and a longer squeeze
+//! before lifting. [`Habits`] hold the approach, aim, height and squeeze; play varies them. Both
 //! notice a missed grasp (the object stays down while the hand rises), open and try again.
 use crate::env::{PrivilegedState, MAX_STEP_M};
 use crate::task::SuccessSpec;
@@ -41,12 +43,40 @@ pub struct Demonstrator {
     pause_left: u8,
     /// Fraction of full speed this person moves at (human only).
     pace: f32,
+    habits: Habits,
+    /// This attempt's aiming error (x, y), metres.
+    aim_offset: [f32; 2],
+}
+
+/// How a demonstrator approaches and closes on an object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Habits {
+    /// Control steps spent closing the gripper, holding still, before lifting.
+    pub squeeze_steps: u8,
+    /// Descend diagonally towards the object instead of holding height until above it.
+    pub diagonal_approach: bool,
+    /// Largest aiming error (x, y), metres: each attempt closes this far, at most, from the
+    /// object's centre, so the closing fingers push the object into the grip (it visibly slides
+    /// and turns into place).
+    pub aim_error_m: [f32; 2],
+    /// Fingertip height above the object's bottom when closing, metres: the robot's long
+    /// fingers go low; a person pinches a cube about halfway up.
+    pub grasp_height_m: f32,
+}
+
+impl Habits {
+    /// The habits of a style: the robot expert closes for one step after a straight approach;
+    /// the person squeezes for two after a diagonal one.
+    pub fn of(style: DemoStyle) -> Habits {
+        match style {
+            DemoStyle::Robot => Habits { squeeze_steps: 1, diagonal_approach: false, aim_error_m: [0.0; 2], grasp_height_m: 0.012 },
+            DemoStyle::Human => Habits { squeeze_steps: 2, diagonal_approach: true, aim_error_m: [0.005, 0.010], grasp_height_m: 0.022 },
+        }
+    }
 }
 
 /// How far above the target's top the fingertips stop when reaching, metres.
 const REACH_CLEARANCE_M: f32 = 0.012;
-/// Fingertip height above the object's bottom when grasping, metres.
-const GRASP_DEPTH_M: f32 = 0.012;
 /// Height above the object's top at which the approach ends, metres.
 const HOVER_M: f32 = 0.05;
 
@@ -58,7 +88,25 @@ impl Demonstrator {
             DemoStyle::Robot => 1.0,
             DemoStyle::Human => rng.random_range(0.6..0.85),
         };
-        Demonstrator { style, success: success.clone(), phase: Phase::Approach, rng, pause_left: 0, pace }
+        let habits = Habits::of(style);
+        let mut demonstrator =
+            Demonstrator { style, success: success.clone(), phase: Phase::Approach, rng, pause_left: 0, pace, habits, aim_offset: [0.0; 2] };
+        demonstrator.new_aim();
+        demonstrator
+    }
+
+    /// The same demonstrator with other approach, aim and squeeze habits (play varies them).
+    pub fn with_habits(mut self, habits: Habits) -> Demonstrator {
+        self.habits = habits;
+        self.new_aim();
+        self
+    }
+
+    /// Draws the aiming error of the next grasp attempt.
+    fn new_aim(&mut self) {
+        let [ex, ey] = self.habits.aim_error_m;
+        let mut draw = |e: f32| if e > 0.0 { self.rng.random_range(-e..e) } else { 0.0 };
+        self.aim_offset = [draw(ex), draw(ey)];
     }
 
     /// The next action given the world's privileged state.
@@ -79,22 +127,25 @@ impl Demonstrator {
 
     fn grasp(&mut self, state: &PrivilegedState) -> Action {
         let object = &state.objects[state.target];
-        let [x, y, z] = object.position_m;
+        let [cx, cy, z] = object.position_m;
+        let (x, y) = (cx + self.aim_offset[0], cy + self.aim_offset[1]);
         let bottom = z - object.half_extents_m[2];
         let top = z + object.half_extents_m[2];
         let tcp = state.tcp_m;
         let horizontal = (x - tcp[0]).hypot(y - tcp[1]);
-        let missed = tcp[2] > bottom + GRASP_DEPTH_M + 0.03 && z < object.rest_height_m + 0.01;
-        self.phase = self.next_phase(horizontal, tcp[2], bottom, top, missed);
-        let grasp_z = (bottom + GRASP_DEPTH_M).max(0.014);
+        let grasp_height = self.habits.grasp_height_m;
+        let missed = tcp[2] > bottom + grasp_height + 0.03 && z < object.rest_height_m + 0.01;
+        let phase = self.next_phase(horizontal, tcp[2], bottom, top, missed);
+        if matches!(self.phase, Phase::Reopen(_)) && phase == Phase::Approach {
+            self.new_aim();
+        }
+        self.phase = phase;
+        let grasp_z = (bottom + grasp_height).max(0.014);
         match self.phase {
             Phase::Approach => {
                 let hover = top + HOVER_M;
-                // The person descends diagonally; the robot holds its height until it is above.
-                let z_goal = match self.style {
-                    DemoStyle::Robot => tcp[2].max(hover),
-                    DemoStyle::Human => hover + 0.6 * horizontal,
-                };
+                // A diagonal descent, or holding height until above the object.
+                let z_goal = if self.habits.diagonal_approach { hover + 0.6 * horizontal } else { tcp[2].max(hover) };
                 Action::position(self.move_towards(tcp, [x, y, z_goal]), GRIPPER_OPEN)
             }
             Phase::Descend => Action::position(self.move_towards(tcp, [x, y, grasp_z]), GRIPPER_OPEN),
@@ -111,14 +162,11 @@ impl Demonstrator {
     }
 
     fn next_phase(&self, horizontal: f32, tcp_z: f32, bottom: f32, top: f32, missed: bool) -> Phase {
-        let squeeze_steps = match self.style {
-            DemoStyle::Robot => 1,
-            DemoStyle::Human => 2,
-        };
+        let squeeze_steps = self.habits.squeeze_steps.max(1);
         match self.phase {
             Phase::Approach if horizontal < 0.008 => Phase::Descend,
             Phase::Descend if horizontal > 0.02 && tcp_z > top => Phase::Approach,
-            Phase::Descend if tcp_z <= (bottom + GRASP_DEPTH_M).max(0.014) + 0.004 => {
+            Phase::Descend if tcp_z <= (bottom + self.habits.grasp_height_m).max(0.014) + 0.004 => {
                 if horizontal < 0.012 { Phase::Squeeze(0) } else { Phase::Approach }
             }
             Phase::Squeeze(n) if n + 1 >= squeeze_steps => Phase::Lift,

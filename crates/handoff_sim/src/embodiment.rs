@@ -4,7 +4,10 @@
 //! fingertips (the "tool centre point", TCP), and two finger bodies on prismatic joints along the
 //! wrist's y axis, squeezed by force-based motors. They differ in geometry, colour, grip force and
 //! camera (mount pose, field of view and colour response). The hand is always in the top third of
-//! its own camera's image and casts no shadow, so masking the top 36 % hides it completely.
+//! its own camera's image and casts no shadow, so masking the top 36 % hides it completely. Both
+//! cameras are aimed so that an object held between the fingertips still shows just below the
+//! masked rows (lowest hand rows: robot 21, person 32), as in the paper's figure 2: that is where
+//! the grasp cues (the object turning into the grip, lifting with the camera) are seen.
 use handoff_core::{CameraInfo, Embodiment, IMAGE_SIZE};
 use rapier3d::math::Vec3;
 
@@ -145,7 +148,9 @@ fn human_hand() -> HandModel {
         finger_mass_kg: 0.2,
         camera: CameraMount {
             offset: Vec3::new(-0.112, 0.01, 0.11),
-            pitch_deg: 18.0,
+            // Strapped to the forearm and tilted further forward than the robot's, so the cube
+            // between the fingertips shows under the mask (18° hid it).
+            pitch_deg: 23.0,
             fov_deg: 76.0,
             response: ColorResponse { gain_rgb: Vec3::new(1.10, 1.0, 0.84), gamma: 2.0, contrast: 1.12 },
         },

@@ -2,7 +2,7 @@
 //! continuous episode: waving the end-effector around, reaching towards each object, grasping
 //! and lifting, carrying (sometimes over another object, to stack it), releasing and dropping,
 //! pausing, opening and closing the gripper.
-use crate::demo::{DemoStyle, Demonstrator};
+use crate::demo::{DemoStyle, Demonstrator, Habits};
 use crate::env::{PrivilegedState, MAX_STEP_M};
 use crate::physics::{WORKSPACE_MAX, WORKSPACE_MIN};
 use crate::task::SuccessSpec;
@@ -122,7 +122,15 @@ impl PlayGenerator {
         } else {
             SuccessSpec::Lift { object: name, min_lift_m: 0.05 }
         };
-        Box::new(Demonstrator::new(DemoStyle::Robot, &success, self.rng.random()))
+        // Teleoperators vary: some descend diagonally, some close a little off centre, some hold
+        // the gripper closed a moment before lifting.
+        let habits = Habits {
+            squeeze_steps: self.rng.random_range(1..=3),
+            diagonal_approach: self.rng.random_bool(0.5),
+            aim_error_m: [self.rng.random_range(0.0..0.004), self.rng.random_range(0.0..0.006)],
+            grasp_height_m: self.rng.random_range(0.010..0.022),
+        };
+        Box::new(Demonstrator::new(DemoStyle::Robot, &success, self.rng.random()).with_habits(habits))
     }
 
     /// A random goal well inside the workspace (so dropped objects stay within reach).
