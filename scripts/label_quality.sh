@@ -5,7 +5,7 @@
 #   scripts/label_quality.sh [out folder] [inverse-model steps] [config TOML or preset]
 set -euo pipefail
 OUT="${1:-runs/label_quality}"
-STEPS="${2:-3000}"
+STEPS="${2:-6000}"
 CONFIG="${3:-cpu}"
 cd "$(dirname "$0")/.."
 cargo build -p handoff_cli

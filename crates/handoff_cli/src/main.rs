@@ -37,6 +37,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    restore_default_sigpipe();
     match Cli::parse().command {
         Command::Collect(args) => collect::run(args),
         Command::Show(args) => show::run(args),
@@ -45,5 +46,15 @@ fn main() -> anyhow::Result<()> {
         Command::TrainBc(args) => train::run_bc(args),
         Command::Eval(args) => eval::run(args),
         Command::Experiment(args) => experiment::run(args),
+    }
+}
+
+/// Rust ignores SIGPIPE, so printing into a closed pipe (`handoff collect ... | head -1`) would
+/// panic; like other Unix tools, the program should just end there.
+fn restore_default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first thing in main, before any other thread exists; SIG_DFL is a valid action.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }

@@ -193,7 +193,7 @@ impl<'a> Planner<'a> {
 
     #[allow(clippy::too_many_arguments)]
     fn collect(&self, t: &'a TaskSpec, what: &'static str, embodiment: Embodiment, kind: EpisodeKind, variants: Vec<String>, amount: Amount, seed: u64, jobs: &mut Vec<Job<'a>>) -> Result<Stage> {
-        let inputs = json!({"stage": "collect", "task": t.task, "embodiment": embodiment, "kind": kind, "variants": variants, "amount": format!("{amount:?}"), "seed": seed, "sim": env!("CARGO_PKG_VERSION")});
+        let inputs = json!({"stage": "collect", "task": t.task, "embodiment": embodiment, "kind": kind, "variants": variants, "amount": format!("{amount:?}"), "seed": seed, "sim": env!("CARGO_PKG_VERSION"), "sim_revision": handoff_sim::SIM_REVISION});
         let (stage, inputs) = Stage::new(self.out.join("data").join(&t.task).join(what), &inputs)?;
         let catalog = self.catalog;
         let work: Work = Box::new(move |s, _| {

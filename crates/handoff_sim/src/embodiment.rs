@@ -3,11 +3,12 @@
 //! Both embodiments share one mechanism: a kinematic wrist whose origin is the point between the
 //! fingertips (the "tool centre point", TCP), and two finger bodies on prismatic joints along the
 //! wrist's y axis, squeezed by force-based motors. They differ in geometry, colour, grip force and
-//! camera (mount pose, field of view and colour response). The hand is always in the top third of
-//! its own camera's image and casts no shadow, so masking the top 36 % hides it completely. Both
-//! cameras are aimed so that an object held between the fingertips still shows just below the
-//! masked rows (lowest hand rows: robot 21, person 32), as in the paper's figure 2: that is where
-//! the grasp cues (the object turning into the grip, lifting with the camera) are seen.
+//! camera mount; the camera itself (field of view, colour response) is the same model on both, as
+//! in the paper. The hand is always in the top third of its own camera's image and casts no
+//! shadow, so masking the top 36 % hides it completely. Both cameras are aimed so that an object
+//! held between the fingertips still shows just below the masked rows (the masking test sees the
+//! hand no lower than row 22 for the robot and 31 for the person), as in the paper's figure 2:
+//! that is where the grasp cues (the object turning into the grip, rising with the camera) show.
 use handoff_core::{CameraInfo, Embodiment, IMAGE_SIZE};
 use rapier3d::math::Vec3;
 
@@ -147,12 +148,13 @@ fn human_hand() -> HandModel {
         max_force_n: 18.0,
         finger_mass_kg: 0.2,
         camera: CameraMount {
-            offset: Vec3::new(-0.112, 0.01, 0.11),
-            // Strapped to the forearm and tilted further forward than the robot's, so the cube
-            // between the fingertips shows under the mask (18° hid it).
-            pitch_deg: 23.0,
-            fov_deg: 76.0,
-            response: ColorResponse { gain_rgb: Vec3::new(1.10, 1.0, 0.84), gamma: 2.0, contrast: 1.12 },
+            offset: Vec3::new(-0.09, 0.01, 0.095),
+            // The same camera as the robot's (as in the paper), strapped to the forearm a little
+            // behind and above the robot's mount and tilted further forward, so that the cube
+            // between the fingertips shows under the mask about as it does for the robot.
+            pitch_deg: 20.0,
+            fov_deg: 70.0,
+            response: ColorResponse { gain_rgb: Vec3::new(1.0, 1.0, 1.0), gamma: 2.2, contrast: 1.0 },
         },
     }
 }
@@ -167,12 +169,16 @@ mod tests {
     use super::*;
 
     #[test]
-    fn embodiments_have_different_cameras() {
+    fn embodiments_share_the_camera_model_but_not_its_mount() {
         let robot = camera_info(Embodiment::Robot);
         let human = camera_info(Embodiment::Human);
         assert_ne!(robot.name, human.name);
-        assert_ne!(robot.fov_deg, human.fov_deg);
+        assert_eq!(robot.fov_deg, human.fov_deg);
         assert_eq!((robot.width, robot.height), (IMAGE_SIZE, IMAGE_SIZE));
+        let (r, h) = (HandModel::of(Embodiment::Robot).camera, HandModel::of(Embodiment::Human).camera);
+        assert_eq!(r.response, h.response);
+        assert_ne!(r.offset, h.offset);
+        assert_ne!(r.pitch_deg, h.pitch_deg);
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //!   end-effector deltas with two fingers on prismatic joints driven by force-based motors, so
 //!   grasps hold by friction.
 //! - **Embodiments**: the robot's grey parallel-jaw gripper and wrist camera, or a skin-toned
-//!   human hand with a forearm camera (other mount, field of view and colour response). Either one
+//!   human hand with the same camera strapped to the forearm (another mount and tilt). Either one
 //!   only ever appears in the top third of its image and casts no shadow: masking the top 36 %
 //!   hides it.
 //! - **Renderer**: 100×100 ray casting against the scene's primitives, ambient plus directional
@@ -99,3 +99,11 @@ pub use task::{
     Background, Catalog, FloralPalette, ObjectSpec, PlacementRange, Interval, Rgb, ShapeKind, SuccessSpec, TaskSpec,
     VariantSpec,
 };
+
+/// The revision of what the simulator produces. It is bumped whenever a change alters the data
+/// a given collection request yields (physics, rendering, embodiments, demonstrators, play), so
+/// that cached experiment stages keyed on it are collected again.
+///
+/// 2: same camera model on both embodiments, human forearm mount moved and tilted so that a held
+/// object shows under the mask, human pinch halfway up and off centre, play varies its habits.
+pub const SIM_REVISION: u32 = 2;

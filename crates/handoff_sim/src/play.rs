@@ -102,7 +102,7 @@ impl PlayGenerator {
                 r if r < 0.42 => (Primitive::Reach { object, expert: self.expert(true) }, 16),
                 r if r < 0.84 => {
                     let lift_to_m = self.rng.random_range(0.09..0.25);
-                    (Primitive::Grasp { object, expert: self.expert(false), lift_to_m }, 28)
+                    (Primitive::Grasp { object, expert: self.expert(false), lift_to_m }, 36)
                 }
                 r if r < 0.92 => (Primitive::Pause, self.rng.random_range(1..4)),
                 r if r < 0.96 => (Primitive::Squeeze, self.rng.random_range(1..3)),
@@ -127,8 +127,8 @@ impl PlayGenerator {
         let habits = Habits {
             squeeze_steps: self.rng.random_range(1..=3),
             diagonal_approach: self.rng.random_bool(0.5),
-            aim_error_m: [self.rng.random_range(0.0..0.004), self.rng.random_range(0.0..0.006)],
-            grasp_height_m: self.rng.random_range(0.010..0.022),
+            aim_error_m: [self.rng.random_range(0.0..0.005), self.rng.random_range(0.0..0.008)],
+            grasp_height_m: self.rng.random_range(0.010..0.026),
         };
         Box::new(Demonstrator::new(DemoStyle::Robot, &success, self.rng.random()).with_habits(habits))
     }
@@ -150,7 +150,7 @@ impl PlayGenerator {
                 let mut aimed = state.clone();
                 aimed.target = *object;
                 let a = expert.act(&aimed);
-                Action::position(a.delta_position.map(|v| v * speed.max(0.7)), a.gripper)
+                Action::position(a.delta_position.map(|v| v * speed.max(0.5)), a.gripper)
             }
             Primitive::Release => Action::position([0.0; 3], GRIPPER_OPEN),
             Primitive::Pause => Action::position([0.0; 3], gripper),
