@@ -46,6 +46,12 @@ pub fn run(args: Args) -> Result<()> {
             let pct = a.agreement.map(|v| format!("{:.1}%", 100.0 * v)).unwrap_or_else(|| "n/a".into());
             println!("  sign agreement {:<8} {pct} over {} steps with |true| >= 0.2", a.axis, a.steps);
         }
+        for v in &report.by_variant {
+            println!("  gripper accuracy {:<16} {:.1}% over {} steps", v.variant, 100.0 * v.gripper_accuracy, v.steps);
+        }
+        if let Some(lag) = report.mean_close_lag_steps {
+            println!("  first close labeled {lag:+.2} steps after the true one (mean over episodes)");
+        }
         for f in files {
             println!("  wrote {}", f.display());
         }

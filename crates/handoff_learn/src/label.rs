@@ -125,6 +125,24 @@ pub struct LabelReport {
     pub gripper_accuracy: f32,
     /// Sign agreement of each translation axis on steps with a large true command.
     pub sign_agreement: Vec<AxisAgreement>,
+    /// Gripper accuracy per environment variant, in name order (absent in older reports).
+    #[serde(default)]
+    pub by_variant: Vec<VariantAccuracy>,
+    /// How many steps after the true first close the labels first close, averaged over episodes
+    /// where both close (positive: the labels lag; none when no episode closes).
+    #[serde(default)]
+    pub mean_close_lag_steps: Option<f32>,
+}
+
+/// Gripper accuracy over the episodes of one variant.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VariantAccuracy {
+    /// Variant name.
+    pub variant: String,
+    /// Labeled pairs counted.
+    pub steps: usize,
+    /// Fraction of them whose gripper sign matches the true command.
+    pub gripper_accuracy: f32,
 }
 
 impl LabelReport {
@@ -142,6 +160,11 @@ impl LabelReport {
         }
         let dim = space.dim();
         let n = pairs.len() as f32;
+        let gripper_hits = |e: &Episode| -> (usize, usize) {
+            let counted = e.steps.iter().take(e.steps.len().saturating_sub(1));
+            let judged: Vec<bool> = counted.filter_map(|s| Some(closes(&s.action?) == closes(&s.true_action?))).collect();
+            (judged.iter().filter(|ok| **ok).count(), judged.len())
+        };
         let l1_per_dim: Vec<f32> = (0..dim).map(|d| pairs.iter().map(|(p, t)| (p[d] - t[d]).abs()).sum::<f32>() / n).collect();
         let gripper_ok = pairs.iter().filter(|(p, t)| (p[dim - 1] < 0.0) == (t[dim - 1] < 0.0)).count();
         Some(LabelReport {
@@ -152,8 +175,37 @@ impl LabelReport {
             l1_per_dim,
             gripper_accuracy: gripper_ok as f32 / n,
             sign_agreement: (0..3).map(|d| axis_agreement(space, d, &pairs)).collect(),
+            by_variant: by_variant(&labeled.episodes, gripper_hits),
+            mean_close_lag_steps: mean_close_lag(&labeled.episodes),
         })
     }
+}
+
+fn closes(action: &Action) -> bool {
+    action.gripper < 0.0
+}
+
+fn by_variant(episodes: &[Episode], hits: impl Fn(&Episode) -> (usize, usize)) -> Vec<VariantAccuracy> {
+    let mut totals: std::collections::BTreeMap<&str, (usize, usize)> = Default::default();
+    for e in episodes {
+        let (ok, n) = hits(e);
+        let t = totals.entry(e.variant.as_str()).or_default();
+        (t.0, t.1) = (t.0 + ok, t.1 + n);
+    }
+    totals
+        .into_iter()
+        .filter(|(_, (_, n))| *n > 0)
+        .map(|(v, (ok, n))| VariantAccuracy { variant: v.to_string(), steps: n, gripper_accuracy: ok as f32 / n as f32 })
+        .collect()
+}
+
+/// Mean over episodes of (first labeled close − first true close), in steps.
+fn mean_close_lag(episodes: &[Episode]) -> Option<f32> {
+    let first = |e: &Episode, truth: bool| {
+        e.steps.iter().position(|s| if truth { s.true_action.is_some_and(|a| closes(&a)) } else { s.action.is_some_and(|a| closes(&a)) })
+    };
+    let lags: Vec<f32> = episodes.iter().filter_map(|e| Some(first(e, false)? as f32 - first(e, true)? as f32)).collect();
+    (!lags.is_empty()).then(|| lags.iter().sum::<f32>() / lags.len() as f32)
 }
 
 fn axis_agreement(space: ActionSpace, d: usize, pairs: &[(Vec<f32>, Vec<f32>)]) -> AxisAgreement {
@@ -207,6 +259,7 @@ fn trace_panels(index: usize, episode: &Episode, names: &[&str]) -> Vec<Panel> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use handoff_core::{Observation, Step};
 
     #[test]
     fn grasp_state_is_previous_predicted_gripper_binarized() {
@@ -214,5 +267,34 @@ mod tests {
         let labels = [a(0.9), a(-0.3), a(-0.8), a(0.1), a(0.4)];
         assert_eq!(grasp_states(&labels), vec![1.0, 1.0, -1.0, -1.0, 1.0]);
         assert!(grasp_states(&[]).is_empty());
+    }
+
+    /// An episode whose labels and truths close at the given steps (open before).
+    fn episode(variant: &str, len: usize, label_close: usize, true_close: usize) -> Episode {
+        let a = |closed: bool| Action::position([0.0; 3], if closed { -1.0 } else { 1.0 });
+        let steps = (0..len)
+            .map(|t| Step {
+                observation: Observation { image: Frame::black(4, 4), grasp_state: 1.0 },
+                action: Some(a(t >= label_close)),
+                true_action: Some(a(t >= true_close)),
+            })
+            .collect();
+        Episode { task: "t".into(), variant: variant.into(), steps, success: None }
+    }
+
+    #[test]
+    fn close_lag_and_per_variant_accuracy() {
+        let episodes = vec![episode("b", 6, 4, 2), episode("a", 6, 2, 2), episode("a", 6, 3, 2)];
+        assert_eq!(mean_close_lag(&episodes), Some(1.0));
+        let hits = |e: &Episode| {
+            let n = e.steps.len() - 1;
+            let ok = e.steps[..n].iter().filter(|s| closes(&s.action.unwrap()) == closes(&s.true_action.unwrap())).count();
+            (ok, n)
+        };
+        let v = by_variant(&episodes, hits);
+        assert_eq!(v.iter().map(|v| v.variant.as_str()).collect::<Vec<_>>(), ["a", "b"]);
+        assert_eq!((v[0].steps, v[1].steps), (10, 5));
+        assert!((v[0].gripper_accuracy - 0.9).abs() < 1e-6 && (v[1].gripper_accuracy - 0.6).abs() < 1e-6);
+        assert_eq!(mean_close_lag(&[episode("a", 3, 9, 9)]), None);
     }
 }

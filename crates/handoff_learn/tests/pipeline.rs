@@ -172,6 +172,9 @@ fn labeling_sets_grasp_state_from_previous_prediction_and_reports_quality() {
     assert_eq!(report.steps, 3 * 11);
     assert_eq!(report.l1_per_dim.len(), 4);
     assert!((0.0..=1.0).contains(&report.gripper_accuracy));
+    assert_eq!(report.by_variant.iter().map(|v| v.steps).sum::<usize>(), report.steps);
+    let weighted: f32 = report.by_variant.iter().map(|v| v.gripper_accuracy * v.steps as f32).sum();
+    assert!((weighted / report.steps as f32 - report.gripper_accuracy).abs() < 1e-5);
     let written = write_label_report(&dir.path().join("report"), &report, &labeled).unwrap();
     assert_eq!(written.len(), 4);
     assert!(written.iter().all(|p| p.exists()));
