@@ -7,7 +7,7 @@
 //! in the paper. The hand is always in the top third of its own camera's image and casts no
 //! shadow, so masking the top 36 % hides it completely. Both cameras are aimed so that an object
 //! held between the fingertips still shows just below the masked rows (the masking test sees the
-//! hand no lower than row 22 for the robot and 31 for the person), as in the paper's figure 2:
+//! hand no lower than row 22 for the robot and 32 for the person), as in the paper's figure 2:
 //! that is where the grasp cues (the object turning into the grip, rising with the camera) show.
 use handoff_core::{CameraInfo, Embodiment, IMAGE_SIZE};
 use rapier3d::math::Vec3;
@@ -148,11 +148,13 @@ fn human_hand() -> HandModel {
         max_force_n: 18.0,
         finger_mass_kg: 0.2,
         camera: CameraMount {
-            offset: Vec3::new(-0.09, 0.01, 0.095),
-            // The same camera as the robot's (as in the paper), strapped to the forearm a little
-            // behind and above the robot's mount and tilted further forward, so that the cube
-            // between the fingertips shows under the mask about as it does for the robot.
-            pitch_deg: 20.0,
+            offset: Vec3::new(-0.078, 0.01, 0.088),
+            // The same camera as the robot's (as in the paper), strapped to the forearm where it
+            // sees roughly what the robot's does: a few millimetres off the robot's mount and a
+            // degree more tilted. The hand still ends above the mask line (row 32 of 36), and a
+            // cube between the fingertips shows under it as for the robot; a mount further back
+            // hid the grasp cues, and the labelled grasps lagged (README, measurements).
+            pitch_deg: 17.0,
             fov_deg: 70.0,
             response: ColorResponse { gain_rgb: Vec3::new(1.0, 1.0, 1.0), gamma: 2.2, contrast: 1.0 },
         },
