@@ -256,6 +256,7 @@ impl<'a> Planner<'a> {
             l1: r.l1_per_dim.iter().map(|&v| v as f64).collect(),
             gripper_accuracy: 100.0 * r.gripper_accuracy as f64,
             sign_agreement: r.sign_agreement.iter().map(|a| 100.0 * a.agreement.unwrap_or(f32::NAN) as f64).collect(),
+            close_lag_steps: r.mean_close_lag_steps.map(f64::from),
             traces_png: traces.is_file().then(|| self.rel(&traces)),
         })
     }

@@ -92,6 +92,8 @@ pub struct LabelQuality {
     pub gripper_accuracy: f64,
     /// Sign agreement per translation axis on moving steps, %.
     pub sign_agreement: Vec<f64>,
+    /// Mean steps from the true first close to the first labeled close (positive: labels lag).
+    pub close_lag_steps: Option<f64>,
     /// The traces plot, relative to the experiment folder.
     pub traces_png: Option<String>,
 }
@@ -155,10 +157,15 @@ pub fn terminal_text(report: &Report) -> String {
         }
     }
     for l in &report.labels {
-        let _ = writeln!(s, "\ninverse model ({}, {}): gripper accuracy {:.1}%, sign agreement {:?}%, L1 {:?}",
-            l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, round(&l.sign_agreement), round(&l.l1));
+        let _ = writeln!(s, "\ninverse model ({}, {}): gripper accuracy {:.1}%, first close {} steps late, sign agreement {:?}%, L1 {:?}",
+            l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, lag_text(l), round(&l.sign_agreement), round(&l.l1));
     }
     s
+}
+
+/// The close lag as a signed number of steps, or `n/a`.
+fn lag_text(l: &LabelQuality) -> String {
+    l.close_lag_steps.map_or_else(|| "n/a".to_string(), |v| format!("{v:+.2}"))
 }
 
 fn round(v: &[f64]) -> Vec<f64> {
@@ -188,9 +195,9 @@ pub fn markdown(report: &Report) -> String {
         }
     }
     let _ = writeln!(s, "\n![success rates](bar_plot.svg)\n\n## Inverse-model label quality (held-out human demos)\n");
-    let _ = writeln!(s, "| task | images | gripper accuracy % | sign agreement % (x, y, z) | L1 per dimension |\n|---|---|---|---|---|");
+    let _ = writeln!(s, "| task | images | gripper accuracy % | first close, steps late | sign agreement % (x, y, z) | L1 per dimension |\n|---|---|---|---|---|---|");
     for l in &report.labels {
-        let _ = writeln!(s, "| {} | {} | {:.1} | {:?} | {:?} |", l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, round(&l.sign_agreement), round(&l.l1));
+        let _ = writeln!(s, "| {} | {} | {:.1} | {} | {:?} | {:?} |", l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, lag_text(l), round(&l.sign_agreement), round(&l.l1));
     }
     for l in report.labels.iter().filter_map(|l| l.traces_png.as_ref().map(|p| (l, p))) {
         let _ = writeln!(s, "\n![label traces {} {}]({})", l.0.task, l.0.masked, l.1);
@@ -254,9 +261,9 @@ pub fn html(report: &Report, root: &Path) -> String {
         s.push_str("</ul>");
     }
     let _ = write!(s, "<h2>Out-of-distribution success</h2>{}", bar_plot_svg(report));
-    s.push_str("<h2>Inverse-model label quality (held-out human demos)</h2><table><tr><th>task</th><th>images</th><th>gripper accuracy %</th><th>sign agreement % (x, y, z)</th><th>L1 per dimension</th></tr>");
+    s.push_str("<h2>Inverse-model label quality (held-out human demos)</h2><table><tr><th>task</th><th>images</th><th>gripper accuracy %</th><th>first close, steps late</th><th>sign agreement % (x, y, z)</th><th>L1 per dimension</th></tr>");
     for l in &report.labels {
-        let _ = write!(s, "<tr><td>{}</td><td>{}</td><td>{:.1}</td><td>{:?}</td><td>{:?}</td></tr>", l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, round(&l.sign_agreement), round(&l.l1));
+        let _ = write!(s, "<tr><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:?}</td><td>{:?}</td></tr>", l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, lag_text(l), round(&l.sign_agreement), round(&l.l1));
     }
     s.push_str("</table>");
     for l in &report.labels {
