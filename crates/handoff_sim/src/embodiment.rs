@@ -49,6 +49,19 @@ pub(crate) struct CameraMount {
     pub response: ColorResponse,
 }
 
+impl CameraMount {
+    /// The one camera model both embodiments carry (as in the paper: the same camera on the
+    /// robot's wrist and on the person's forearm), at `offset` with `pitch_deg` of tilt.
+    fn eye_in_hand(offset: Vec3, pitch_deg: f32) -> CameraMount {
+        CameraMount {
+            offset,
+            pitch_deg,
+            fov_deg: 70.0,
+            response: ColorResponse { gain_rgb: Vec3::new(1.0, 1.0, 1.0), gamma: 2.2, contrast: 1.0 },
+        }
+    }
+}
+
 /// A hand: finger parts (for the +y finger; the −y finger mirrors `thumb` or `finger`), grip and camera.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct HandModel {
@@ -114,12 +127,7 @@ fn robot_gripper() -> HandModel {
         finger_height_m: 0.0,
         max_force_n: 25.0,
         finger_mass_kg: 0.15,
-        camera: CameraMount {
-            offset: Vec3::new(-0.075, 0.0, 0.085),
-            pitch_deg: 16.0,
-            fov_deg: 70.0,
-            response: ColorResponse { gain_rgb: Vec3::new(1.0, 1.0, 1.0), gamma: 2.2, contrast: 1.0 },
-        },
+        camera: CameraMount::eye_in_hand(Vec3::new(-0.075, 0.0, 0.085), 16.0),
     }
 }
 
@@ -147,17 +155,12 @@ fn human_hand() -> HandModel {
         finger_height_m: 0.0,
         max_force_n: 18.0,
         finger_mass_kg: 0.2,
-        camera: CameraMount {
-            offset: Vec3::new(-0.078, 0.01, 0.088),
-            // The same camera as the robot's (as in the paper), strapped to the forearm where it
-            // sees roughly what the robot's does: a few millimetres off the robot's mount and a
-            // degree more tilted. The hand still ends above the mask line (row 32 of 36), and a
-            // cube between the fingertips shows under it as for the robot; a mount further back
-            // hid the grasp cues, and the labelled grasps lagged (README, measurements).
-            pitch_deg: 17.0,
-            fov_deg: 70.0,
-            response: ColorResponse { gain_rgb: Vec3::new(1.0, 1.0, 1.0), gamma: 2.2, contrast: 1.0 },
-        },
+        // The robot's camera, strapped to the forearm where it sees roughly what the robot's
+        // does: a few millimetres off the robot's mount and a degree more tilted. The hand still
+        // ends above the mask line (row 32 of 36), and a cube between the fingertips shows under
+        // it as for the robot; a mount further back hid the grasp cues, and the labelled grasps
+        // lagged (README, measurements).
+        camera: CameraMount::eye_in_hand(Vec3::new(-0.078, 0.01, 0.088), 17.0),
     }
 }
 
