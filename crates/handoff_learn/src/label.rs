@@ -160,13 +160,8 @@ impl LabelReport {
         }
         let dim = space.dim();
         let n = pairs.len() as f32;
-        let gripper_hits = |e: &Episode| -> (usize, usize) {
-            let counted = e.steps.iter().take(e.steps.len().saturating_sub(1));
-            let judged: Vec<bool> = counted.filter_map(|s| Some(closes(&s.action?) == closes(&s.true_action?))).collect();
-            (judged.iter().filter(|ok| **ok).count(), judged.len())
-        };
         let l1_per_dim: Vec<f32> = (0..dim).map(|d| pairs.iter().map(|(p, t)| (p[d] - t[d]).abs()).sum::<f32>() / n).collect();
-        let gripper_ok = pairs.iter().filter(|(p, t)| (p[dim - 1] < 0.0) == (t[dim - 1] < 0.0)).count();
+        let gripper_ok: usize = labeled.episodes.iter().map(|e| gripper_hits(e).0).sum();
         Some(LabelReport {
             episodes: labeled.episodes.len(),
             steps: pairs.len(),
@@ -175,20 +170,24 @@ impl LabelReport {
             l1_per_dim,
             gripper_accuracy: gripper_ok as f32 / n,
             sign_agreement: (0..3).map(|d| axis_agreement(space, d, &pairs)).collect(),
-            by_variant: by_variant(&labeled.episodes, gripper_hits),
+            by_variant: by_variant(&labeled.episodes),
             mean_close_lag_steps: mean_close_lag(&labeled.episodes),
         })
     }
 }
 
-fn closes(action: &Action) -> bool {
-    action.gripper < 0.0
+/// (Gripper signs that match, pairs judged) over the labeled pairs of an episode that have a true
+/// action (the repeated last label is not judged).
+fn gripper_hits(e: &Episode) -> (usize, usize) {
+    let counted = e.steps.iter().take(e.steps.len().saturating_sub(1));
+    let judged: Vec<bool> = counted.filter_map(|s| Some(s.action?.closes() == s.true_action?.closes())).collect();
+    (judged.iter().filter(|ok| **ok).count(), judged.len())
 }
 
-fn by_variant(episodes: &[Episode], hits: impl Fn(&Episode) -> (usize, usize)) -> Vec<VariantAccuracy> {
+fn by_variant(episodes: &[Episode]) -> Vec<VariantAccuracy> {
     let mut totals: std::collections::BTreeMap<&str, (usize, usize)> = Default::default();
     for e in episodes {
-        let (ok, n) = hits(e);
+        let (ok, n) = gripper_hits(e);
         let t = totals.entry(e.variant.as_str()).or_default();
         (t.0, t.1) = (t.0 + ok, t.1 + n);
     }
@@ -202,7 +201,7 @@ fn by_variant(episodes: &[Episode], hits: impl Fn(&Episode) -> (usize, usize)) -
 /// Mean over episodes of (first labeled close − first true close), in steps.
 fn mean_close_lag(episodes: &[Episode]) -> Option<f32> {
     let first = |e: &Episode, truth: bool| {
-        e.steps.iter().position(|s| if truth { s.true_action.is_some_and(|a| closes(&a)) } else { s.action.is_some_and(|a| closes(&a)) })
+        e.steps.iter().position(|s| if truth { s.true_action } else { s.action }.is_some_and(|a| a.closes()))
     };
     let lags: Vec<f32> = episodes.iter().filter_map(|e| Some(first(e, false)? as f32 - first(e, true)? as f32)).collect();
     (!lags.is_empty()).then(|| lags.iter().sum::<f32>() / lags.len() as f32)
@@ -286,12 +285,7 @@ mod tests {
     fn close_lag_and_per_variant_accuracy() {
         let episodes = vec![episode("b", 6, 4, 2), episode("a", 6, 2, 2), episode("a", 6, 3, 2)];
         assert_eq!(mean_close_lag(&episodes), Some(1.0));
-        let hits = |e: &Episode| {
-            let n = e.steps.len() - 1;
-            let ok = e.steps[..n].iter().filter(|s| closes(&s.action.unwrap()) == closes(&s.true_action.unwrap())).count();
-            (ok, n)
-        };
-        let v = by_variant(&episodes, hits);
+        let v = by_variant(&episodes);
         assert_eq!(v.iter().map(|v| v.variant.as_str()).collect::<Vec<_>>(), ["a", "b"]);
         assert_eq!((v[0].steps, v[1].steps), (10, 5));
         assert!((v[0].gripper_accuracy - 0.9).abs() < 1e-6 && (v[1].gripper_accuracy - 0.6).abs() < 1e-6);
