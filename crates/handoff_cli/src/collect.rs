@@ -63,7 +63,10 @@ pub enum KindArg {
 /// Collects, writes and summarizes.
 pub fn run(args: Args) -> Result<()> {
     if args.out.exists() && !args.overwrite {
-        bail!("{} already exists; pass --overwrite to replace it", args.out.display());
+        bail!(
+            "{} already exists; pass --overwrite to replace it",
+            args.out.display()
+        );
     }
     let mut catalog = Catalog::builtin()?;
     for file in &args.task_files {
@@ -108,9 +111,20 @@ pub fn run(args: Args) -> Result<()> {
         camera: handoff_sim::camera_info(embodiment),
     };
     let dataset = Dataset { info, episodes };
-    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
-    dataset.write(&args.out, mode).with_context(|| format!("writing {}", args.out.display()))?;
-    summarize(&dataset, &args.out, simulated.as_secs_f64(), started.elapsed().as_secs_f64());
+    let mode = if args.overwrite {
+        WriteMode::Overwrite
+    } else {
+        WriteMode::CreateNew
+    };
+    dataset
+        .write(&args.out, mode)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    summarize(
+        &dataset,
+        &args.out,
+        simulated.as_secs_f64(),
+        started.elapsed().as_secs_f64(),
+    );
     Ok(())
 }
 
@@ -120,8 +134,12 @@ fn progress(amount: Amount) -> ProgressBar {
         Amount::Steps(n) => (n, "steps"),
     };
     let bar = ProgressBar::new(n as u64);
-    let template = format!("{{spinner}} collecting [{{bar:40}}] {{pos}}/{{len}} {unit} ({{per_sec}}, eta {{eta}})");
-    bar.set_style(ProgressStyle::with_template(&template).unwrap_or_else(|_| ProgressStyle::default_bar()));
+    let template = format!(
+        "{{spinner}} collecting [{{bar:40}}] {{pos}}/{{len}} {unit} ({{per_sec}}, eta {{eta}})"
+    );
+    bar.set_style(
+        ProgressStyle::with_template(&template).unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
     bar
 }
 
@@ -141,7 +159,10 @@ fn summarize(ds: &Dataset, out: &std::path::Path, simulated_s: f64, total_s: f64
     if ds.info.kind == EpisodeKind::Demo {
         println!("{:<20} {:>8} {:>9}", "variant", "episodes", "success");
         for (variant, (n, ok)) in per_variant {
-            println!("{variant:<20} {n:>8} {:>8.1}%", 100.0 * ok as f64 / n.max(1) as f64);
+            println!(
+                "{variant:<20} {n:>8} {:>8.1}%",
+                100.0 * ok as f64 / n.max(1) as f64
+            );
         }
     }
 }

@@ -32,7 +32,11 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let catalog = Catalog::builtin()?;
     let task = catalog.task(&args.task)?;
-    let variants = if args.variants.is_empty() { task.variant_names().into_iter().map(String::from).collect() } else { args.variants.clone() };
+    let variants = if args.variants.is_empty() {
+        task.variant_names().into_iter().map(String::from).collect()
+    } else {
+        args.variants.clone()
+    };
     let spec = TaskSpec {
         task: args.task.clone(),
         robot_variant: variants[0].clone(),
@@ -46,11 +50,33 @@ pub fn run(args: Args) -> Result<()> {
     };
     let out = args.out.unwrap_or_else(|| args.policy.join("eval"));
     let root = out.parent().map(PathBuf::from).unwrap_or_default();
-    let records = handoff_experiment::rollouts(&catalog, &spec, Method::Ours, &args.policy, &out, &root, args.seed)?;
+    let records = handoff_experiment::rollouts(
+        &catalog,
+        &spec,
+        Method::Ours,
+        &args.policy,
+        &out,
+        &root,
+        args.seed,
+    )?;
     let path = out.join("rollouts.json");
-    handoff_experiment::write_json(&path, &records).with_context(|| format!("writing {}", path.display()))?;
-    let table = task_table(&args.task, &variants[0], &variants, &[Method::Ours], &records);
-    let report = Report { name: args.policy.display().to_string(), tables: vec![table], labels: vec![], loss_curves: vec![], gifs: vec![], seconds: 0.0 };
+    handoff_experiment::write_json(&path, &records)
+        .with_context(|| format!("writing {}", path.display()))?;
+    let table = task_table(
+        &args.task,
+        &variants[0],
+        &variants,
+        &[Method::Ours],
+        &records,
+    );
+    let report = Report {
+        name: args.policy.display().to_string(),
+        tables: vec![table],
+        labels: vec![],
+        loss_curves: vec![],
+        gifs: vec![],
+        seconds: 0.0,
+    };
     println!("{}", terminal_text(&report).replace("ours", "policy"));
     println!("rollouts: {}; GIFs in {}", path.display(), out.display());
     Ok(())

@@ -18,15 +18,20 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let catalog = Catalog::builtin()?;
     let spec = ExperimentSpec::from_file(&args.spec)?;
-    let out = args.out.unwrap_or_else(|| PathBuf::from("experiments").join(&spec.name));
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("experiments").join(&spec.name));
     let plan = spec.plan(&args.spec, &catalog)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let outcome = run_experiment(&plan, &catalog, &out)?;
     println!("{}", terminal_text(&outcome.report));
     println!(
         "\n{} stages ran, {} came from the cache, in {:.0} s. Report: {}, {}",
-        outcome.ran.len(), outcome.cached.len(), outcome.report.seconds,
-        out.join("report.md").display(), out.join("report.html").display()
+        outcome.ran.len(),
+        outcome.cached.len(),
+        outcome.report.seconds,
+        out.join("report.md").display(),
+        out.join("report.html").display()
     );
     Ok(())
 }

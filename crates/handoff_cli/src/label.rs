@@ -27,30 +27,68 @@ pub struct Args {
 /// Labels, writes, and prints the label quality where it can be measured.
 pub fn run(args: Args) -> Result<()> {
     if args.out.exists() && !args.overwrite {
-        bail!("{} already exists; pass --overwrite to replace it", args.out.display());
+        bail!(
+            "{} already exists; pass --overwrite to replace it",
+            args.out.display()
+        );
     }
-    let human = Dataset::read(&args.human).with_context(|| format!("reading {}", args.human.display()))?;
+    let human =
+        Dataset::read(&args.human).with_context(|| format!("reading {}", args.human.display()))?;
     let (labeled, report) = handoff_learn::label(&args.idm, &human)?;
-    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
-    labeled.write(&args.out, mode).with_context(|| format!("writing {}", args.out.display()))?;
-    println!("{}: {} episodes, {} frames labeled by {}", args.out.display(), labeled.episodes.len(), labeled.num_frames(), args.idm.display());
+    let mode = if args.overwrite {
+        WriteMode::Overwrite
+    } else {
+        WriteMode::CreateNew
+    };
+    labeled
+        .write(&args.out, mode)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "{}: {} episodes, {} frames labeled by {}",
+        args.out.display(),
+        labeled.episodes.len(),
+        labeled.num_frames(),
+        args.idm.display()
+    );
     if let Some(report) = report {
-        let dir = args.report.unwrap_or_else(|| PathBuf::from(format!("{}_report", args.out.display())));
+        let dir = args
+            .report
+            .unwrap_or_else(|| PathBuf::from(format!("{}_report", args.out.display())));
         let files = handoff_learn::write_label_report(&dir, &report, &labeled)?;
-        println!("label quality over {} episodes, {} steps (true actions from the simulator):", report.episodes, report.steps);
-        println!("  gripper accuracy {:.1}%, mean L1 {:.3}", 100.0 * report.gripper_accuracy, report.mean_l1);
+        println!(
+            "label quality over {} episodes, {} steps (true actions from the simulator):",
+            report.episodes, report.steps
+        );
+        println!(
+            "  gripper accuracy {:.1}%, mean L1 {:.3}",
+            100.0 * report.gripper_accuracy,
+            report.mean_l1
+        );
         for (dim, l1) in report.dims.iter().zip(&report.l1_per_dim) {
             println!("  L1 {dim:<12} {l1:.3}");
         }
         for a in &report.sign_agreement {
-            let pct = a.agreement.map(|v| format!("{:.1}%", 100.0 * v)).unwrap_or_else(|| "n/a".into());
-            println!("  sign agreement {:<8} {pct} over {} steps with |true| >= 0.2", a.axis, a.steps);
+            let pct = a
+                .agreement
+                .map(|v| format!("{:.1}%", 100.0 * v))
+                .unwrap_or_else(|| "n/a".into());
+            println!(
+                "  sign agreement {:<8} {pct} over {} steps with |true| >= 0.2",
+                a.axis, a.steps
+            );
         }
         for v in &report.by_variant {
-            println!("  gripper accuracy {:<16} {:.1}% over {} steps", v.variant, 100.0 * v.gripper_accuracy, v.steps);
+            println!(
+                "  gripper accuracy {:<16} {:.1}% over {} steps",
+                v.variant,
+                100.0 * v.gripper_accuracy,
+                v.steps
+            );
         }
         if let Some(lag) = report.mean_close_lag_steps {
-            println!("  first close labeled {lag:+.2} steps after the true one (mean over episodes)");
+            println!(
+                "  first close labeled {lag:+.2} steps after the true one (mean over episodes)"
+            );
         }
         for f in files {
             println!("  wrote {}", f.display());

@@ -32,14 +32,22 @@ pub struct Args {
 
 impl Args {
     fn options(&self) -> RunOptions {
-        RunOptions { overwrite: self.overwrite, resume: self.resume, steps_override: self.steps, progress: true }
+        RunOptions {
+            overwrite: self.overwrite,
+            resume: self.resume,
+            steps_override: self.steps,
+            progress: true,
+        }
     }
 
     fn datasets(&self) -> Result<Vec<Dataset>> {
         if self.data.is_empty() {
             bail!("give at least one --data folder");
         }
-        self.data.iter().map(|p| Dataset::read(p).with_context(|| format!("reading dataset {}", p.display()))).collect()
+        self.data
+            .iter()
+            .map(|p| Dataset::read(p).with_context(|| format!("reading dataset {}", p.display())))
+            .collect()
     }
 }
 

@@ -30,15 +30,26 @@ impl Frame {
         if pixels.len() != expected {
             return Err(CoreError::invalid(
                 "frame",
-                format!("{width}x{height} RGB needs {expected} bytes, got {}", pixels.len()),
+                format!(
+                    "{width}x{height} RGB needs {expected} bytes, got {}",
+                    pixels.len()
+                ),
             ));
         }
-        Ok(Frame { width, height, pixels })
+        Ok(Frame {
+            width,
+            height,
+            pixels,
+        })
     }
 
     /// An all-black frame.
     pub fn black(width: u32, height: u32) -> Self {
-        Frame { width, height, pixels: vec![0; width as usize * height as usize * 3] }
+        Frame {
+            width,
+            height,
+            pixels: vec![0; width as usize * height as usize * 3],
+        }
     }
 
     /// Width in pixels.
@@ -79,15 +90,26 @@ impl Frame {
         use image::ImageEncoder;
         let mut out = Vec::with_capacity(self.pixels.len() / 2);
         PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
-            .write_image(&self.pixels, self.width, self.height, image::ExtendedColorType::Rgb8)
-            .map_err(|source| CoreError::Image { what: "encoding frame".into(), source })?;
+            .write_image(
+                &self.pixels,
+                self.width,
+                self.height,
+                image::ExtendedColorType::Rgb8,
+            )
+            .map_err(|source| CoreError::Image {
+                what: "encoding frame".into(),
+                source,
+            })?;
         Ok(out)
     }
 
     /// Decodes PNG (or any format `image` reads) bytes into an RGB frame.
     pub fn from_png(bytes: &[u8]) -> Result<Self> {
         let img = image::load_from_memory(bytes)
-            .map_err(|source| CoreError::Image { what: "decoding frame".into(), source })?
+            .map_err(|source| CoreError::Image {
+                what: "decoding frame".into(),
+                source,
+            })?
             .into_rgb8();
         let (width, height) = img.dimensions();
         Frame::new(width, height, img.into_raw())
@@ -118,7 +140,15 @@ impl ActionSpace {
         match self {
             ActionSpace::Position => vec!["delta_x", "delta_y", "delta_z", "gripper"],
             ActionSpace::PositionRotation => {
-                vec!["delta_x", "delta_y", "delta_z", "delta_roll", "delta_pitch", "delta_yaw", "gripper"]
+                vec![
+                    "delta_x",
+                    "delta_y",
+                    "delta_z",
+                    "delta_roll",
+                    "delta_pitch",
+                    "delta_yaw",
+                    "gripper",
+                ]
             }
         }
     }
@@ -139,7 +169,11 @@ pub struct Action {
 impl Action {
     /// A 3-DoF action.
     pub fn position(delta_position: [f32; 3], gripper: f32) -> Self {
-        Action { delta_position, delta_rotation: None, gripper }
+        Action {
+            delta_position,
+            delta_rotation: None,
+            gripper,
+        }
     }
 
     /// The action space this action belongs to.
@@ -165,18 +199,29 @@ impl Action {
         if values.len() != space.dim() {
             return Err(CoreError::invalid(
                 "action",
-                format!("{space:?} needs {} values, got {}", space.dim(), values.len()),
+                format!(
+                    "{space:?} needs {} values, got {}",
+                    space.dim(),
+                    values.len()
+                ),
             ));
         }
         if let Some(bad) = values.iter().find(|v| !v.is_finite()) {
-            return Err(CoreError::invalid("action", format!("non-finite component {bad}")));
+            return Err(CoreError::invalid(
+                "action",
+                format!("non-finite component {bad}"),
+            ));
         }
         let delta_position = [values[0], values[1], values[2]];
         let delta_rotation = match space {
             ActionSpace::Position => None,
             ActionSpace::PositionRotation => Some([values[3], values[4], values[5]]),
         };
-        Ok(Action { delta_position, delta_rotation, gripper: values[space.dim() - 1] })
+        Ok(Action {
+            delta_position,
+            delta_rotation,
+            gripper: values[space.dim() - 1],
+        })
     }
 
     /// The same action with every component clamped to [-1, 1].
@@ -288,7 +333,11 @@ mod tests {
 
     #[test]
     fn action_round_trips_through_slice() {
-        let a = Action { delta_position: [0.1, -0.2, 0.3], delta_rotation: Some([0.0, 0.5, -1.0]), gripper: -1.0 };
+        let a = Action {
+            delta_position: [0.1, -0.2, 0.3],
+            delta_rotation: Some([0.0, 0.5, -1.0]),
+            gripper: -1.0,
+        };
         let b = Action::from_slice(ActionSpace::PositionRotation, &a.to_vec()).unwrap();
         assert_eq!(a, b);
     }

@@ -105,11 +105,18 @@ impl CoreError {
 
     /// Builds a [`CoreError::Field`].
     pub fn field(path: impl Into<PathBuf>, field: &str, reason: impl Into<String>) -> Self {
-        CoreError::Field { path: path.into(), field: field.to_string(), reason: reason.into() }
+        CoreError::Field {
+            path: path.into(),
+            field: field.to_string(),
+            reason: reason.into(),
+        }
     }
 
     /// Builds a [`CoreError::Invalid`].
     pub fn invalid(what: &str, reason: impl Into<String>) -> Self {
-        CoreError::Invalid { what: what.to_string(), reason: reason.into() }
+        CoreError::Invalid {
+            what: what.to_string(),
+            reason: reason.into(),
+        }
     }
 }

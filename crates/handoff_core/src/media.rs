@@ -9,7 +9,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| CoreError::io(parent, e))?;
     }
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
     std::fs::write(&tmp, bytes).map_err(|e| CoreError::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, e))
@@ -26,15 +29,21 @@ pub fn write_gif(path: &Path, frames: &[Frame], fps: u32, scale: u32) -> Result<
     let mut bytes = Vec::new();
     {
         let mut enc = GifEncoder::new_with_speed(&mut bytes, 10);
-        let gif_err = |source| CoreError::Image { what: format!("GIF {}", path.display()), source };
+        let gif_err = |source| CoreError::Image {
+            what: format!("GIF {}", path.display()),
+            source,
+        };
         enc.set_repeat(Repeat::Infinite).map_err(gif_err)?;
         let delay = image::Delay::from_numer_denom_ms(1000, fps.max(1));
         for f in frames {
             let big = upscale(f, scale.max(1));
             let rgba = image::RgbImage::from_raw(big.width(), big.height(), big.pixels().to_vec())
                 .map(|rgb| image::DynamicImage::ImageRgb8(rgb).into_rgba8())
-                .ok_or_else(|| CoreError::invalid("GIF frame", "pixel buffer does not match its size"))?;
-            enc.encode_frame(image::Frame::from_parts(rgba, 0, 0, delay)).map_err(gif_err)?;
+                .ok_or_else(|| {
+                    CoreError::invalid("GIF frame", "pixel buffer does not match its size")
+                })?;
+            enc.encode_frame(image::Frame::from_parts(rgba, 0, 0, delay))
+                .map_err(gif_err)?;
         }
     }
     write_atomic(path, &bytes)
@@ -54,17 +63,32 @@ pub fn upscale(frame: &Frame, scale: u32) -> Frame {
 
 /// Tiles rows of frames into one image with a `gap`-pixel grey border; short rows are padded.
 pub fn contact_sheet(rows: &[Vec<Frame>], gap: u32) -> Result<Frame> {
-    let first = rows.iter().flatten().next().ok_or_else(|| CoreError::invalid("contact sheet", "no frames"))?;
+    let first = rows
+        .iter()
+        .flatten()
+        .next()
+        .ok_or_else(|| CoreError::invalid("contact sheet", "no frames"))?;
     let (fw, fh) = (first.width(), first.height());
     let cols = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
-    let (w, h) = (cols * (fw + gap) + gap, rows.len() as u32 * (fh + gap) + gap);
+    let (w, h) = (
+        cols * (fw + gap) + gap,
+        rows.len() as u32 * (fh + gap) + gap,
+    );
     let mut sheet = Frame::new(w, h, vec![96; (w * h * 3) as usize])?;
     for (r, row) in rows.iter().enumerate() {
         for (c, f) in row.iter().enumerate() {
             if (f.width(), f.height()) != (fw, fh) {
-                return Err(CoreError::invalid("contact sheet", format!("frame {}x{} among {fw}x{fh} frames", f.width(), f.height())));
+                return Err(CoreError::invalid(
+                    "contact sheet",
+                    format!("frame {}x{} among {fw}x{fh} frames", f.width(), f.height()),
+                ));
             }
-            blit(&mut sheet, f, gap + c as u32 * (fw + gap), gap + r as u32 * (fh + gap));
+            blit(
+                &mut sheet,
+                f,
+                gap + c as u32 * (fw + gap),
+                gap + r as u32 * (fh + gap),
+            );
         }
     }
     Ok(sheet)
@@ -100,7 +124,10 @@ mod tests {
         let frames = vec![Frame::black(5, 5), Frame::new(5, 5, vec![200; 75]).unwrap()];
         write_gif(&dir.path().join("a.gif"), &frames, 5, 2).unwrap();
         write_png(&dir.path().join("a.png"), &frames[1]).unwrap();
-        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names.len(), 2, "{names:?}");
         assert!(image::open(dir.path().join("a.gif")).is_ok());
     }

@@ -45,8 +45,16 @@ impl Rate {
             k += usize::from(s);
         }
         let p = if n == 0 { 0.0 } else { k as f64 / n as f64 };
-        let stderr = if n == 0 { 0.0 } else { (p * (1.0 - p) / n as f64).sqrt() };
-        Rate { mean: 100.0 * p, stderr: 100.0 * stderr, n }
+        let stderr = if n == 0 {
+            0.0
+        } else {
+            (p * (1.0 - p) / n as f64).sqrt()
+        };
+        Rate {
+            mean: 100.0 * p,
+            stderr: 100.0 * stderr,
+            n,
+        }
     }
 
     fn text(&self) -> String {
@@ -70,13 +78,45 @@ pub struct TaskTable {
 }
 
 /// Builds the table of one task from its rollout records.
-pub fn task_table(task: &str, robot_variant: &str, variants: &[String], methods: &[Method], records: &[RolloutRecord]) -> TaskTable {
+pub fn task_table(
+    task: &str,
+    robot_variant: &str,
+    variants: &[String],
+    methods: &[Method],
+    records: &[RolloutRecord],
+) -> TaskTable {
     let of = |m: Method, keep: &dyn Fn(&str) -> bool| {
-        Rate::of(records.iter().filter(|r| r.task == task && r.method == m && keep(&r.variant)).map(|r| r.success))
+        Rate::of(
+            records
+                .iter()
+                .filter(|r| r.task == task && r.method == m && keep(&r.variant))
+                .map(|r| r.success),
+        )
     };
-    let rows = variants.iter().map(|v| (v.clone(), methods.iter().map(|&m| of(m, &|x| x == v)).collect())).collect();
-    let out_of_distribution = methods.iter().map(|&m| of(m, &|x| x != robot_variant && variants.iter().any(|v| v == x))).collect();
-    TaskTable { task: task.into(), robot_variant: robot_variant.into(), methods: methods.to_vec(), rows, out_of_distribution }
+    let rows = variants
+        .iter()
+        .map(|v| {
+            (
+                v.clone(),
+                methods.iter().map(|&m| of(m, &|x| x == v)).collect(),
+            )
+        })
+        .collect();
+    let out_of_distribution = methods
+        .iter()
+        .map(|&m| {
+            of(m, &|x| {
+                x != robot_variant && variants.iter().any(|v| v == x)
+            })
+        })
+        .collect();
+    TaskTable {
+        task: task.into(),
+        robot_variant: robot_variant.into(),
+        methods: methods.to_vec(),
+        rows,
+        out_of_distribution,
+    }
 }
 
 /// Label quality of one inverse model, as the labeling stage measured it.
@@ -117,20 +157,37 @@ pub struct Report {
 
 /// The best mean of a row; a row where every method failed has no best (nothing is bold).
 fn best(rates: &[Rate]) -> f64 {
-    let top = rates.iter().map(|r| r.mean).fold(f64::NEG_INFINITY, f64::max);
-    if top > 0.0 { top } else { f64::NAN }
+    let top = rates
+        .iter()
+        .map(|r| r.mean)
+        .fold(f64::NEG_INFINITY, f64::max);
+    if top > 0.0 {
+        top
+    } else {
+        f64::NAN
+    }
 }
 
 /// The paper-style comparison lines: ours against each other method on out-of-distribution variants.
 pub fn comparisons(table: &TaskTable) -> Vec<String> {
-    let Some(ours) = table.methods.iter().position(|m| *m == Method::Ours) else { return vec![] };
+    let Some(ours) = table.methods.iter().position(|m| *m == Method::Ours) else {
+        return vec![];
+    };
     let o = table.out_of_distribution[ours].mean;
     table
         .methods
         .iter()
         .zip(&table.out_of_distribution)
         .filter(|(m, _)| **m != Method::Ours)
-        .map(|(m, r)| format!("ours − {}: {:+.1} points ({:.1} vs {:.1})", m.label(), o - r.mean, o, r.mean))
+        .map(|(m, r)| {
+            format!(
+                "ours − {}: {:+.1} points ({:.1} vs {:.1})",
+                m.label(),
+                o - r.mean,
+                o,
+                r.mean
+            )
+        })
         .collect()
 }
 
@@ -138,14 +195,25 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
 pub fn terminal_text(report: &Report) -> String {
     let mut s = String::new();
     for t in &report.tables {
-        let _ = writeln!(s, "\n{} (robot demos in {}; success % ± s.e.)", t.task, t.robot_variant);
+        let _ = writeln!(
+            s,
+            "\n{} (robot demos in {}; success % ± s.e.)",
+            t.task, t.robot_variant
+        );
         let _ = write!(s, "{:<22}", "variant");
         for m in &t.methods {
             let _ = write!(s, "{:>16}", m.key());
         }
         let _ = writeln!(s);
-        for (v, rates) in t.rows.iter().chain(std::iter::once(&("out-of-distribution".to_string(), t.out_of_distribution.clone()))) {
-            let name = if *v == t.robot_variant { format!("{v} (robot)") } else { v.clone() };
+        for (v, rates) in t.rows.iter().chain(std::iter::once(&(
+            "out-of-distribution".to_string(),
+            t.out_of_distribution.clone(),
+        ))) {
+            let name = if *v == t.robot_variant {
+                format!("{v} (robot)")
+            } else {
+                v.clone()
+            };
             let _ = write!(s, "{name:<22}");
             for r in rates {
                 let _ = write!(s, "{:>16}", r.text());
@@ -165,7 +233,8 @@ pub fn terminal_text(report: &Report) -> String {
 
 /// The close lag as a signed number of steps, or `n/a`.
 fn lag_text(l: &LabelQuality) -> String {
-    l.close_lag_steps.map_or_else(|| "n/a".to_string(), |v| format!("{v:+.2}"))
+    l.close_lag_steps
+        .map_or_else(|| "n/a".to_string(), |v| format!("{v:+.2}"))
 }
 
 fn round(v: &[f64]) -> Vec<f64> {
@@ -173,12 +242,36 @@ fn round(v: &[f64]) -> Vec<f64> {
 }
 
 fn md_table(t: &TaskTable) -> String {
-    let mut s = format!("| variant | {} |\n|---|{}\n", t.methods.iter().map(|m| m.label()).collect::<Vec<_>>().join(" | "), "---|".repeat(t.methods.len()));
-    let ood = ("**out-of-distribution mean**".to_string(), t.out_of_distribution.clone());
+    let mut s = format!(
+        "| variant | {} |\n|---|{}\n",
+        t.methods
+            .iter()
+            .map(|m| m.label())
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(t.methods.len())
+    );
+    let ood = (
+        "**out-of-distribution mean**".to_string(),
+        t.out_of_distribution.clone(),
+    );
     for (v, rates) in t.rows.iter().chain(std::iter::once(&ood)) {
         let top = best(rates);
-        let name = if *v == t.robot_variant { format!("*{v} (robot demos)*") } else { v.clone() };
-        let cells: Vec<String> = rates.iter().map(|r| if r.mean == top { format!("**{}**", r.text()) } else { r.text() }).collect();
+        let name = if *v == t.robot_variant {
+            format!("*{v} (robot demos)*")
+        } else {
+            v.clone()
+        };
+        let cells: Vec<String> = rates
+            .iter()
+            .map(|r| {
+                if r.mean == top {
+                    format!("**{}**", r.text())
+                } else {
+                    r.text()
+                }
+            })
+            .collect();
         let _ = writeln!(s, "| {name} | {} |", cells.join(" | "));
     }
     s
@@ -197,9 +290,22 @@ pub fn markdown(report: &Report) -> String {
     let _ = writeln!(s, "\n![success rates](bar_plot.svg)\n\n## Inverse-model label quality (held-out human demos)\n");
     let _ = writeln!(s, "| task | images | gripper accuracy % | first close, steps late | sign agreement % (x, y, z) | L1 per dimension |\n|---|---|---|---|---|---|");
     for l in &report.labels {
-        let _ = writeln!(s, "| {} | {} | {:.1} | {} | {:?} | {:?} |", l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, lag_text(l), round(&l.sign_agreement), round(&l.l1));
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.1} | {} | {:?} | {:?} |",
+            l.task,
+            if l.masked { "masked" } else { "unmasked" },
+            l.gripper_accuracy,
+            lag_text(l),
+            round(&l.sign_agreement),
+            round(&l.l1)
+        );
     }
-    for l in report.labels.iter().filter_map(|l| l.traces_png.as_ref().map(|p| (l, p))) {
+    for l in report
+        .labels
+        .iter()
+        .filter_map(|l| l.traces_png.as_ref().map(|p| (l, p)))
+    {
         let _ = writeln!(s, "\n![label traces {} {}]({})", l.0.task, l.0.masked, l.1);
     }
     let _ = writeln!(s, "\n## Loss curves\n");
@@ -216,9 +322,16 @@ pub fn markdown(report: &Report) -> String {
 
 /// A grouped bar plot of out-of-distribution success per method and task, as SVG.
 pub fn bar_plot_svg(report: &Report) -> String {
-    let colors = ["#888888", "#c9a227", "#2a7de1", "#d9534f", "#5cb85c", "#9b59b6"];
+    let colors = [
+        "#888888", "#c9a227", "#2a7de1", "#d9534f", "#5cb85c", "#9b59b6",
+    ];
     let groups = report.tables.len().max(1);
-    let methods = report.tables.first().map(|t| t.methods.len()).unwrap_or(1).max(1);
+    let methods = report
+        .tables
+        .first()
+        .map(|t| t.methods.len())
+        .unwrap_or(1)
+        .max(1);
     let (w, h, left, bottom) = (160.0 * groups as f64 + 80.0, 300.0, 50.0, 40.0);
     let bar = 120.0 / methods as f64;
     let mut s = format!("<svg xmlns='http://www.w3.org/2000/svg' width='{w}' height='{}' font-family='sans-serif' font-size='11'>", h + 20.0 * methods as f64 + 10.0);
@@ -233,7 +346,13 @@ pub fn bar_plot_svg(report: &Report) -> String {
             let (x, y) = (x0 + bar * i as f64, h - bottom - bh);
             let _ = write!(s, "<rect x='{x:.1}' y='{y:.1}' width='{:.1}' height='{bh:.1}' fill='{}'><title>{}: {}</title></rect>", bar - 2.0, colors[i % colors.len()], t.methods[i].label(), r.text());
         }
-        let _ = write!(s, "<text x='{}' y='{}' text-anchor='middle'>{}</text>", x0 + 60.0, h - bottom + 16.0, t.task);
+        let _ = write!(
+            s,
+            "<text x='{}' y='{}' text-anchor='middle'>{}</text>",
+            x0 + 60.0,
+            h - bottom + 16.0,
+            t.task
+        );
     }
     if let Some(t) = report.tables.first() {
         for (i, m) in t.methods.iter().enumerate() {
@@ -260,15 +379,36 @@ pub fn html(report: &Report, root: &Path) -> String {
         }
         s.push_str("</ul>");
     }
-    let _ = write!(s, "<h2>Out-of-distribution success</h2>{}", bar_plot_svg(report));
+    let _ = write!(
+        s,
+        "<h2>Out-of-distribution success</h2>{}",
+        bar_plot_svg(report)
+    );
     s.push_str("<h2>Inverse-model label quality (held-out human demos)</h2><table><tr><th>task</th><th>images</th><th>gripper accuracy %</th><th>first close, steps late</th><th>sign agreement % (x, y, z)</th><th>L1 per dimension</th></tr>");
     for l in &report.labels {
-        let _ = write!(s, "<tr><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:?}</td><td>{:?}</td></tr>", l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, lag_text(l), round(&l.sign_agreement), round(&l.l1));
+        let _ = write!(
+            s,
+            "<tr><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:?}</td><td>{:?}</td></tr>",
+            l.task,
+            if l.masked { "masked" } else { "unmasked" },
+            l.gripper_accuracy,
+            lag_text(l),
+            round(&l.sign_agreement),
+            round(&l.l1)
+        );
     }
     s.push_str("</table>");
     for l in &report.labels {
         if let Some(p) = &l.traces_png {
-            s.push_str(&img(root, p, &format!("label traces {} ({})", l.task, if l.masked { "masked" } else { "unmasked" })));
+            s.push_str(&img(
+                root,
+                p,
+                &format!(
+                    "label traces {} ({})",
+                    l.task,
+                    if l.masked { "masked" } else { "unmasked" }
+                ),
+            ));
         }
     }
     s.push_str("<h2>Loss curves</h2>");
@@ -289,9 +429,18 @@ fn html_table(t: &TaskTable) -> String {
         let _ = write!(s, "<th>{}</th>", m.label());
     }
     s.push_str("</tr>");
-    let ood = ("out-of-distribution mean".to_string(), t.out_of_distribution.clone());
+    let ood = (
+        "out-of-distribution mean".to_string(),
+        t.out_of_distribution.clone(),
+    );
     for (v, rates) in t.rows.iter().chain(std::iter::once(&ood)) {
-        let class = if *v == t.robot_variant { " class='robot'" } else if v == &ood.0 { " class='ood'" } else { "" };
+        let class = if *v == t.robot_variant {
+            " class='robot'"
+        } else if v == &ood.0 {
+            " class='ood'"
+        } else {
+            ""
+        };
         let _ = write!(s, "<tr{class}><td>{v}</td>");
         let top = best(rates);
         for r in rates {
@@ -309,7 +458,11 @@ fn html_table(t: &TaskTable) -> String {
 
 fn img(root: &Path, rel: &str, title: &str) -> String {
     let path: PathBuf = root.join(rel);
-    let mime = if rel.ends_with(".gif") { "image/gif" } else { "image/png" };
+    let mime = if rel.ends_with(".gif") {
+        "image/gif"
+    } else {
+        "image/png"
+    };
     match std::fs::read(&path) {
         Ok(bytes) => format!("<figure style='display:inline-block'><img title='{title}' src='data:{mime};base64,{}'><figcaption>{title}</figcaption></figure>", base64(&bytes)),
         Err(_) => format!("<p>missing image {rel}</p>"),
@@ -321,9 +474,15 @@ pub fn base64(bytes: &[u8]) -> String {
     const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
     for c in bytes.chunks(3) {
-        let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
+        let n = (c[0] as u32) << 16
+            | (*c.get(1).unwrap_or(&0) as u32) << 8
+            | *c.get(2).unwrap_or(&0) as u32;
         for (i, shift) in [18, 12, 6, 0].iter().enumerate() {
-            out.push(if i <= c.len() { T[(n >> shift & 63) as usize] as char } else { '=' });
+            out.push(if i <= c.len() {
+                T[(n >> shift & 63) as usize] as char
+            } else {
+                '='
+            });
         }
     }
     out
@@ -332,7 +491,12 @@ pub fn base64(bytes: &[u8]) -> String {
 /// Writes `report.md`, `report.html`, `bar_plot.svg` and `report.json` into `root`.
 pub fn write_report(report: &Report, root: &Path) -> Result<()> {
     let json = serde_json::to_string_pretty(report).unwrap_or_default();
-    for (name, text) in [("report.md", markdown(report)), ("report.html", html(report, root)), ("bar_plot.svg", bar_plot_svg(report)), ("report.json", json)] {
+    for (name, text) in [
+        ("report.md", markdown(report)),
+        ("report.html", html(report, root)),
+        ("bar_plot.svg", bar_plot_svg(report)),
+        ("report.json", json),
+    ] {
         handoff_core::media::write_atomic(&root.join(name), text.as_bytes())?;
     }
     Ok(())
@@ -343,27 +507,49 @@ mod tests {
     use super::*;
 
     fn rec(method: Method, variant: &str, success: bool) -> RolloutRecord {
-        RolloutRecord { task: "t".into(), method, variant: variant.into(), seed: 0, success, steps: 3, gif: None }
+        RolloutRecord {
+            task: "t".into(),
+            method,
+            variant: variant.into(),
+            seed: 0,
+            success,
+            steps: 3,
+            gif: None,
+        }
     }
 
     #[test]
     fn table_is_computed_from_records() {
         let records = vec![
-            rec(Method::Robot, "base", true), rec(Method::Robot, "base", true),
-            rec(Method::Robot, "new", false), rec(Method::Robot, "new", true),
-            rec(Method::Ours, "base", true), rec(Method::Ours, "base", false),
-            rec(Method::Ours, "new", true), rec(Method::Ours, "new", true),
-            rec(Method::Ours, "other", true), rec(Method::Ours, "other", false),
+            rec(Method::Robot, "base", true),
+            rec(Method::Robot, "base", true),
+            rec(Method::Robot, "new", false),
+            rec(Method::Robot, "new", true),
+            rec(Method::Ours, "base", true),
+            rec(Method::Ours, "base", false),
+            rec(Method::Ours, "new", true),
+            rec(Method::Ours, "new", true),
+            rec(Method::Ours, "other", true),
+            rec(Method::Ours, "other", false),
         ];
         let variants = vec!["base".to_string(), "new".to_string(), "other".to_string()];
-        let t = task_table("t", "base", &variants, &[Method::Robot, Method::Ours], &records);
+        let t = task_table(
+            "t",
+            "base",
+            &variants,
+            &[Method::Robot, Method::Ours],
+            &records,
+        );
         assert_eq!(t.rows[0].1[0].mean, 100.0);
         assert_eq!(t.rows[1].1[0].mean, 50.0);
         assert_eq!(t.rows[2].1[0].n, 0);
         assert!((t.out_of_distribution[1].mean - 75.0).abs() < 1e-9);
         assert!((t.rows[1].1[0].stderr - 35.355).abs() < 1e-2);
         let md = md_table(&t);
-        assert!(md.contains("| *base (robot demos)* | **100.0 ± 0.0** | 50.0 ± 35.4 |"), "{md}");
+        assert!(
+            md.contains("| *base (robot demos)* | **100.0 ± 0.0** | 50.0 ± 35.4 |"),
+            "{md}"
+        );
         assert!(comparisons(&t)[0].starts_with("ours − robot: +25.0 points"));
     }
 

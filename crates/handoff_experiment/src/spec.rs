@@ -24,7 +24,13 @@ pub enum Method {
 
 impl Method {
     /// Every method, in the report's column order.
-    pub const ALL: [Method; 5] = [Method::Robot, Method::RobotPlay, Method::Ours, Method::NoMask, Method::NoGraspState];
+    pub const ALL: [Method; 5] = [
+        Method::Robot,
+        Method::RobotPlay,
+        Method::Ours,
+        Method::NoMask,
+        Method::NoGraspState,
+    ];
 
     /// The spec-file name of the method.
     pub fn key(self) -> &'static str {
@@ -110,7 +116,12 @@ impl TaskSpec {
             return self.eval_variants.clone();
         }
         let mut v = vec![self.robot_variant.clone()];
-        v.extend(self.human_variants.iter().filter(|h| **h != self.robot_variant).cloned());
+        v.extend(
+            self.human_variants
+                .iter()
+                .filter(|h| **h != self.robot_variant)
+                .cloned(),
+        );
         v
     }
 }
@@ -147,42 +158,76 @@ pub struct Plan {
 impl ExperimentSpec {
     /// Parses a spec file.
     pub fn from_file(path: &Path) -> Result<ExperimentSpec> {
-        let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Io { path: path.into(), source })?;
-        toml::from_str(&text).map_err(|e| ExperimentError::Spec { path: path.into(), reason: e.to_string() })
+        let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Io {
+            path: path.into(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|e| ExperimentError::Spec {
+            path: path.into(),
+            reason: e.to_string(),
+        })
     }
 
     /// Checks every name against the catalog and resolves config paths, before any work is done.
     pub fn plan(self, path: &Path, catalog: &Catalog) -> Result<Plan> {
-        let bad = |reason: String| ExperimentError::Spec { path: path.into(), reason };
+        let bad = |reason: String| ExperimentError::Spec {
+            path: path.into(),
+            reason,
+        };
         if self.methods.is_empty() || self.tasks.is_empty() {
             return Err(bad("`methods` and `tasks` must not be empty".into()));
         }
         for t in &self.tasks {
-            let task = catalog.task(&t.task).map_err(|e| bad(format!("tasks: {e}")))?;
+            let task = catalog
+                .task(&t.task)
+                .map_err(|e| bad(format!("tasks: {e}")))?;
             let known = task.variant_names();
-            let all = std::iter::once(&t.robot_variant).chain(&t.human_variants).chain(&t.play_variants).chain(&t.eval_variants);
+            let all = std::iter::once(&t.robot_variant)
+                .chain(&t.human_variants)
+                .chain(&t.play_variants)
+                .chain(&t.eval_variants);
             for v in all {
                 if !known.contains(&v.as_str()) {
-                    return Err(bad(format!("task {}: unknown variant {v:?}; known: {}", t.task, known.join(", "))));
+                    return Err(bad(format!(
+                        "task {}: unknown variant {v:?}; known: {}",
+                        t.task,
+                        known.join(", ")
+                    )));
                 }
             }
-            if t.robot_demos == 0 || t.trials == 0 || t.human_variants.is_empty() || t.human_demos_per_variant == 0 {
+            if t.robot_demos == 0
+                || t.trials == 0
+                || t.human_variants.is_empty()
+                || t.human_demos_per_variant == 0
+            {
                 return Err(bad(format!("task {}: robot_demos, trials, human_variants and human_demos_per_variant must be non-zero", t.task)));
             }
-            if self.methods.contains(&Method::RobotPlay) && (t.play_steps == 0 || t.play_variants.is_empty()) {
-                return Err(bad(format!("task {}: robot_play needs play_steps and play_variants", t.task)));
+            if self.methods.contains(&Method::RobotPlay)
+                && (t.play_steps == 0 || t.play_variants.is_empty())
+            {
+                return Err(bad(format!(
+                    "task {}: robot_play needs play_steps and play_variants",
+                    t.task
+                )));
             }
         }
         let base = path.parent().unwrap_or(Path::new("."));
         let resolve = |p: &Path, field: &str| -> Result<PathBuf> {
             let full = base.join(p);
             if !full.is_file() {
-                return Err(bad(format!("{field}.config: no such file {}", full.display())));
+                return Err(bad(format!(
+                    "{field}.config: no such file {}",
+                    full.display()
+                )));
             }
             Ok(full)
         };
         let idm_config = resolve(&self.idm.config, "idm")?;
         let bc_config = resolve(&self.bc.config, "bc")?;
-        Ok(Plan { spec: self, idm_config, bc_config })
+        Ok(Plan {
+            spec: self,
+            idm_config,
+            bc_config,
+        })
     }
 }

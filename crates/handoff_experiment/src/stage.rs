@@ -27,7 +27,10 @@ struct Record {
 impl Stage {
     /// A stage in `dir` whose inputs are `inputs` (any serializable description, upstream keys included).
     pub fn new(dir: PathBuf, inputs: &impl Serialize) -> Result<(Stage, serde_json::Value)> {
-        let value = serde_json::to_value(inputs).map_err(|e| ExperimentError::Record { path: dir.clone(), reason: e.to_string() })?;
+        let value = serde_json::to_value(inputs).map_err(|e| ExperimentError::Record {
+            path: dir.clone(),
+            reason: e.to_string(),
+        })?;
         let key = format!("{:016x}", fnv1a(value.to_string().as_bytes()));
         Ok((Stage { dir, key }, value))
     }
@@ -38,21 +41,34 @@ impl Stage {
 
     /// Whether the stage already finished with these inputs.
     pub fn is_done(&self) -> bool {
-        let Ok(text) = std::fs::read_to_string(self.record_path()) else { return false };
+        let Ok(text) = std::fs::read_to_string(self.record_path()) else {
+            return false;
+        };
         serde_json::from_str::<Record>(&text).is_ok_and(|r| r.key == self.key)
     }
 
     /// Records the stage as finished (atomically).
     pub fn mark_done(&self, inputs: serde_json::Value, seconds: f64) -> Result<()> {
-        let record = Record { key: self.key.clone(), inputs, seconds };
+        let record = Record {
+            key: self.key.clone(),
+            inputs,
+            seconds,
+        };
         let path = self.record_path();
-        let text = serde_json::to_string_pretty(&record).map_err(|e| ExperimentError::Record { path: path.clone(), reason: e.to_string() })?;
+        let text = serde_json::to_string_pretty(&record).map_err(|e| ExperimentError::Record {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
         handoff_core::media::write_atomic(&path, text.as_bytes())?;
         Ok(())
     }
 
     fn pending_path(&self) -> PathBuf {
-        let name = self.dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let name = self
+            .dir
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
         self.dir.with_file_name(format!(".{name}.pending"))
     }
 
@@ -64,13 +80,17 @@ impl Stage {
 
     /// Whether an earlier, unfinished run of this stage started with the same inputs.
     pub fn was_started(&self) -> bool {
-        std::fs::read_to_string(self.pending_path()).is_ok_and(|k| k == self.key) && self.dir.exists()
+        std::fs::read_to_string(self.pending_path()).is_ok_and(|k| k == self.key)
+            && self.dir.exists()
     }
 
     /// Clears a stale output folder before the stage runs again.
     pub fn clear(&self) -> Result<()> {
         if self.dir.exists() {
-            std::fs::remove_dir_all(&self.dir).map_err(|source| ExperimentError::Io { path: self.dir.clone(), source })?;
+            std::fs::remove_dir_all(&self.dir).map_err(|source| ExperimentError::Io {
+                path: self.dir.clone(),
+                source,
+            })?;
         }
         Ok(())
     }
@@ -83,12 +103,17 @@ impl Stage {
 
 /// 64-bit FNV-1a: stable across platforms and Rust versions (unlike `DefaultHasher`).
 pub fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// A short hash of a file's bytes, so editing a config file invalidates the stages that used it.
 pub fn file_digest(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|source| ExperimentError::Io { path: path.into(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| ExperimentError::Io {
+        path: path.into(),
+        source,
+    })?;
     Ok(format!("{:016x}", fnv1a(&bytes)))
 }
 

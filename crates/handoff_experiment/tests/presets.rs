@@ -9,7 +9,10 @@ fn shipped_experiment_presets_plan() {
     let mut seen = vec![];
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
-        let plan = ExperimentSpec::from_file(&path).unwrap().plan(&path, &catalog).unwrap_or_else(|e| panic!("{e}"));
+        let plan = ExperimentSpec::from_file(&path)
+            .unwrap()
+            .plan(&path, &catalog)
+            .unwrap_or_else(|e| panic!("{e}"));
         seen.push(plan.spec.name);
     }
     seen.sort();

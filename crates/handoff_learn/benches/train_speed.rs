@@ -21,11 +21,22 @@ use std::time::Instant;
 const BATCH: usize = 64;
 
 fn frames(n: usize, rng: &mut ChaCha8Rng) -> Vec<Frame> {
-    (0..n).map(|_| Frame::new(100, 100, (0..30000).map(|_| rng.random()).collect()).unwrap_or_else(|_| Frame::black(100, 100))).collect()
+    (0..n)
+        .map(|_| {
+            Frame::new(100, 100, (0..30000).map(|_| rng.random()).collect())
+                .unwrap_or_else(|_| Frame::black(100, 100))
+        })
+        .collect()
 }
 
 /// Times `steps` training steps after one warm-up step; returns samples/s.
-fn time_steps<T: TrainTask>(task: &T, mut model: T::Model, batch: &[&T::Sample], steps: usize, rng: &mut ChaCha8Rng) -> f64 {
+fn time_steps<T: TrainTask>(
+    task: &T,
+    mut model: T::Model,
+    batch: &[&T::Sample],
+    steps: usize,
+    rng: &mut ChaCha8Rng,
+) -> f64 {
     let device = training_device();
     let mut optim = adam();
     let mut run = |model: T::Model, rng: &mut ChaCha8Rng| {
@@ -46,21 +57,49 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let images = frames(BATCH + 1, &mut rng);
     let action = vec![0.1, -0.2, 0.3, 1.0];
-    let Ok(idm) = IdmTrainConfig::preset(preset) else { return eprintln!("idm preset {name} failed to load") };
-    let Ok(bc) = BcTrainConfig::preset(preset) else { return eprintln!("bc preset {name} failed to load") };
+    let Ok(idm) = IdmTrainConfig::preset(preset) else {
+        return eprintln!("idm preset {name} failed to load");
+    };
+    let Ok(bc) = BcTrainConfig::preset(preset) else {
+        return eprintln!("bc preset {name} failed to load");
+    };
     let device = training_device();
 
-    let pairs: Vec<IdmSample> = (0..BATCH).map(|i| IdmSample { first: &images[i], second: &images[i + 1], action: action.clone() }).collect();
+    let pairs: Vec<IdmSample> = (0..BATCH)
+        .map(|i| IdmSample {
+            first: &images[i],
+            second: &images[i + 1],
+            action: action.clone(),
+        })
+        .collect();
     let pair_refs: Vec<&IdmSample> = pairs.iter().collect();
-    let Ok(net) = idm.resolve([100, 100], 4) else { return };
-    let task = IdmTask { mask: idm.mask, shift: idm.shift, samples: PhantomData };
+    let Ok(net) = idm.resolve([100, 100], 4) else {
+        return;
+    };
+    let task = IdmTask {
+        mask: idm.mask,
+        shift: idm.shift,
+        samples: PhantomData,
+    };
     let rate = time_steps(&task, net.init(&device), &pair_refs, steps, &mut rng);
     println!("handoff {name} idm train samples_per_s {rate:.2}");
 
-    let samples: Vec<BcSample> = (0..BATCH).map(|i| BcSample { image: &images[i], grasp_state: 1.0, action: action.clone() }).collect();
+    let samples: Vec<BcSample> = (0..BATCH)
+        .map(|i| BcSample {
+            image: &images[i],
+            grasp_state: 1.0,
+            action: action.clone(),
+        })
+        .collect();
     let refs: Vec<&BcSample> = samples.iter().collect();
-    let Ok(net) = bc.resolve([100, 100], 4) else { return };
-    let task = BcTask { mask: bc.mask, shift: bc.shift, samples: PhantomData };
+    let Ok(net) = bc.resolve([100, 100], 4) else {
+        return;
+    };
+    let task = BcTask {
+        mask: bc.mask,
+        shift: bc.shift,
+        samples: PhantomData,
+    };
     let rate = time_steps(&task, net.init(&device), &refs, steps, &mut rng);
     println!("handoff {name} bc train samples_per_s {rate:.2}");
 
@@ -74,11 +113,17 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
     let n = 20;
     let start = Instant::now();
     (0..n).for_each(|_| infer(&policy));
-    println!("handoff {name} bc infer_batch1_ms {:.2}", start.elapsed().as_secs_f64() * 1000.0 / n as f64);
+    println!(
+        "handoff {name} bc infer_batch1_ms {:.2}",
+        start.elapsed().as_secs_f64() * 1000.0 / n as f64
+    );
 }
 
 fn main() {
-    let steps = std::env::var("BENCH_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
+    let steps = std::env::var("BENCH_STEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3);
     let which = std::env::var("BENCH_PRESET").unwrap_or_default();
     if which.is_empty() || which == "cpu" {
         bench_preset(Preset::Cpu, "cpu", steps);

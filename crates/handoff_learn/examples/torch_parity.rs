@@ -4,9 +4,14 @@
 //! `scripts/bench_torch.py` and compares outputs.
 //!
 //! `cargo run --profile dev -p handoff_learn --example torch_parity -- /tmp/handoff_parity`
-use handoff_core::{Action, ActionSpace, CameraInfo, Dataset, DatasetInfo, Embodiment, Episode, EpisodeKind, Frame, Observation, Step};
+use handoff_core::{
+    Action, ActionSpace, CameraInfo, Dataset, DatasetInfo, Embodiment, Episode, EpisodeKind, Frame,
+    Observation, Step,
+};
 use handoff_learn::data::{image_tensor, pair_tensor, tensor_rows};
-use handoff_learn::{train_bc, train_idm, BcTrainConfig, IdmTrainConfig, Preset, RunOptions, TrainedPolicy};
+use handoff_learn::{
+    train_bc, train_idm, BcTrainConfig, IdmTrainConfig, Preset, RunOptions, TrainedPolicy,
+};
 use handoff_vision::Shift;
 use std::path::PathBuf;
 
@@ -21,12 +26,23 @@ fn frame(t: usize) -> Frame {
 fn dataset() -> Dataset {
     let steps = (0..40)
         .map(|t| Step {
-            observation: Observation { image: frame(t), grasp_state: if t % 5 == 0 { -1.0 } else { 1.0 } },
-            action: Some(Action::position([0.1 * (t % 3) as f32, -0.2, 0.3], if t % 4 == 0 { -1.0 } else { 1.0 })),
+            observation: Observation {
+                image: frame(t),
+                grasp_state: if t % 5 == 0 { -1.0 } else { 1.0 },
+            },
+            action: Some(Action::position(
+                [0.1 * (t % 3) as f32, -0.2, 0.3],
+                if t % 4 == 0 { -1.0 } else { 1.0 },
+            )),
             true_action: None,
         })
         .collect();
-    let episode = |_| Episode { task: "t".into(), variant: "v".into(), steps: Vec::clone(&steps), success: None };
+    let episode = |_| Episode {
+        task: "t".into(),
+        variant: "v".into(),
+        steps: Vec::clone(&steps),
+        success: None,
+    };
     Dataset {
         info: DatasetInfo {
             fps: 10,
@@ -35,37 +51,90 @@ fn dataset() -> Dataset {
             kind: EpisodeKind::Play,
             task: "t".into(),
             variants: vec!["v".into()],
-            camera: CameraInfo { name: "c".into(), fov_deg: 60.0, width: 100, height: 100 },
+            camera: CameraInfo {
+                name: "c".into(),
+                fov_deg: 60.0,
+                width: 100,
+                height: 100,
+            },
         },
         episodes: (0..3).map(episode).collect(),
     }
 }
 
 fn write_f32(path: PathBuf, values: &[f32]) -> std::io::Result<()> {
-    std::fs::write(path, values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())
+    std::fs::write(
+        path,
+        values
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>(),
+    )
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let out = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "/tmp/handoff_parity".into()));
-    let opts = RunOptions { overwrite: true, steps_override: Some(3), ..RunOptions::default() };
+    let out = PathBuf::from(
+        std::env::args()
+            .nth(1)
+            .unwrap_or_else(|| "/tmp/handoff_parity".into()),
+    );
+    let opts = RunOptions {
+        overwrite: true,
+        steps_override: Some(3),
+        ..RunOptions::default()
+    };
     let data = [dataset()];
-    train_idm(&IdmTrainConfig::preset(Preset::Cpu)?, &data, &out.join("idm"), opts)?;
-    train_bc(&BcTrainConfig::preset(Preset::Cpu)?, &data, &out.join("bc"), opts)?;
+    train_idm(
+        &IdmTrainConfig::preset(Preset::Cpu)?,
+        &data,
+        &out.join("idm"),
+        opts,
+    )?;
+    train_bc(
+        &BcTrainConfig::preset(Preset::Cpu)?,
+        &data,
+        &out.join("bc"),
+        opts,
+    )?;
     let device = handoff_learn::inference_device();
     let frames: Vec<Frame> = (0..5).map(frame).collect();
     let mask = IdmTrainConfig::preset(Preset::Cpu)?.mask;
     let pairs: Vec<_> = (0..4).map(|i| (&frames[i], &frames[i + 1])).collect();
     let input = pair_tensor(&pairs, &mask, &[Shift::NONE; 4], &device);
-    write_f32(out.join("idm_input.f32"), &input.into_data().try_to_vec::<f32>().map_err(|e| format!("{e:?}"))?)?;
+    write_f32(
+        out.join("idm_input.f32"),
+        &input
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| format!("{e:?}"))?,
+    )?;
     let labeler = handoff_learn::Labeler::load(&out.join("idm"))?;
-    let idm_out: Vec<f32> = labeler.predict(&pairs)?.iter().flat_map(|a| a.to_vec()).collect();
+    let idm_out: Vec<f32> = labeler
+        .predict(&pairs)?
+        .iter()
+        .flat_map(|a| a.to_vec())
+        .collect();
     write_f32(out.join("idm_output_clamped.f32"), &idm_out)?;
     let policy = TrainedPolicy::load(&out.join("bc"))?;
-    let obs: Vec<Observation> = frames[..4].iter().map(|f| Observation { image: f.clone(), grasp_state: -1.0 }).collect();
+    let obs: Vec<Observation> = frames[..4]
+        .iter()
+        .map(|f| Observation {
+            image: f.clone(),
+            grasp_state: -1.0,
+        })
+        .collect();
     let refs: Vec<&Observation> = obs.iter().collect();
     let means: Vec<f32> = policy.means(&refs)?.concat();
-    let images = image_tensor(&frames[..4].iter().collect::<Vec<_>>(), &mask, &[Shift::NONE; 4], &device);
-    write_f32(out.join("bc_input.f32"), &tensor_rows(images.flatten(1, 3))?.concat())?;
+    let images = image_tensor(
+        &frames[..4].iter().collect::<Vec<_>>(),
+        &mask,
+        &[Shift::NONE; 4],
+        &device,
+    );
+    write_f32(
+        out.join("bc_input.f32"),
+        &tensor_rows(images.flatten(1, 3))?.concat(),
+    )?;
     write_f32(out.join("bc_mean.f32"), &means)?;
     println!("wrote {}", out.display());
     Ok(())

@@ -26,7 +26,13 @@ impl<'a> TrainTask for BcTask<'a> {
     type Model = BcPolicyNet;
     type Sample = BcSample<'a>;
 
-    fn batch_loss(&self, model: &BcPolicyNet, batch: &[&BcSample<'a>], augment: Option<&mut ChaCha8Rng>, device: &Device) -> Tensor<1> {
+    fn batch_loss(
+        &self,
+        model: &BcPolicyNet,
+        batch: &[&BcSample<'a>],
+        augment: Option<&mut ChaCha8Rng>,
+        device: &Device,
+    ) -> Tensor<1> {
         let shifts: Vec<Shift> = match augment {
             Some(rng) => batch.iter().map(|_| self.shift.sample(rng)).collect(),
             None => vec![Shift::NONE; batch.len()],
@@ -44,13 +50,22 @@ impl<'a> TrainTask for BcTask<'a> {
 
 /// Trains a BC policy on `datasets` (robot demos and/or labeled human demos; steps without an
 /// action are skipped) and writes the run folder `out_dir`.
-pub fn train_bc(config: &BcTrainConfig, datasets: &[Dataset], out_dir: &Path, opts: RunOptions) -> Result<RunSummary> {
+pub fn train_bc(
+    config: &BcTrainConfig,
+    datasets: &[Dataset],
+    out_dir: &Path,
+    opts: RunOptions,
+) -> Result<RunSummary> {
     let mut config = config.clone();
     if let Some(steps) = opts.steps_override {
         config.train.steps = steps;
     }
     config.validate()?;
-    let (splits, shape) = bc_samples(datasets, config.train.validation_fraction, config.train.seed)?;
+    let (splits, shape) = bc_samples(
+        datasets,
+        config.train.validation_fraction,
+        config.train.seed,
+    )?;
     let network = config.resolve(shape.image_size, shape.action_space.dim())?;
     let card = ModelCard {
         kind: ModelKind::BcPolicy,
@@ -60,7 +75,23 @@ pub fn train_bc(config: &BcTrainConfig, datasets: &[Dataset], out_dir: &Path, op
         inverse_model: None,
         policy: Some(network.clone()),
     };
-    let task = BcTask { mask: config.mask, shift: config.shift, samples: PhantomData };
-    let plan = run::RunPlan { config: &config, train: &config.train, card, steps_of: |c: &mut BcTrainConfig| &mut c.train.steps };
-    run::execute(plan, &task, |device| network.init(device), &splits, out_dir, &opts)
+    let task = BcTask {
+        mask: config.mask,
+        shift: config.shift,
+        samples: PhantomData,
+    };
+    let plan = run::RunPlan {
+        config: &config,
+        train: &config.train,
+        card,
+        steps_of: |c: &mut BcTrainConfig| &mut c.train.steps,
+    };
+    run::execute(
+        plan,
+        &task,
+        |device| network.init(device),
+        &splits,
+        out_dir,
+        &opts,
+    )
 }

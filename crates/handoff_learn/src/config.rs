@@ -35,13 +35,33 @@ pub struct TrainConfig {
 
 impl TrainConfig {
     fn validate(&self) -> Result<()> {
-        check(self.learning_rate.is_finite() && self.learning_rate > 0.0, "train.learning_rate", "must be > 0")?;
-        check(self.batch_size >= 2, "train.batch_size", "must be at least 2 (batch norm)")?;
+        check(
+            self.learning_rate.is_finite() && self.learning_rate > 0.0,
+            "train.learning_rate",
+            "must be > 0",
+        )?;
+        check(
+            self.batch_size >= 2,
+            "train.batch_size",
+            "must be at least 2 (batch norm)",
+        )?;
         check(self.steps >= 1, "train.steps", "must be at least 1")?;
         let f = self.validation_fraction;
-        check(f.is_finite() && (0.0..1.0).contains(&f), "train.validation_fraction", "must be within [0, 1)")?;
-        check(self.validate_every >= 1, "train.validate_every", "must be at least 1")?;
-        check(self.checkpoint_every >= 1, "train.checkpoint_every", "must be at least 1")
+        check(
+            f.is_finite() && (0.0..1.0).contains(&f),
+            "train.validation_fraction",
+            "must be within [0, 1)",
+        )?;
+        check(
+            self.validate_every >= 1,
+            "train.validate_every",
+            "must be at least 1",
+        )?;
+        check(
+            self.checkpoint_every >= 1,
+            "train.checkpoint_every",
+            "must be at least 1",
+        )
     }
 }
 
@@ -63,8 +83,16 @@ impl EncoderSizes {
     fn validate(&self, prefix: &str) -> Result<()> {
         let field = |f: &str| format!("{prefix}.{f}");
         check(self.filters >= 1, &field("filters"), "must be at least 1")?;
-        check(!self.strides.is_empty(), &field("strides"), "needs at least one conv layer")?;
-        check(self.strides.iter().all(|&s| s >= 1), &field("strides"), "strides must be at least 1")?;
+        check(
+            !self.strides.is_empty(),
+            &field("strides"),
+            "needs at least one conv layer",
+        )?;
+        check(
+            self.strides.iter().all(|&s| s >= 1),
+            &field("strides"),
+            "strides must be at least 1",
+        )?;
         check(self.hidden >= 1, &field("hidden"), "must be at least 1")?;
         check(self.latent >= 1, &field("latent"), "must be at least 1")
     }
@@ -80,7 +108,11 @@ impl EncoderSizes {
             latent: self.latent,
         };
         let too_small = image_size.iter().any(|&n| n < 3) || config.conv_output_size().contains(&0);
-        check(!too_small, "network.strides", format!("images of {image_size:?} are too small for the conv stack"))?;
+        check(
+            !too_small,
+            "network.strides",
+            format!("images of {image_size:?} are too small for the conv stack"),
+        )?;
         Ok(config)
     }
 }
@@ -140,7 +172,10 @@ impl Preset {
         match name {
             "paper" => Ok(Preset::Paper),
             "cpu" => Ok(Preset::Cpu),
-            other => Err(LearnError::config("preset", format!("unknown preset `{other}` (paper, cpu)"))),
+            other => Err(LearnError::config(
+                "preset",
+                format!("unknown preset `{other}` (paper, cpu)"),
+            )),
         }
     }
 }
@@ -175,7 +210,10 @@ impl IdmTrainConfig {
 
     /// The resolved inverse model for the data's image size and action dimension.
     pub fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<InverseModelConfig> {
-        Ok(InverseModelConfig { encoder: self.network.resolve(6, image_size)?, action_dim })
+        Ok(InverseModelConfig {
+            encoder: self.network.resolve(6, image_size)?,
+            action_dim,
+        })
     }
 }
 
@@ -233,12 +271,18 @@ pub(crate) fn read_toml<T: DeserializeOwned>(path: &Path) -> Result<T> {
 }
 
 fn parse_toml<T: DeserializeOwned>(text: &str, path: &Path) -> Result<T> {
-    toml::from_str(text).map_err(|e| LearnError::TomlRead { path: path.to_path_buf(), source: Box::new(e) })
+    toml::from_str(text).map_err(|e| LearnError::TomlRead {
+        path: path.to_path_buf(),
+        source: Box::new(e),
+    })
 }
 
 /// Writes `value` as TOML to `path`.
 pub(crate) fn write_toml<T: Serialize>(value: &T, path: &Path) -> Result<()> {
-    let text = toml::to_string_pretty(value).map_err(|e| LearnError::TomlWrite { path: path.to_path_buf(), source: e })?;
+    let text = toml::to_string_pretty(value).map_err(|e| LearnError::TomlWrite {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
     std::fs::write(path, text).map_err(|e| LearnError::io(path, e))
 }
 
@@ -267,7 +311,14 @@ mod tests {
         assert_eq!(idm.mask.masked_rows(100), 36);
         assert_eq!((idm.shift.pad, idm.shift.probability), (4, 0.8));
         let bc = BcTrainConfig::preset(Preset::Paper).unwrap();
-        assert_eq!((bc.network.encoder.filters, bc.network.encoder.latent, bc.network.head), (32, 50, 64));
+        assert_eq!(
+            (
+                bc.network.encoder.filters,
+                bc.network.encoder.latent,
+                bc.network.head
+            ),
+            (32, 50, 64)
+        );
         assert!(bc.network.grasp_state);
         let cfg = bc.resolve([100, 100], 4).unwrap();
         assert_eq!(cfg.encoder.conv_output_size(), [43, 43]);

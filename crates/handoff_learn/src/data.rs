@@ -1,9 +1,9 @@
 //! Training samples assembled from datasets (frames stay `u8` in memory, borrowed), the split
 //! by episode, and batch tensors (mask + normalize + shift per batch).
 use crate::error::{LearnError, Result};
+use burn::prelude::*;
 use handoff_core::{ActionSpace, Dataset, Frame};
 use handoff_vision::{prepare_into, prepare_pair_into, MaskSpec, Shift};
-use burn::prelude::*;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -51,10 +51,15 @@ pub struct DataShape {
 /// Episode ids (dataset, episode) held out for validation: a seeded shuffle, `ceil(fraction * n)`
 /// episodes (none when there is a single episode).
 pub fn validation_episodes(datasets: &[Dataset], fraction: f32, seed: u64) -> Vec<(usize, usize)> {
-    let mut ids: Vec<(usize, usize)> =
-        datasets.iter().enumerate().flat_map(|(d, ds)| (0..ds.episodes.len()).map(move |e| (d, e))).collect();
+    let mut ids: Vec<(usize, usize)> = datasets
+        .iter()
+        .enumerate()
+        .flat_map(|(d, ds)| (0..ds.episodes.len()).map(move |e| (d, e)))
+        .collect();
     let count = ((fraction * ids.len() as f32).ceil() as usize).min(ids.len().saturating_sub(1));
-    ids.shuffle(&mut ChaCha8Rng::seed_from_u64(seed.wrapping_add(SPLIT_SEED_OFFSET)));
+    ids.shuffle(&mut ChaCha8Rng::seed_from_u64(
+        seed.wrapping_add(SPLIT_SEED_OFFSET),
+    ));
     ids.truncate(count);
     ids
 }
@@ -64,18 +69,36 @@ const SPLIT_SEED_OFFSET: u64 = 0x9E37_79B9_7F4A_7C15;
 
 /// Checks that all datasets share one action space and frame size.
 pub fn data_shape(datasets: &[Dataset]) -> Result<DataShape> {
-    let first = datasets.first().ok_or_else(|| LearnError::NoSamples { what: "datasets".into() })?;
+    let first = datasets.first().ok_or_else(|| LearnError::NoSamples {
+        what: "datasets".into(),
+    })?;
     let action_space = first.info.action_space;
     let frame = first.episodes.iter().flat_map(|e| e.steps.first()).next();
-    let frame = frame.ok_or_else(|| LearnError::NoSamples { what: "frames".into() })?;
-    let size = (frame.observation.image.height(), frame.observation.image.width());
+    let frame = frame.ok_or_else(|| LearnError::NoSamples {
+        what: "frames".into(),
+    })?;
+    let size = (
+        frame.observation.image.height(),
+        frame.observation.image.width(),
+    );
     for (d, ds) in datasets.iter().enumerate() {
         if ds.info.action_space != action_space {
-            return Err(data_error(d, 0, 0, format!("action space {:?} differs from {action_space:?}", ds.info.action_space)));
+            return Err(data_error(
+                d,
+                0,
+                0,
+                format!(
+                    "action space {:?} differs from {action_space:?}",
+                    ds.info.action_space
+                ),
+            ));
         }
         check_frames(d, ds, size)?;
     }
-    Ok(DataShape { image_size: [size.0 as usize, size.1 as usize], action_space })
+    Ok(DataShape {
+        image_size: [size.0 as usize, size.1 as usize],
+        action_space,
+    })
 }
 
 fn check_frames(d: usize, ds: &Dataset, size: (u32, u32)) -> Result<()> {
@@ -83,7 +106,18 @@ fn check_frames(d: usize, ds: &Dataset, size: (u32, u32)) -> Result<()> {
         for (t, step) in ep.steps.iter().enumerate() {
             let img = &step.observation.image;
             if (img.height(), img.width()) != size {
-                return Err(data_error(d, e, t, format!("frame is {}x{}, expected {}x{}", img.width(), img.height(), size.1, size.0)));
+                return Err(data_error(
+                    d,
+                    e,
+                    t,
+                    format!(
+                        "frame is {}x{}, expected {}x{}",
+                        img.width(),
+                        img.height(),
+                        size.1,
+                        size.0
+                    ),
+                ));
             }
         }
     }
@@ -91,48 +125,94 @@ fn check_frames(d: usize, ds: &Dataset, size: (u32, u32)) -> Result<()> {
 }
 
 fn data_error(dataset: usize, episode: usize, step: usize, reason: String) -> LearnError {
-    LearnError::Data { dataset, episode, step, reason }
+    LearnError::Data {
+        dataset,
+        episode,
+        step,
+        reason,
+    }
 }
 
-fn checked_action(d: usize, e: usize, t: usize, action: &handoff_core::Action, space: ActionSpace) -> Result<Vec<f32>> {
+fn checked_action(
+    d: usize,
+    e: usize,
+    t: usize,
+    action: &handoff_core::Action,
+    space: ActionSpace,
+) -> Result<Vec<f32>> {
     let v = action.to_vec();
     if v.len() != space.dim() || v.iter().any(|x| !x.is_finite()) {
-        return Err(data_error(d, e, t, format!("action {v:?} does not fit {space:?}")));
+        return Err(data_error(
+            d,
+            e,
+            t,
+            format!("action {v:?} does not fit {space:?}"),
+        ));
     }
     Ok(v)
 }
 
 /// Inverse-model transitions from consecutive steps of labeled episodes (steps without an
 /// action are skipped). `true_action` is never read.
-pub fn idm_samples(play: &[Dataset], fraction: f32, seed: u64) -> Result<(Splits<IdmSample<'_>>, DataShape)> {
+pub fn idm_samples(
+    play: &[Dataset],
+    fraction: f32,
+    seed: u64,
+) -> Result<(Splits<IdmSample<'_>>, DataShape)> {
     let shape = data_shape(play)?;
     let val = validation_episodes(play, fraction, seed);
-    let mut splits = Splits { train: Vec::new(), val: Vec::new() };
+    let mut splits = Splits {
+        train: Vec::new(),
+        val: Vec::new(),
+    };
     for (d, ds) in play.iter().enumerate() {
         for (e, ep) in ds.episodes.iter().enumerate() {
-            let target = if val.contains(&(d, e)) { &mut splits.val } else { &mut splits.train };
+            let target = if val.contains(&(d, e)) {
+                &mut splits.val
+            } else {
+                &mut splits.train
+            };
             for (t, pair) in ep.steps.windows(2).enumerate() {
-                let Some(action) = &pair[0].action else { continue };
+                let Some(action) = &pair[0].action else {
+                    continue;
+                };
                 let action = checked_action(d, e, t, action, shape.action_space)?;
-                target.push(IdmSample { first: &pair[0].observation.image, second: &pair[1].observation.image, action });
+                target.push(IdmSample {
+                    first: &pair[0].observation.image,
+                    second: &pair[1].observation.image,
+                    action,
+                });
             }
         }
     }
     match splits.train.is_empty() {
-        true => Err(LearnError::NoSamples { what: "labeled transitions for training".into() }),
+        true => Err(LearnError::NoSamples {
+            what: "labeled transitions for training".into(),
+        }),
         false => Ok((splits, shape)),
     }
 }
 
 /// BC samples from every labeled step (robot demos and labeled human demos alike); the grasp
 /// state is the one recorded in the observation. `true_action` is never read.
-pub fn bc_samples(datasets: &[Dataset], fraction: f32, seed: u64) -> Result<(Splits<BcSample<'_>>, DataShape)> {
+pub fn bc_samples(
+    datasets: &[Dataset],
+    fraction: f32,
+    seed: u64,
+) -> Result<(Splits<BcSample<'_>>, DataShape)> {
     let shape = data_shape(datasets)?;
     let val = validation_episodes(datasets, fraction, seed);
-    let mut splits = Splits { train: Vec::new(), val: Vec::new() };
+    let mut splits = Splits {
+        train: Vec::new(),
+        val: Vec::new(),
+    };
     for (d, ds) in datasets.iter().enumerate() {
         for (e, ep) in ds.episodes.iter().enumerate() {
-            let target = if val.contains(&(d, e)) { &mut splits.val } else { &mut splits.train };
+            let target = if val.contains(&(d, e)) {
+                &mut splits.val
+            } else {
+                &mut splits.train
+            };
             for (t, step) in ep.steps.iter().enumerate() {
                 let Some(action) = &step.action else { continue };
                 let action = checked_action(d, e, t, action, shape.action_space)?;
@@ -140,12 +220,18 @@ pub fn bc_samples(datasets: &[Dataset], fraction: f32, seed: u64) -> Result<(Spl
                 if !grasp_state.is_finite() {
                     return Err(data_error(d, e, t, "grasp state is not finite".into()));
                 }
-                target.push(BcSample { image: &step.observation.image, grasp_state, action });
+                target.push(BcSample {
+                    image: &step.observation.image,
+                    grasp_state,
+                    action,
+                });
             }
         }
     }
     match splits.train.is_empty() {
-        true => Err(LearnError::NoSamples { what: "labeled steps for training".into() }),
+        true => Err(LearnError::NoSamples {
+            what: "labeled steps for training".into(),
+        }),
         false => Ok((splits, shape)),
     }
 }
@@ -154,7 +240,12 @@ pub fn bc_samples(datasets: &[Dataset], fraction: f32, seed: u64) -> Result<(Spl
 ///
 /// # Shapes
 /// - output: `[batch, 6, h, w]`
-pub fn pair_tensor(pairs: &[(&Frame, &Frame)], mask: &MaskSpec, shifts: &[Shift], device: &Device) -> Tensor<4> {
+pub fn pair_tensor(
+    pairs: &[(&Frame, &Frame)],
+    mask: &MaskSpec,
+    shifts: &[Shift],
+    device: &Device,
+) -> Tensor<4> {
     let (h, w) = frame_hw(pairs.first().map(|p| p.0));
     let per = 6 * h * w;
     let mut buf = vec![0.0f32; pairs.len() * per];
@@ -168,7 +259,12 @@ pub fn pair_tensor(pairs: &[(&Frame, &Frame)], mask: &MaskSpec, shifts: &[Shift]
 ///
 /// # Shapes
 /// - output: `[batch, 3, h, w]`
-pub fn image_tensor(frames: &[&Frame], mask: &MaskSpec, shifts: &[Shift], device: &Device) -> Tensor<4> {
+pub fn image_tensor(
+    frames: &[&Frame],
+    mask: &MaskSpec,
+    shifts: &[Shift],
+    device: &Device,
+) -> Tensor<4> {
     let (h, w) = frame_hw(frames.first().copied());
     let per = 3 * h * w;
     let mut buf = vec![0.0f32; frames.len() * per];
@@ -191,6 +287,12 @@ fn frame_hw(frame: Option<&Frame>) -> (usize, usize) {
 /// Reads a `[rows, cols]` tensor back into rows.
 pub fn tensor_rows(t: Tensor<2>) -> Result<Vec<Vec<f32>>> {
     let [_, cols] = t.dims();
-    let values = t.into_data().try_to_vec::<f32>().map_err(|e| LearnError::Output { what: "tensor".into(), reason: format!("{e:?}") })?;
+    let values = t
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| LearnError::Output {
+            what: "tensor".into(),
+            reason: format!("{e:?}"),
+        })?;
     Ok(values.chunks(cols.max(1)).map(<[f32]>::to_vec).collect())
 }

@@ -154,16 +154,25 @@ pub enum LearnError {
 impl LearnError {
     /// Builds a [`LearnError::Io`].
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        LearnError::Io { path: path.into(), source }
+        LearnError::Io {
+            path: path.into(),
+            source,
+        }
     }
 
     /// Builds a [`LearnError::Config`].
     pub fn config(field: &str, reason: impl Into<String>) -> Self {
-        LearnError::Config { field: field.to_string(), reason: reason.into() }
+        LearnError::Config {
+            field: field.to_string(),
+            reason: reason.into(),
+        }
     }
 
     /// Builds a [`LearnError::Weights`].
     pub fn weights(path: impl Into<PathBuf>, reason: impl std::fmt::Display) -> Self {
-        LearnError::Weights { path: path.into(), reason: reason.to_string() }
+        LearnError::Weights {
+            path: path.into(),
+            reason: reason.to_string(),
+        }
     }
 }

@@ -17,19 +17,44 @@ pub struct Rollout {
 
 /// Runs `policy` in `env` once per seed for at most `horizon` steps. The environment fills the
 /// grasp state of its observations (the previous action's gripper command).
-pub fn evaluate<E: Env, P: Policy>(env: &mut E, policy: &mut P, seeds: &[u64], horizon: usize, keep_frames: bool) -> Result<Vec<Rollout>> {
-    seeds.iter().map(|&seed| rollout(env, policy, seed, horizon, keep_frames)).collect()
+pub fn evaluate<E: Env, P: Policy>(
+    env: &mut E,
+    policy: &mut P,
+    seeds: &[u64],
+    horizon: usize,
+    keep_frames: bool,
+) -> Result<Vec<Rollout>> {
+    seeds
+        .iter()
+        .map(|&seed| rollout(env, policy, seed, horizon, keep_frames))
+        .collect()
 }
 
-fn rollout<E: Env, P: Policy>(env: &mut E, policy: &mut P, seed: u64, horizon: usize, keep_frames: bool) -> Result<Rollout> {
-    let env_error = |step: usize| move |e: E::Error| LearnError::Env { seed, step, source: Box::new(e) };
+fn rollout<E: Env, P: Policy>(
+    env: &mut E,
+    policy: &mut P,
+    seed: u64,
+    horizon: usize,
+    keep_frames: bool,
+) -> Result<Rollout> {
+    let env_error = |step: usize| {
+        move |e: E::Error| LearnError::Env {
+            seed,
+            step,
+            source: Box::new(e),
+        }
+    };
     let mut observation = env.reset(seed).map_err(env_error(0))?;
     policy.reset();
     let mut frames = keep_frames.then(|| vec![observation.image.clone()]);
     let mut success = false;
     let mut steps = 0;
     while steps < horizon && !success {
-        let action = policy.act(&observation).map_err(|e| LearnError::Policy { seed, step: steps, source: Box::new(e) })?;
+        let action = policy.act(&observation).map_err(|e| LearnError::Policy {
+            seed,
+            step: steps,
+            source: Box::new(e),
+        })?;
         let outcome = env.step(&action).map_err(env_error(steps))?;
         steps += 1;
         success = outcome.success;
@@ -38,5 +63,10 @@ fn rollout<E: Env, P: Policy>(env: &mut E, policy: &mut P, seed: u64, horizon: u
             frames.push(observation.image.clone());
         }
     }
-    Ok(Rollout { seed, success, steps, frames })
+    Ok(Rollout {
+        seed,
+        success,
+        steps,
+        frames,
+    })
 }

@@ -26,7 +26,13 @@ impl<'a> TrainTask for IdmTask<'a> {
     type Model = InverseModel;
     type Sample = IdmSample<'a>;
 
-    fn batch_loss(&self, model: &InverseModel, batch: &[&IdmSample<'a>], augment: Option<&mut ChaCha8Rng>, device: &Device) -> Tensor<1> {
+    fn batch_loss(
+        &self,
+        model: &InverseModel,
+        batch: &[&IdmSample<'a>],
+        augment: Option<&mut ChaCha8Rng>,
+        device: &Device,
+    ) -> Tensor<1> {
         let shifts: Vec<Shift> = match augment {
             Some(rng) => batch.iter().map(|_| self.shift.sample(rng)).collect(),
             None => vec![Shift::NONE; batch.len()],
@@ -41,9 +47,14 @@ impl<'a> TrainTask for IdmTask<'a> {
 
 /// Trains an inverse model on robot play and writes the run folder `out_dir`.
 ///
-/// Transitions are consecutive steps of every episode whose first step has an action; 
+/// Transitions are consecutive steps of every episode whose first step has an action;
 /// `train.validation_fraction` of the episodes are held out.
-pub fn train_idm(config: &IdmTrainConfig, play: &[Dataset], out_dir: &Path, opts: RunOptions) -> Result<RunSummary> {
+pub fn train_idm(
+    config: &IdmTrainConfig,
+    play: &[Dataset],
+    out_dir: &Path,
+    opts: RunOptions,
+) -> Result<RunSummary> {
     let mut config = config.clone();
     if let Some(steps) = opts.steps_override {
         config.train.steps = steps;
@@ -59,7 +70,23 @@ pub fn train_idm(config: &IdmTrainConfig, play: &[Dataset], out_dir: &Path, opts
         inverse_model: Some(network.clone()),
         policy: None,
     };
-    let task = IdmTask { mask: config.mask, shift: config.shift, samples: PhantomData };
-    let plan = run::RunPlan { config: &config, train: &config.train, card, steps_of: |c: &mut IdmTrainConfig| &mut c.train.steps };
-    run::execute(plan, &task, |device| network.init(device), &splits, out_dir, &opts)
+    let task = IdmTask {
+        mask: config.mask,
+        shift: config.shift,
+        samples: PhantomData,
+    };
+    let plan = run::RunPlan {
+        config: &config,
+        train: &config.train,
+        card,
+        steps_of: |c: &mut IdmTrainConfig| &mut c.train.steps,
+    };
+    run::execute(
+        plan,
+        &task,
+        |device| network.init(device),
+        &splits,
+        out_dir,
+        &opts,
+    )
 }

@@ -34,13 +34,20 @@ impl Labeler {
     /// Loads the inverse model of a run folder (`model.toml` + `model.safetensors`).
     pub fn load(run_dir: &Path) -> Result<Self> {
         let card = ModelCard::read(run_dir, ModelKind::InverseModel)?;
-        let network = card.inverse_model.clone().ok_or_else(|| LearnError::MissingRunFile {
-            run: run_dir.to_path_buf(),
-            file: "model.toml: [inverse_model]".into(),
-        })?;
+        let network = card
+            .inverse_model
+            .clone()
+            .ok_or_else(|| LearnError::MissingRunFile {
+                run: run_dir.to_path_buf(),
+                file: "model.toml: [inverse_model]".into(),
+            })?;
         let device = crate::inference_device();
         let model = load_weights(network.init(&device), &run_dir.join("model.safetensors"))?;
-        Ok(Labeler { model, card, device })
+        Ok(Labeler {
+            model,
+            card,
+            device,
+        })
     }
 
     /// The mask this model was trained with.
@@ -63,7 +70,11 @@ impl Labeler {
     }
 
     fn label_episode(&self, episode: &Episode) -> Result<Episode> {
-        let pairs: Vec<_> = episode.steps.windows(2).map(|w| (&w[0].observation.image, &w[1].observation.image)).collect();
+        let pairs: Vec<_> = episode
+            .steps
+            .windows(2)
+            .map(|w| (&w[0].observation.image, &w[1].observation.image))
+            .collect();
         let mut labels = self.predict(&pairs)?;
         if let Some(last) = labels.last().copied() {
             labels.push(last);
@@ -72,7 +83,8 @@ impl Labeler {
         let mut out = episode.clone();
         for (t, step) in out.steps.iter_mut().enumerate() {
             step.action = labels.get(t).copied();
-            step.observation.grasp_state = grasp.get(t).copied().unwrap_or(handoff_core::GRIPPER_OPEN);
+            step.observation.grasp_state =
+                grasp.get(t).copied().unwrap_or(handoff_core::GRIPPER_OPEN);
         }
         Ok(out)
     }
@@ -80,7 +92,9 @@ impl Labeler {
 
 /// The grasp state of every step from the labels: `s_0 = open`, `s_t = sign(a_{t-1}.gripper)`.
 pub fn grasp_states(labels: &[Action]) -> Vec<f32> {
-    (0..labels.len()).map(|t| grasp_state_from_previous(t.checked_sub(1).map(|p| &labels[p]))).collect()
+    (0..labels.len())
+        .map(|t| grasp_state_from_previous(t.checked_sub(1).map(|p| &labels[p])))
+        .collect()
 }
 
 /// Labels every episode of `human` with the inverse model of `run_dir`; also measures label
@@ -88,11 +102,26 @@ pub fn grasp_states(labels: &[Action]) -> Vec<f32> {
 pub fn label(run_dir: &Path, human: &Dataset) -> Result<(Dataset, Option<LabelReport>)> {
     let labeler = Labeler::load(run_dir)?;
     if human.info.action_space != labeler.card.action_space {
-        let reason = format!("dataset has {:?}, the inverse model predicts {:?}", human.info.action_space, labeler.card.action_space);
-        return Err(LearnError::Data { dataset: 0, episode: 0, step: 0, reason });
+        let reason = format!(
+            "dataset has {:?}, the inverse model predicts {:?}",
+            human.info.action_space, labeler.card.action_space
+        );
+        return Err(LearnError::Data {
+            dataset: 0,
+            episode: 0,
+            step: 0,
+            reason,
+        });
     }
-    let episodes = human.episodes.iter().map(|e| labeler.label_episode(e)).collect::<Result<Vec<_>>>()?;
-    let labeled = Dataset { info: human.info.clone(), episodes };
+    let episodes = human
+        .episodes
+        .iter()
+        .map(|e| labeler.label_episode(e))
+        .collect::<Result<Vec<_>>>()?;
+    let labeled = Dataset {
+        info: human.info.clone(),
+        episodes,
+    };
     let report = LabelReport::measure(&labeled);
     Ok((labeled, report))
 }
@@ -160,7 +189,9 @@ impl LabelReport {
         }
         let dim = space.dim();
         let n = pairs.len() as f32;
-        let l1_per_dim: Vec<f32> = (0..dim).map(|d| pairs.iter().map(|(p, t)| (p[d] - t[d]).abs()).sum::<f32>() / n).collect();
+        let l1_per_dim: Vec<f32> = (0..dim)
+            .map(|d| pairs.iter().map(|(p, t)| (p[d] - t[d]).abs()).sum::<f32>() / n)
+            .collect();
         let gripper_ok: usize = labeled.episodes.iter().map(|e| gripper_hits(e).0).sum();
         Some(LabelReport {
             episodes: labeled.episodes.len(),
@@ -180,7 +211,9 @@ impl LabelReport {
 /// action (the repeated last label is not judged).
 fn gripper_hits(e: &Episode) -> (usize, usize) {
     let counted = e.steps.iter().take(e.steps.len().saturating_sub(1));
-    let judged: Vec<bool> = counted.filter_map(|s| Some(s.action?.closes() == s.true_action?.closes())).collect();
+    let judged: Vec<bool> = counted
+        .filter_map(|s| Some(s.action?.closes() == s.true_action?.closes()))
+        .collect();
     (judged.iter().filter(|ok| **ok).count(), judged.len())
 }
 
@@ -194,22 +227,37 @@ fn by_variant(episodes: &[Episode]) -> Vec<VariantAccuracy> {
     totals
         .into_iter()
         .filter(|(_, (_, n))| *n > 0)
-        .map(|(v, (ok, n))| VariantAccuracy { variant: v.to_string(), steps: n, gripper_accuracy: ok as f32 / n as f32 })
+        .map(|(v, (ok, n))| VariantAccuracy {
+            variant: v.to_string(),
+            steps: n,
+            gripper_accuracy: ok as f32 / n as f32,
+        })
         .collect()
 }
 
 /// Mean over episodes of (first labeled close − first true close), in steps.
 fn mean_close_lag(episodes: &[Episode]) -> Option<f32> {
     let first = |e: &Episode, truth: bool| {
-        e.steps.iter().position(|s| if truth { s.true_action } else { s.action }.is_some_and(|a| a.closes()))
+        e.steps
+            .iter()
+            .position(|s| if truth { s.true_action } else { s.action }.is_some_and(|a| a.closes()))
     };
-    let lags: Vec<f32> = episodes.iter().filter_map(|e| Some(first(e, false)? as f32 - first(e, true)? as f32)).collect();
+    let lags: Vec<f32> = episodes
+        .iter()
+        .filter_map(|e| Some(first(e, false)? as f32 - first(e, true)? as f32))
+        .collect();
     (!lags.is_empty()).then(|| lags.iter().sum::<f32>() / lags.len() as f32)
 }
 
 fn axis_agreement(space: ActionSpace, d: usize, pairs: &[(Vec<f32>, Vec<f32>)]) -> AxisAgreement {
-    let counted: Vec<_> = pairs.iter().filter(|(_, t)| t[d].abs() >= SIGN_THRESHOLD).collect();
-    let agree = counted.iter().filter(|(p, t)| p[d].signum() == t[d].signum()).count();
+    let counted: Vec<_> = pairs
+        .iter()
+        .filter(|(_, t)| t[d].abs() >= SIGN_THRESHOLD)
+        .collect();
+    let agree = counted
+        .iter()
+        .filter(|(p, t)| p[d].signum() == t[d].signum())
+        .count();
     AxisAgreement {
         axis: space.names()[d].to_string(),
         agreement: (!counted.is_empty()).then(|| agree as f32 / counted.len() as f32),
@@ -222,15 +270,26 @@ const TRACE_EPISODES: usize = 3;
 
 /// Writes `label_report.json` and, for the first few episodes with true actions,
 /// `label_traces_<episode>.png`: one panel per action component, prediction red, truth blue.
-pub fn write_label_report(dir: &Path, report: &LabelReport, labeled: &Dataset) -> Result<Vec<PathBuf>> {
+pub fn write_label_report(
+    dir: &Path,
+    report: &LabelReport,
+    labeled: &Dataset,
+) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
     let json = dir.join("label_report.json");
     write_json(&json, report)?;
     let mut written = vec![json];
-    let with_truth = labeled.episodes.iter().enumerate().filter(|(_, e)| e.steps.iter().any(|s| s.true_action.is_some()));
+    let with_truth = labeled
+        .episodes
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.steps.iter().any(|s| s.true_action.is_some()));
     for (index, episode) in with_truth.take(TRACE_EPISODES) {
         let path = dir.join(format!("label_traces_{index}.png"));
-        write_panels(&path, &trace_panels(index, episode, &labeled.info.action_space.names()))?;
+        write_panels(
+            &path,
+            &trace_panels(index, episode, &labeled.info.action_space.names()),
+        )?;
         written.push(path);
     }
     Ok(written)
@@ -243,7 +302,12 @@ fn trace_panels(index: usize, episode: &Episode, names: &[&str]) -> Vec<Panel> {
             .steps
             .iter()
             .enumerate()
-            .filter_map(|(t, s)| Some((t as f32, if truth { s.true_action? } else { s.action? }.to_vec()[d])))
+            .filter_map(|(t, s)| {
+                Some((
+                    t as f32,
+                    if truth { s.true_action? } else { s.action? }.to_vec()[d],
+                ))
+            })
             .collect(),
         color,
     };
@@ -273,22 +337,40 @@ mod tests {
         let a = |closed: bool| Action::position([0.0; 3], if closed { -1.0 } else { 1.0 });
         let steps = (0..len)
             .map(|t| Step {
-                observation: Observation { image: Frame::black(4, 4), grasp_state: 1.0 },
+                observation: Observation {
+                    image: Frame::black(4, 4),
+                    grasp_state: 1.0,
+                },
                 action: Some(a(t >= label_close)),
                 true_action: Some(a(t >= true_close)),
             })
             .collect();
-        Episode { task: "t".into(), variant: variant.into(), steps, success: None }
+        Episode {
+            task: "t".into(),
+            variant: variant.into(),
+            steps,
+            success: None,
+        }
     }
 
     #[test]
     fn close_lag_and_per_variant_accuracy() {
-        let episodes = vec![episode("b", 6, 4, 2), episode("a", 6, 2, 2), episode("a", 6, 3, 2)];
+        let episodes = vec![
+            episode("b", 6, 4, 2),
+            episode("a", 6, 2, 2),
+            episode("a", 6, 3, 2),
+        ];
         assert_eq!(mean_close_lag(&episodes), Some(1.0));
         let v = by_variant(&episodes);
-        assert_eq!(v.iter().map(|v| v.variant.as_str()).collect::<Vec<_>>(), ["a", "b"]);
+        assert_eq!(
+            v.iter().map(|v| v.variant.as_str()).collect::<Vec<_>>(),
+            ["a", "b"]
+        );
         assert_eq!((v[0].steps, v[1].steps), (10, 5));
-        assert!((v[0].gripper_accuracy - 0.9).abs() < 1e-6 && (v[1].gripper_accuracy - 0.6).abs() < 1e-6);
+        assert!(
+            (v[0].gripper_accuracy - 0.9).abs() < 1e-6
+                && (v[1].gripper_accuracy - 0.6).abs() < 1e-6
+        );
         assert_eq!(mean_close_lag(&[episode("a", 3, 9, 9)]), None);
     }
 }

@@ -54,7 +54,10 @@ pub fn write_panels(path: &Path, panels: &[Panel]) -> Result<()> {
         let top = GAP + i as u32 * block + TITLE_H;
         draw_panel(&mut img, top, panel);
     }
-    img.save(path).map_err(|source| LearnError::Image { path: path.to_path_buf(), source })
+    img.save(path).map_err(|source| LearnError::Image {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 fn draw_panel(img: &mut RgbImage, top: u32, panel: &Panel) {
@@ -66,32 +69,60 @@ fn draw_panel(img: &mut RgbImage, top: u32, panel: &Panel) {
     };
     if y0 < 0.0 && y1 > 0.0 {
         let (_, zy) = to_px(x0, 0.0);
-        line(img, (LEFT as f32, zy), ((LEFT + PANEL_W - 1) as f32, zy), GREY);
+        line(
+            img,
+            (LEFT as f32, zy),
+            ((LEFT + PANEL_W - 1) as f32, zy),
+            GREY,
+        );
         text_right(img, LEFT - 4, zy as u32 - 2 * SCALE, "0", BLACK);
     }
     draw_box(img, top);
     for series in &panel.series {
         for w in series.points.windows(2) {
-            line(img, to_px(w[0].0, w[0].1), to_px(w[1].0, w[1].1), series.color);
+            line(
+                img,
+                to_px(w[0].0, w[0].1),
+                to_px(w[1].0, w[1].1),
+                series.color,
+            );
         }
     }
     draw_labels(img, top, panel, (x0, x1, y0, y1));
 }
 
-fn draw_labels(img: &mut RgbImage, top: u32, panel: &Panel, (x0, x1, y0, y1): (f32, f32, f32, f32)) {
+fn draw_labels(
+    img: &mut RgbImage,
+    top: u32,
+    panel: &Panel,
+    (x0, x1, y0, y1): (f32, f32, f32, f32),
+) {
     let title_y = top - TITLE_H + 2;
     text(img, LEFT, title_y, &panel.title, BLACK);
     let mut right = LEFT + PANEL_W;
     for series in panel.series.iter().rev() {
-        right = text_right(img, right, title_y, &series.label, series.color).saturating_sub(3 * GLYPH_ADVANCE);
+        right = text_right(img, right, title_y, &series.label, series.color)
+            .saturating_sub(3 * GLYPH_ADVANCE);
     }
     text_right(img, LEFT - 4, top, &format_number(y1), BLACK);
-    text_right(img, LEFT - 4, top + PANEL_H - 5 * SCALE, &format_number(y0), BLACK);
+    text_right(
+        img,
+        LEFT - 4,
+        top + PANEL_H - 5 * SCALE,
+        &format_number(y0),
+        BLACK,
+    );
     let axis_y = top + PANEL_H + 4;
     text(img, LEFT, axis_y, &format_number(x0), BLACK);
     text_right(img, LEFT + PANEL_W, axis_y, &format_number(x1), BLACK);
     let label_w = text_width(&panel.x_label);
-    text(img, LEFT + (PANEL_W.saturating_sub(label_w)) / 2, axis_y, &panel.x_label, BLACK);
+    text(
+        img,
+        LEFT + (PANEL_W.saturating_sub(label_w)) / 2,
+        axis_y,
+        &panel.x_label,
+        BLACK,
+    );
 }
 
 fn draw_box(img: &mut RgbImage, top: u32) {
@@ -105,7 +136,10 @@ fn draw_box(img: &mut RgbImage, top: u32) {
 
 /// Data bounds over all finite points, padded so that flat lines are visible.
 fn bounds(series: &[Series]) -> (f32, f32, f32, f32) {
-    let pts = series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
+    let pts = series
+        .iter()
+        .flat_map(|s| s.points.iter())
+        .filter(|p| p.0.is_finite() && p.1.is_finite());
     let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
     for &(x, y) in pts {
         (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
@@ -141,7 +175,12 @@ fn line(img: &mut RgbImage, a: (f32, f32), b: (f32, f32), color: [u8; 3]) {
     let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
     for i in 0..=n {
         let t = i as f32 / n as f32;
-        put(img, (a.0 + t * (b.0 - a.0)) as i64, (a.1 + t * (b.1 - a.1)) as i64, color);
+        put(
+            img,
+            (a.0 + t * (b.0 - a.0)) as i64,
+            (a.1 + t * (b.1 - a.1)) as i64,
+            color,
+        );
     }
 }
 
@@ -241,20 +280,30 @@ mod tests {
     use super::*;
 
     fn panel(series: Vec<Series>) -> Panel {
-        Panel { title: "delta_x".into(), x_label: "step".into(), series }
+        Panel {
+            title: "delta_x".into(),
+            x_label: "step".into(),
+            series,
+        }
     }
 
     #[test]
     fn plot_draws_coloured_lines_and_labels() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("p.png");
-        let s = Series { label: "predicted".into(), points: vec![(0.0, 0.0), (1.0, 1.0)], color: RED };
+        let s = Series {
+            label: "predicted".into(),
+            points: vec![(0.0, 0.0), (1.0, 1.0)],
+            color: RED,
+        };
         write_panels(&path, &[panel(vec![s])]).unwrap();
         let img = image::open(&path).unwrap().into_rgb8();
         assert!(img.pixels().any(|p| p.0 == RED));
         // The title is drawn in black above the panel box.
         let title_band = (GAP..GAP + TITLE_H).flat_map(|y| (LEFT..LEFT + 60).map(move |x| (x, y)));
-        assert!(title_band.into_iter().any(|(x, y)| img.get_pixel(x, y).0 == BLACK));
+        assert!(title_band
+            .into_iter()
+            .any(|(x, y)| img.get_pixel(x, y).0 == BLACK));
     }
 
     #[test]

@@ -20,13 +20,20 @@ impl TrainedPolicy {
     /// Loads `run_dir/model.toml` and `run_dir/model.safetensors`.
     pub fn load(run_dir: &Path) -> Result<Self> {
         let card = ModelCard::read(run_dir, ModelKind::BcPolicy)?;
-        let network = card.policy.clone().ok_or_else(|| LearnError::MissingRunFile {
-            run: run_dir.to_path_buf(),
-            file: "model.toml: [policy]".into(),
-        })?;
+        let network = card
+            .policy
+            .clone()
+            .ok_or_else(|| LearnError::MissingRunFile {
+                run: run_dir.to_path_buf(),
+                file: "model.toml: [policy]".into(),
+            })?;
         let device = crate::inference_device();
         let model = load_weights(network.init(&device), &run_dir.join("model.safetensors"))?;
-        Ok(TrainedPolicy { model, card, device })
+        Ok(TrainedPolicy {
+            model,
+            card,
+            device,
+        })
     }
 
     /// The run's model card (action space, mask, network).
@@ -52,13 +59,20 @@ impl Policy for TrainedPolicy {
     fn reset(&mut self) {}
 
     fn act(&mut self, observation: &Observation) -> Result<Action> {
-        let mean = self.means(&[observation])?.pop().ok_or_else(|| LearnError::Output {
-            what: "policy mean".into(),
-            reason: "empty batch".into(),
-        })?;
+        let mean = self
+            .means(&[observation])?
+            .pop()
+            .ok_or_else(|| LearnError::Output {
+                what: "policy mean".into(),
+                reason: "empty batch".into(),
+            })?;
         let mut action: Vec<f32> = mean.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
         if let Some(g) = action.last_mut() {
-            *g = if *g < 0.0 { GRIPPER_CLOSE } else { GRIPPER_OPEN };
+            *g = if *g < 0.0 {
+                GRIPPER_CLOSE
+            } else {
+                GRIPPER_OPEN
+            };
         }
         Ok(Action::from_slice(self.card.action_space, &action)?)
     }

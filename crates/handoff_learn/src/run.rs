@@ -59,7 +59,13 @@ pub struct RunSummary {
 }
 
 impl RunSummary {
-    pub(crate) fn from_metrics<S>(run_dir: &Path, metrics: &MetricsLog, splits: &Splits<S>, val: Option<f32>, seconds: f64) -> Result<Self> {
+    pub(crate) fn from_metrics<S>(
+        run_dir: &Path,
+        metrics: &MetricsLog,
+        splits: &Splits<S>,
+        val: Option<f32>,
+        seconds: f64,
+    ) -> Result<Self> {
         let rows = metrics.rows()?;
         let last = rows.last();
         Ok(RunSummary {
@@ -98,7 +104,10 @@ pub struct Normalization {
 impl Normalization {
     /// The normalization `handoff_vision` applies: `x / 255 - 0.5`, i.e. [-0.5, 0.5].
     pub fn handoff() -> Self {
-        Normalization { scale: 1.0 / 255.0, offset: -0.5 }
+        Normalization {
+            scale: 1.0 / 255.0,
+            offset: -0.5,
+        }
     }
 }
 
@@ -125,15 +134,28 @@ impl ModelCard {
     pub fn read(run_dir: &Path, kind: ModelKind) -> Result<Self> {
         let path = run_dir.join("model.toml");
         if !path.exists() {
-            return Err(LearnError::MissingRunFile { run: run_dir.to_path_buf(), file: "model.toml".into() });
+            return Err(LearnError::MissingRunFile {
+                run: run_dir.to_path_buf(),
+                file: "model.toml".into(),
+            });
         }
         let card: ModelCard = crate::config::read_toml(&path)?;
         if card.kind != kind {
             let name = |k: ModelKind| format!("{k:?}");
-            return Err(LearnError::WrongModelKind { run: run_dir.to_path_buf(), expected: name(kind), found: name(card.kind) });
+            return Err(LearnError::WrongModelKind {
+                run: run_dir.to_path_buf(),
+                expected: name(kind),
+                found: name(card.kind),
+            });
         }
         if card.normalization != Normalization::handoff() {
-            return Err(LearnError::config("normalization", format!("{path:?} records {:?}, this build applies x/255 - 0.5", card.normalization)));
+            return Err(LearnError::config(
+                "normalization",
+                format!(
+                    "{path:?} records {:?}, this build applies x/255 - 0.5",
+                    card.normalization
+                ),
+            ));
         }
         card.mask.validated()?;
         Ok(card)
@@ -147,7 +169,9 @@ pub fn prepare_run_dir(dir: &Path, opts: &RunOptions) -> Result<bool> {
             return Ok(true);
         }
         if !(opts.overwrite || opts.resume) {
-            return Err(LearnError::RunExists { path: dir.to_path_buf() });
+            return Err(LearnError::RunExists {
+                path: dir.to_path_buf(),
+            });
         }
         std::fs::remove_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
     }
@@ -156,7 +180,11 @@ pub fn prepare_run_dir(dir: &Path, opts: &RunOptions) -> Result<bool> {
 }
 
 /// On resume, refuses a config that differs from the one the run started with (steps aside).
-pub fn check_resumed_config<C>(dir: &Path, config: &C, steps_of: impl Fn(&mut C) -> &mut usize) -> Result<()>
+pub fn check_resumed_config<C>(
+    dir: &Path,
+    config: &C,
+    steps_of: impl Fn(&mut C) -> &mut usize,
+) -> Result<()>
 where
     C: Serialize + DeserializeOwned + PartialEq + Clone,
 {
@@ -166,7 +194,13 @@ where
     *steps_of(&mut given) = 0;
     match stored == given {
         true => Ok(()),
-        false => Err(LearnError::config("config", format!("differs from {:?} of the run being resumed", dir.join("config.toml")))),
+        false => Err(LearnError::config(
+            "config",
+            format!(
+                "differs from {:?} of the run being resumed",
+                dir.join("config.toml")
+            ),
+        )),
     }
 }
 
@@ -215,7 +249,12 @@ where
     crate::config::write_toml(plan.config, &out_dir.join("config.toml"))?;
     let device = crate::training_device();
     let model = crate::nets::seeded_init(init(&device), plan.train.seed);
-    let settings = crate::train::LoopSettings { run_dir: out_dir, resume: resuming, progress: opts.progress, device };
+    let settings = crate::train::LoopSettings {
+        run_dir: out_dir,
+        resume: resuming,
+        progress: opts.progress,
+        device,
+    };
     let (model, summary) = crate::train::train(task, model, splits, plan.train, &settings)?;
     save_weights(&model.valid(), &out_dir.join("model.safetensors"))?;
     write_json(&out_dir.join("summary.json"), &summary)?;
@@ -224,8 +263,12 @@ where
 
 /// Writes the final weights with PyTorch names and layouts.
 pub fn save_weights<M: Module>(model: &M, path: &Path) -> Result<()> {
-    let mut store = SafetensorsStore::from_file(path).with_to_adapter(BurnToPyTorchAdapter).overwrite(true);
-    model.save_into(&mut store).map_err(|e| LearnError::weights(path, e))
+    let mut store = SafetensorsStore::from_file(path)
+        .with_to_adapter(BurnToPyTorchAdapter)
+        .overwrite(true);
+    model
+        .save_into(&mut store)
+        .map_err(|e| LearnError::weights(path, e))
 }
 
 /// Loads weights written by [`save_weights`] into `model` (every tensor must be present).
@@ -234,23 +277,34 @@ pub fn load_weights<M: Module>(mut model: M, path: &Path) -> Result<M> {
         return Err(LearnError::weights(path, "file not found"));
     }
     let mut store = SafetensorsStore::from_file(path).with_from_adapter(PyTorchToBurnAdapter);
-    let result = model.load_from(&mut store).map_err(|e| LearnError::weights(path, e))?;
+    let result = model
+        .load_from(&mut store)
+        .map_err(|e| LearnError::weights(path, e))?;
     match result.missing.is_empty() && result.errors.is_empty() {
         true => Ok(model),
-        false => Err(LearnError::weights(path, format!("missing {:?}, errors {:?}", result.missing, result.errors))),
+        false => Err(LearnError::weights(
+            path,
+            format!("missing {:?}, errors {:?}", result.missing, result.errors),
+        )),
     }
 }
 
 /// Writes pretty JSON.
 pub fn write_json<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| LearnError::Json { path: path.to_path_buf(), source: e })?;
+    let text = serde_json::to_string_pretty(value).map_err(|e| LearnError::Json {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
     std::fs::write(path, text).map_err(|e| LearnError::io(path, e))
 }
 
 /// Reads JSON.
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| LearnError::Json { path: path.to_path_buf(), source: e })
+    serde_json::from_str(&text).map_err(|e| LearnError::Json {
+        path: path.to_path_buf(),
+        source: e,
+    })
 }
 
 /// One row of `metrics.csv`.
@@ -276,7 +330,9 @@ const METRICS_HEADER: &str = "step,train_loss,val_loss,samples_per_s";
 impl MetricsLog {
     /// Opens `run_dir/metrics.csv`, keeping only rows up to `resume_step` (0: a fresh file).
     pub fn open(run_dir: &Path, resume_step: usize) -> Result<Self> {
-        let log = MetricsLog { path: run_dir.join("metrics.csv") };
+        let log = MetricsLog {
+            path: run_dir.join("metrics.csv"),
+        };
         let kept: Vec<MetricsRow> = match resume_step {
             0 => Vec::new(),
             s => log.rows()?.into_iter().filter(|r| r.step <= s).collect(),
@@ -289,13 +345,19 @@ impl MetricsLog {
 
     /// The metrics file of a finished run, read as it is.
     pub fn open_existing(run_dir: &Path) -> Self {
-        MetricsLog { path: run_dir.join("metrics.csv") }
+        MetricsLog {
+            path: run_dir.join("metrics.csv"),
+        }
     }
 
     /// Appends one row.
     pub fn append(&self, row: &MetricsRow) -> Result<()> {
-        let mut file = std::fs::OpenOptions::new().append(true).open(&self.path).map_err(|e| LearnError::io(&self.path, e))?;
-        file.write_all(row.to_line().as_bytes()).map_err(|e| LearnError::io(&self.path, e))
+        let mut file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&self.path)
+            .map_err(|e| LearnError::io(&self.path, e))?;
+        file.write_all(row.to_line().as_bytes())
+            .map_err(|e| LearnError::io(&self.path, e))
     }
 
     /// All rows in the file (a missing file has none).
@@ -305,11 +367,20 @@ impl MetricsLog {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
             Err(e) => return Err(LearnError::io(&self.path, e)),
         };
-        text.lines().skip(1).filter(|l| !l.is_empty()).map(|l| self.parse_line(l)).collect()
+        text.lines()
+            .skip(1)
+            .filter(|l| !l.is_empty())
+            .map(|l| self.parse_line(l))
+            .collect()
     }
 
     fn parse_line(&self, line: &str) -> Result<MetricsRow> {
-        let bad = || LearnError::config("metrics.csv", format!("{:?}: unreadable row `{line}`", self.path));
+        let bad = || {
+            LearnError::config(
+                "metrics.csv",
+                format!("{:?}: unreadable row `{line}`", self.path),
+            )
+        };
         let f: Vec<&str> = line.split(',').collect();
         if f.len() != 4 {
             return Err(bad());
@@ -330,6 +401,9 @@ impl MetricsLog {
 impl MetricsRow {
     fn to_line(self) -> String {
         let val = self.val_loss.map_or(String::new(), |v| v.to_string());
-        format!("{},{},{},{}\n", self.step, self.train_loss, val, self.samples_per_s)
+        format!(
+            "{},{},{},{}\n",
+            self.step, self.train_loss, val, self.samples_per_s
+        )
     }
 }

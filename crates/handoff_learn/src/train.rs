@@ -28,7 +28,13 @@ pub trait TrainTask {
 
     /// Loss of `batch` (a scalar). `augment` is the RNG to draw random shifts from while
     /// training, `None` for validation. Tensors go on `device` (autodiff while training).
-    fn batch_loss(&self, model: &Self::Model, batch: &[&Self::Sample], augment: Option<&mut ChaCha8Rng>, device: &Device) -> Tensor<1>;
+    fn batch_loss(
+        &self,
+        model: &Self::Model,
+        batch: &[&Self::Sample],
+        augment: Option<&mut ChaCha8Rng>,
+        device: &Device,
+    ) -> Tensor<1>;
 }
 
 /// Where and how a run is trained.
@@ -70,8 +76,15 @@ impl LoopState {
     }
 
     fn rng(&self, path: &Path) -> Result<ChaCha8Rng> {
-        let seed: [u8; 32] = self.rng_seed.as_slice().try_into().map_err(|_| LearnError::weights(path, "rng_seed must be 32 bytes"))?;
-        let pos: u128 = self.rng_word_pos.parse().map_err(|_| LearnError::weights(path, "rng_word_pos is not an integer"))?;
+        let seed: [u8; 32] = self
+            .rng_seed
+            .as_slice()
+            .try_into()
+            .map_err(|_| LearnError::weights(path, "rng_seed must be 32 bytes"))?;
+        let pos: u128 = self
+            .rng_word_pos
+            .parse()
+            .map_err(|_| LearnError::weights(path, "rng_word_pos is not an integer"))?;
         let mut rng = ChaCha8Rng::from_seed(seed);
         rng.set_stream(self.rng_stream);
         rng.set_word_pos(pos);
@@ -94,33 +107,72 @@ pub fn train<T: TrainTask>(
 ) -> Result<(T::Model, RunSummary)> {
     let started = Instant::now();
     let (mut model, mut optim, state) = start(model, config, settings)?;
-    let (mut step, mut rng) = (state.step, state.rng(&checkpoint_dir(settings.run_dir).join(STATE_FILE))?);
+    let (mut step, mut rng) = (
+        state.step,
+        state.rng(&checkpoint_dir(settings.run_dir).join(STATE_FILE))?,
+    );
     let metrics = MetricsLog::open(settings.run_dir, step)?;
     let bar = progress_bar(settings.progress, config.steps, step);
-    let mut window = Window { loss_sum: state.window_loss_sum, steps: state.window_steps, ..Window::new() };
+    let mut window = Window {
+        loss_sum: state.window_loss_sum,
+        steps: state.window_steps,
+        ..Window::new()
+    };
     let mut last_checkpoint = (step > 0).then_some(step);
     let mut last_val = None;
     while step < config.steps {
         let batch = sample_batch(&splits.train, config.batch_size, &mut rng);
-        let (next, loss) = train_step(task, model, &mut optim, &batch, &mut rng, config.learning_rate, step, last_checkpoint, &settings.device)?;
+        let (next, loss) = train_step(
+            task,
+            model,
+            &mut optim,
+            &batch,
+            &mut rng,
+            config.learning_rate,
+            step,
+            last_checkpoint,
+            &settings.device,
+        )?;
         model = next;
         step += 1;
         window.add(loss, config.batch_size);
         bar.set_position(step as u64);
         bar.set_message(format!("loss {loss:.4}  {:.0} samples/s", window.rate()));
         if step % config.validate_every == 0 || step == config.steps {
-            last_val = validate(task, &model, &splits.val, config.batch_size, &settings.device);
-            metrics.append(&MetricsRow { step, train_loss: window.mean(), val_loss: last_val, samples_per_s: window.rate() })?;
+            last_val = validate(
+                task,
+                &model,
+                &splits.val,
+                config.batch_size,
+                &settings.device,
+            );
+            metrics.append(&MetricsRow {
+                step,
+                train_loss: window.mean(),
+                val_loss: last_val,
+                samples_per_s: window.rate(),
+            })?;
             window = Window::new();
         }
         if step % config.checkpoint_every == 0 || step == config.steps {
-            save_checkpoint(settings.run_dir, &model, &optim, &LoopState::capture(step, &rng, &window))?;
+            save_checkpoint(
+                settings.run_dir,
+                &model,
+                &optim,
+                &LoopState::capture(step, &rng, &window),
+            )?;
             write_loss_plot(settings.run_dir, &metrics)?;
             last_checkpoint = Some(step);
         }
     }
     bar.finish_and_clear();
-    let summary = RunSummary::from_metrics(settings.run_dir, &metrics, splits, last_val, started.elapsed().as_secs_f64())?;
+    let summary = RunSummary::from_metrics(
+        settings.run_dir,
+        &metrics,
+        splits,
+        last_val,
+        started.elapsed().as_secs_f64(),
+    )?;
     Ok((model, summary))
 }
 
@@ -134,7 +186,12 @@ struct Window {
 
 impl Window {
     fn new() -> Self {
-        Window { loss_sum: 0.0, steps: 0, samples: 0, start: Instant::now() }
+        Window {
+            loss_sum: 0.0,
+            steps: 0,
+            samples: 0,
+            start: Instant::now(),
+        }
     }
     fn add(&mut self, loss: f32, samples: usize) {
         self.loss_sum += loss as f64;
@@ -150,7 +207,11 @@ impl Window {
 }
 
 /// A fresh start (seeded RNG, new Adam) or the state of `run_dir/checkpoint`.
-fn start<M: Module>(model: M, config: &TrainConfig, settings: &LoopSettings<'_>) -> Result<(M, ModuleOptimizer, LoopState)> {
+fn start<M: Module>(
+    model: M,
+    config: &TrainConfig,
+    settings: &LoopSettings<'_>,
+) -> Result<(M, ModuleOptimizer, LoopState)> {
     let dir = checkpoint_dir(settings.run_dir);
     if settings.resume && dir.join(STATE_FILE).exists() {
         return load_checkpoint(&dir, model);
@@ -161,7 +222,9 @@ fn start<M: Module>(model: M, config: &TrainConfig, settings: &LoopSettings<'_>)
 
 /// Uniform sampling with replacement (reproducible from the RNG state alone).
 fn sample_batch<'s, S>(samples: &'s [S], batch_size: usize, rng: &mut ChaCha8Rng) -> Vec<&'s S> {
-    (0..batch_size).map(|_| &samples[rng.random_range(0..samples.len())]).collect()
+    (0..batch_size)
+        .map(|_| &samples[rng.random_range(0..samples.len())])
+        .collect()
 }
 
 /// One forward + backward + Adam step; refuses a non-finite loss before touching the weights.
@@ -181,7 +244,11 @@ fn train_step<T: TrainTask>(
     let value: f32 = loss.clone().into_scalar();
     if !value.is_finite() {
         let checkpoint = last_checkpoint.map_or("none".to_string(), |s| format!("step {s}"));
-        return Err(LearnError::NonFiniteLoss { step: step + 1, value, checkpoint });
+        return Err(LearnError::NonFiniteLoss {
+            step: step + 1,
+            value,
+            checkpoint,
+        });
     }
     let grads = GradientsParams::from_grads(loss.backward(), &model);
     Ok((optim.step(lr, model, grads), value))
@@ -192,7 +259,13 @@ fn train_step<T: TrainTask>(
 /// so that frequent validation does not cost more than training on large datasets.
 pub const MAX_VALIDATION_SAMPLES: usize = 1024;
 
-fn validate<T: TrainTask>(task: &T, model: &T::Model, val: &[T::Sample], batch_size: usize, device: &Device) -> Option<f32> {
+fn validate<T: TrainTask>(
+    task: &T,
+    model: &T::Model,
+    val: &[T::Sample],
+    batch_size: usize,
+    device: &Device,
+) -> Option<f32> {
     if val.is_empty() {
         return None;
     }
@@ -213,7 +286,9 @@ fn progress_bar(show: bool, steps: usize, start: usize) -> ProgressBar {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::new(steps as u64).with_position(start as u64);
-    let style = ProgressStyle::with_template("{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}");
+    let style = ProgressStyle::with_template(
+        "{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}",
+    );
     if let Ok(style) = style {
         bar.set_style(style);
     }
@@ -230,7 +305,12 @@ pub fn checkpoint_dir(run_dir: &Path) -> PathBuf {
 }
 
 /// Writes the checkpoint into `checkpoint.tmp`, then swaps it in (a kill leaves the old one).
-fn save_checkpoint<M: Module>(run_dir: &Path, model: &M, optim: &ModuleOptimizer, state: &LoopState) -> Result<()> {
+fn save_checkpoint<M: Module>(
+    run_dir: &Path,
+    model: &M,
+    optim: &ModuleOptimizer,
+    state: &LoopState,
+) -> Result<()> {
     let tmp = run_dir.join("checkpoint.tmp");
     let old = run_dir.join("checkpoint.old");
     let _ = std::fs::remove_dir_all(&tmp);
@@ -238,9 +318,14 @@ fn save_checkpoint<M: Module>(run_dir: &Path, model: &M, optim: &ModuleOptimizer
     let model_path = tmp.join(MODEL_FILE);
     // `valid()` first: burn's `RunningState` (batch-norm statistics) is one update stale until
     // synced, and saving the raw module would checkpoint stale statistics (resume would differ).
-    model.valid().save_file(&model_path).map_err(|e| LearnError::weights(&model_path, e))?;
+    model
+        .valid()
+        .save_file(&model_path)
+        .map_err(|e| LearnError::weights(&model_path, e))?;
     let optim_path = tmp.join(OPTIM_FILE);
-    optim.save(&optim_path).map_err(|e| LearnError::weights(&optim_path, e))?;
+    optim
+        .save(&optim_path)
+        .map_err(|e| LearnError::weights(&optim_path, e))?;
     crate::run::write_json(&tmp.join(STATE_FILE), state)?;
     let dir = checkpoint_dir(run_dir);
     let _ = std::fs::remove_dir_all(&old);
@@ -256,9 +341,13 @@ fn load_checkpoint<M: Module>(dir: &Path, model: M) -> Result<(M, ModuleOptimize
     let state_path = dir.join(STATE_FILE);
     let state: LoopState = crate::run::read_json(&state_path)?;
     let model_path = dir.join(MODEL_FILE);
-    let model = model.try_load_file(&model_path).map_err(|e| LearnError::weights(&model_path, e))?;
+    let model = model
+        .try_load_file(&model_path)
+        .map_err(|e| LearnError::weights(&model_path, e))?;
     let optim_path = dir.join(OPTIM_FILE);
-    let optim = adam().load(&optim_path).map_err(|e| LearnError::weights(&optim_path, e))?;
+    let optim = adam()
+        .load(&optim_path)
+        .map_err(|e| LearnError::weights(&optim_path, e))?;
     Ok((model, optim, state))
 }
 
@@ -266,11 +355,26 @@ fn load_checkpoint<M: Module>(dir: &Path, model: M) -> Result<(M, ModuleOptimize
 fn write_loss_plot(run_dir: &Path, metrics: &MetricsLog) -> Result<()> {
     let rows = metrics.rows()?;
     let train = rows.iter().map(|r| (r.step as f32, r.train_loss)).collect();
-    let val = rows.iter().filter_map(|r| r.val_loss.map(|v| (r.step as f32, v))).collect();
+    let val = rows
+        .iter()
+        .filter_map(|r| r.val_loss.map(|v| (r.step as f32, v)))
+        .collect();
     let series = vec![
-        Series { label: "train".into(), points: train, color: RED },
-        Series { label: "validation".into(), points: val, color: BLUE },
+        Series {
+            label: "train".into(),
+            points: train,
+            color: RED,
+        },
+        Series {
+            label: "validation".into(),
+            points: val,
+            color: BLUE,
+        },
     ];
-    let panel = Panel { title: "loss".into(), x_label: "step".into(), series };
+    let panel = Panel {
+        title: "loss".into(),
+        x_label: "step".into(),
+        series,
+    };
     write_panels(&run_dir.join("loss.png"), &[panel])
 }

@@ -34,7 +34,15 @@ fn idm_loss_falls_and_run_folder_is_complete() {
     let (first, last) = (rows[0].train_loss, rows[5].train_loss);
     assert!(last < 0.8 * first, "loss did not fall: {first} -> {last}");
     assert!(summary.final_val_loss.is_some() && summary.val_samples > 0);
-    for file in ["config.toml", "model.toml", "preprocessing.json", "model.safetensors", "metrics.csv", "loss.png", "summary.json"] {
+    for file in [
+        "config.toml",
+        "model.toml",
+        "preprocessing.json",
+        "model.safetensors",
+        "metrics.csv",
+        "loss.png",
+        "summary.json",
+    ] {
         assert!(run.join(file).exists(), "{file}");
     }
     let card = ModelCard::read(&run, ModelKind::InverseModel).unwrap();
@@ -42,7 +50,16 @@ fn idm_loss_falls_and_run_folder_is_complete() {
     // Refuses to overwrite unless asked.
     let err = train_idm(&idm_config(5), &play(), &run, quiet()).unwrap_err();
     assert!(matches!(err, LearnError::RunExists { .. }), "{err}");
-    train_idm(&idm_config(5), &play(), &run, RunOptions { overwrite: true, ..quiet() }).unwrap();
+    train_idm(
+        &idm_config(5),
+        &play(),
+        &run,
+        RunOptions {
+            overwrite: true,
+            ..quiet()
+        },
+    )
+    .unwrap();
 }
 
 #[test]
@@ -53,12 +70,37 @@ fn resume_continues_identically_to_an_uninterrupted_run() {
     let config = idm_config(20);
     train_idm(&config, &play(), &whole, quiet()).unwrap();
     // "Killed" after the checkpoint at step 10, then resumed to 20.
-    train_idm(&config, &play(), &split, RunOptions { steps_override: Some(10), ..quiet() }).unwrap();
-    let resumed = train_idm(&config, &play(), &split, RunOptions { resume: true, ..quiet() }).unwrap();
+    train_idm(
+        &config,
+        &play(),
+        &split,
+        RunOptions {
+            steps_override: Some(10),
+            ..quiet()
+        },
+    )
+    .unwrap();
+    let resumed = train_idm(
+        &config,
+        &play(),
+        &split,
+        RunOptions {
+            resume: true,
+            ..quiet()
+        },
+    )
+    .unwrap();
     assert_eq!(resumed.steps, 20);
     let a = MetricsLog::open_existing(&whole).rows().unwrap();
     let b = MetricsLog::open_existing(&split).rows().unwrap();
-    assert_eq!(a.iter().map(|r| (r.step, r.train_loss, r.val_loss)).collect::<Vec<_>>(), b.iter().map(|r| (r.step, r.train_loss, r.val_loss)).collect::<Vec<_>>());
+    assert_eq!(
+        a.iter()
+            .map(|r| (r.step, r.train_loss, r.val_loss))
+            .collect::<Vec<_>>(),
+        b.iter()
+            .map(|r| (r.step, r.train_loss, r.val_loss))
+            .collect::<Vec<_>>()
+    );
     let (la, _) = label(&whole, &human).unwrap();
     let (lb, _) = label(&split, &human).unwrap();
     assert_eq!(la, lb);
@@ -71,7 +113,16 @@ fn resume_refuses_a_changed_config() {
     train_idm(&idm_config(10), &play(), &run, quiet()).unwrap();
     let mut changed = idm_config(20);
     changed.train.learning_rate = 1e-2;
-    let err = train_idm(&changed, &play(), &run, RunOptions { resume: true, ..quiet() }).unwrap_err();
+    let err = train_idm(
+        &changed,
+        &play(),
+        &run,
+        RunOptions {
+            resume: true,
+            ..quiet()
+        },
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("differs"), "{err}");
 }
 
@@ -85,7 +136,13 @@ struct NanAfter<'a> {
 impl<'a> TrainTask for NanAfter<'a> {
     type Model = <IdmTask<'a> as TrainTask>::Model;
     type Sample = <IdmTask<'a> as TrainTask>::Sample;
-    fn batch_loss(&self, model: &Self::Model, batch: &[&Self::Sample], augment: Option<&mut ChaCha8Rng>, device: &Device) -> Tensor<1> {
+    fn batch_loss(
+        &self,
+        model: &Self::Model,
+        batch: &[&Self::Sample],
+        augment: Option<&mut ChaCha8Rng>,
+        device: &Device,
+    ) -> Tensor<1> {
         let loss = self.inner.batch_loss(model, batch, augment, device);
         let training = device.is_autodiff();
         if training {
@@ -107,22 +164,75 @@ fn a_run_killed_mid_window_resumes_to_the_same_metrics_and_weights() {
     config.train.validate_every = 4; // rows at 4, 8, 12, ...; checkpoints at 10, 20
     let (splits, shape) = idm_samples(&data, 0.2, 3).unwrap();
     let network = config.resolve(shape.image_size, 4).unwrap();
-    let fresh = || handoff_learn::nets::seeded_init(network.init(&training_device()), config.train.seed);
-    let task = |nan_from| NanAfter { inner: IdmTask { mask: config.mask, shift: config.shift, samples: PhantomData }, calls: Cell::new(0), nan_from };
+    let fresh =
+        || handoff_learn::nets::seeded_init(network.init(&training_device()), config.train.seed);
+    let task = |nan_from| NanAfter {
+        inner: IdmTask {
+            mask: config.mask,
+            shift: config.shift,
+            samples: PhantomData,
+        },
+        calls: Cell::new(0),
+        nan_from,
+    };
     fn settings(run: &Path, resume: bool) -> LoopSettings<'_> {
-        LoopSettings { run_dir: run, resume, progress: false, device: training_device() }
+        LoopSettings {
+            run_dir: run,
+            resume,
+            progress: false,
+            device: training_device(),
+        }
     }
     for run in [&whole, &killed] {
         std::fs::create_dir_all(run).unwrap();
     }
-    let (a, _) = train(&task(usize::MAX), fresh(), &splits, &config.train, &settings(&whole, false)).unwrap();
+    let (a, _) = train(
+        &task(usize::MAX),
+        fresh(),
+        &splits,
+        &config.train,
+        &settings(&whole, false),
+    )
+    .unwrap();
     // Dies at step 14, after the row at 12 and the checkpoint at 10 (like a kill).
-    assert!(train(&task(14), fresh(), &splits, &config.train, &settings(&killed, false)).is_err());
-    let (b, _) = train(&task(usize::MAX), fresh(), &splits, &config.train, &settings(&killed, true)).unwrap();
-    let rows = |run: &Path| MetricsLog::open_existing(run).rows().unwrap().iter().map(|r| (r.step, r.train_loss, r.val_loss)).collect::<Vec<_>>();
+    assert!(train(
+        &task(14),
+        fresh(),
+        &splits,
+        &config.train,
+        &settings(&killed, false)
+    )
+    .is_err());
+    let (b, _) = train(
+        &task(usize::MAX),
+        fresh(),
+        &splits,
+        &config.train,
+        &settings(&killed, true),
+    )
+    .unwrap();
+    let rows = |run: &Path| {
+        MetricsLog::open_existing(run)
+            .rows()
+            .unwrap()
+            .iter()
+            .map(|r| (r.step, r.train_loss, r.val_loss))
+            .collect::<Vec<_>>()
+    };
     assert_eq!(rows(&whole), rows(&killed));
-    let input = handoff_learn::data::pair_tensor(&[(splits.val[0].first, splits.val[0].second)], &config.mask, &[handoff_vision::Shift::NONE], &inference_device());
-    let out = |m: &handoff_learn::nets::idm::InverseModel| m.valid().forward(input.clone()).into_data().try_to_vec::<f32>().unwrap();
+    let input = handoff_learn::data::pair_tensor(
+        &[(splits.val[0].first, splits.val[0].second)],
+        &config.mask,
+        &[handoff_vision::Shift::NONE],
+        &inference_device(),
+    );
+    let out = |m: &handoff_learn::nets::idm::InverseModel| {
+        m.valid()
+            .forward(input.clone())
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    };
     assert_eq!(out(&a), out(&b));
 }
 
@@ -136,11 +246,26 @@ fn nan_loss_stops_the_run_with_a_clear_error_and_keeps_the_checkpoint() {
     let (splits, shape) = idm_samples(&data, 0.2, 3).unwrap();
     let device = training_device();
     let model = config.resolve(shape.image_size, 4).unwrap().init(&device);
-    let task = NanAfter { inner: IdmTask { mask: config.mask, shift: config.shift, samples: PhantomData }, calls: Cell::new(0), nan_from: 15 };
-    let settings = LoopSettings { run_dir: &run, resume: false, progress: false, device };
+    let task = NanAfter {
+        inner: IdmTask {
+            mask: config.mask,
+            shift: config.shift,
+            samples: PhantomData,
+        },
+        calls: Cell::new(0),
+        nan_from: 15,
+    };
+    let settings = LoopSettings {
+        run_dir: &run,
+        resume: false,
+        progress: false,
+        device,
+    };
     let err = train(&task, model, &splits, &config.train, &settings).unwrap_err();
     match &err {
-        LearnError::NonFiniteLoss { step, checkpoint, .. } => {
+        LearnError::NonFiniteLoss {
+            step, checkpoint, ..
+        } => {
             assert_eq!(*step, 15);
             assert_eq!(checkpoint, "step 10");
         }
@@ -160,20 +285,36 @@ fn labeling_sets_grasp_state_from_previous_prediction_and_reports_quality() {
     for episode in &labeled.episodes {
         assert_eq!(episode.steps.len(), 12);
         let actions: Vec<Action> = episode.steps.iter().map(|s| s.action.unwrap()).collect();
-        assert_eq!(actions[11], actions[10], "last frame repeats the last label");
+        assert_eq!(
+            actions[11], actions[10],
+            "last frame repeats the last label"
+        );
         assert_eq!(episode.steps[0].observation.grasp_state, 1.0);
         for t in 1..12 {
-            let expected = if actions[t - 1].gripper < 0.0 { -1.0 } else { 1.0 };
+            let expected = if actions[t - 1].gripper < 0.0 {
+                -1.0
+            } else {
+                1.0
+            };
             assert_eq!(episode.steps[t].observation.grasp_state, expected);
         }
-        assert!(actions.iter().all(|a| a.to_vec().iter().all(|v| (-1.0..=1.0).contains(v))));
+        assert!(actions
+            .iter()
+            .all(|a| a.to_vec().iter().all(|v| (-1.0..=1.0).contains(v))));
     }
     let report = report.unwrap();
     assert_eq!(report.steps, 3 * 11);
     assert_eq!(report.l1_per_dim.len(), 4);
     assert!((0.0..=1.0).contains(&report.gripper_accuracy));
-    assert_eq!(report.by_variant.iter().map(|v| v.steps).sum::<usize>(), report.steps);
-    let weighted: f32 = report.by_variant.iter().map(|v| v.gripper_accuracy * v.steps as f32).sum();
+    assert_eq!(
+        report.by_variant.iter().map(|v| v.steps).sum::<usize>(),
+        report.steps
+    );
+    let weighted: f32 = report
+        .by_variant
+        .iter()
+        .map(|v| v.gripper_accuracy * v.steps as f32)
+        .sum();
     assert!((weighted / report.steps as f32 - report.gripper_accuracy).abs() < 1e-5);
     let written = write_label_report(&dir.path().join("report"), &report, &labeled).unwrap();
     assert_eq!(written.len(), 4);
@@ -200,7 +341,10 @@ impl Env for CountingEnv {
     fn step(&mut self, action: &Action) -> std::result::Result<StepOutcome, Self::Error> {
         self.progress += usize::from(action.delta_position[0] > -2.0);
         self.previous = Some(*action);
-        Ok(StepOutcome { observation: self.observation(), success: self.success() })
+        Ok(StepOutcome {
+            observation: self.observation(),
+            success: self.success(),
+        })
     }
     fn success(&self) -> bool {
         self.progress >= self.goal
@@ -209,8 +353,22 @@ impl Env for CountingEnv {
 
 impl CountingEnv {
     fn observation(&self) -> Observation {
-        let frame = dataset(1, 1, self.progress as u64, Embodiment::Robot, EpisodeKind::Demo).episodes[0].steps[0].observation.image.clone();
-        Observation { image: frame, grasp_state: handoff_core::grasp_state_from_previous(self.previous.as_ref()) }
+        let frame = dataset(
+            1,
+            1,
+            self.progress as u64,
+            Embodiment::Robot,
+            EpisodeKind::Demo,
+        )
+        .episodes[0]
+            .steps[0]
+            .observation
+            .image
+            .clone();
+        Observation {
+            image: frame,
+            grasp_state: handoff_core::grasp_state_from_previous(self.previous.as_ref()),
+        }
     }
 }
 
@@ -225,8 +383,17 @@ fn bc_weights_load_back_identically_and_the_policy_runs_in_an_env() {
     // The final checkpoint holds the same weights in burn's own format.
     let config = policy.card().policy.clone().unwrap();
     let device = inference_device();
-    let reference: BcPolicyNet = config.init(&device).try_load_file(run.join("checkpoint/model.bpk")).unwrap().valid();
-    let observations: Vec<&Observation> = demos.episodes[0].steps.iter().take(5).map(|s| &s.observation).collect();
+    let reference: BcPolicyNet = config
+        .init(&device)
+        .try_load_file(run.join("checkpoint/model.bpk"))
+        .unwrap()
+        .valid();
+    let observations: Vec<&Observation> = demos.episodes[0]
+        .steps
+        .iter()
+        .take(5)
+        .map(|s| &s.observation)
+        .collect();
     let loaded = policy.means(&observations).unwrap();
     let frames: Vec<_> = observations.iter().map(|o| &o.image).collect();
     let shifts = vec![handoff_vision::Shift::NONE; frames.len()];
@@ -236,10 +403,16 @@ fn bc_weights_load_back_identically_and_the_policy_runs_in_an_env() {
     let grasp = handoff_learn::data::rows_tensor(&rows, 1, &device);
     let expected = handoff_learn::data::tensor_rows(reference.forward(images, grasp).mean).unwrap();
     assert_eq!(loaded, expected);
-    let mut env = CountingEnv { progress: 0, goal: 3, previous: None };
+    let mut env = CountingEnv {
+        progress: 0,
+        goal: 3,
+        previous: None,
+    };
     let rollouts = evaluate(&mut env, &mut policy, &[0, 1], 10, true).unwrap();
     assert_eq!(rollouts.len(), 2);
-    assert!(rollouts.iter().all(|r| r.success && r.steps == 3 && r.frames.as_ref().unwrap().len() == 4));
+    assert!(rollouts
+        .iter()
+        .all(|r| r.success && r.steps == 3 && r.frames.as_ref().unwrap().len() == 4));
     let action = handoff_core::Policy::act(&mut policy, observations[0]).unwrap();
     assert!(action.gripper == 1.0 || action.gripper == -1.0);
 }

@@ -5,7 +5,9 @@
 //! thread's CPU time (from `/proc/thread-self/stat`), which stays meaningful when other work
 //! shares the machine's cores.
 use handoff_core::{Embodiment, Env, EpisodeKind};
-use handoff_sim::{collect, Amount, Catalog, CollectRequest, DemoStyle, Demonstrator, SimEnv, SimError, TaskSpec};
+use handoff_sim::{
+    collect, Amount, Catalog, CollectRequest, DemoStyle, Demonstrator, SimEnv, SimError, TaskSpec,
+};
 use std::time::{Duration, Instant};
 
 /// Steps timed per scene.
@@ -22,7 +24,10 @@ fn main() -> Result<(), SimError> {
         ("blue_plate", Embodiment::Human),
     ];
     // `cargo bench ... -- rainbow` runs only the scenes whose name contains "rainbow".
-    let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    let filters: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
     for (variant, embodiment) in scenes {
         let name = format!("cube_grasping/{variant} {embodiment:?}");
         if !filters.is_empty() && !filters.iter().any(|f| name.contains(f.as_str())) {
@@ -31,7 +36,10 @@ fn main() -> Result<(), SimError> {
         let mut env = SimEnv::new(task, variant, embodiment)?;
         let timing = run(&mut env, task, STEPS)?;
         let rate = |d: Duration| timing.steps as f64 / d.as_secs_f64();
-        let cpu = timing.cpu.map(|c| format!(", {:>5.0} by thread CPU time", rate(c))).unwrap_or_default();
+        let cpu = timing
+            .cpu
+            .map(|c| format!(", {:>5.0} by thread CPU time", rate(c)))
+            .unwrap_or_default();
         println!(
             "{name:<36}: {:>5.0} control steps/s wall clock{cpu}; per episode median {:>5.0}, best {:>5.0} (one core, {} steps)",
             rate(timing.wall),
@@ -49,11 +57,20 @@ fn main() -> Result<(), SimError> {
 /// Times `collect` of 20,000 play steps across the seven cube-grasping variants on all cores.
 fn collect_play(catalog: &Catalog) -> Result<(), SimError> {
     let variants = catalog.task("cube_grasping")?.variant_names();
-    let req = CollectRequest::new("cube_grasping", &variants, Embodiment::Robot, EpisodeKind::Play, Amount::Steps(20_000), 7);
+    let req = CollectRequest::new(
+        "cube_grasping",
+        &variants,
+        Embodiment::Robot,
+        EpisodeKind::Play,
+        Amount::Steps(20_000),
+        7,
+    );
     let start = Instant::now();
     let episodes = collect(catalog, &req, &|_| {})?;
     let steps: usize = episodes.iter().map(|e| e.len()).sum();
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     println!(
         "collect: {steps} play steps ({} episodes) in {:.1} s on {threads} threads",
         episodes.len(),
@@ -107,7 +124,12 @@ fn run(env: &mut SimEnv, task: &TaskSpec, steps: usize) -> Result<Timing, SimErr
         };
         episode += 1;
     }
-    Ok(Timing { steps: done, wall, cpu, episode_rates })
+    Ok(Timing {
+        steps: done,
+        wall,
+        cpu,
+        episode_rates,
+    })
 }
 
 /// CPU time of the calling thread (user + system), where Linux exposes it.

@@ -52,7 +52,14 @@ pub struct CollectRequest {
 
 impl CollectRequest {
     /// A request with all cores and play episodes of [`PLAY_EPISODE_STEPS`].
-    pub fn new(task: &str, variants: &[&str], embodiment: Embodiment, kind: EpisodeKind, amount: Amount, seed: u64) -> Self {
+    pub fn new(
+        task: &str,
+        variants: &[&str],
+        embodiment: Embodiment,
+        kind: EpisodeKind,
+        amount: Amount,
+        seed: u64,
+    ) -> Self {
         CollectRequest {
             task: task.to_string(),
             variants: variants.iter().map(|v| v.to_string()).collect(),
@@ -69,7 +76,11 @@ impl CollectRequest {
 /// Collects the episodes of `req`, in order, calling `on_episode` (on the calling thread, in
 /// order) as each one is ready. Demonstrations that fail are retried with fresh seeds; one
 /// that still fails is kept with `success: Some(false)`.
-pub fn collect(catalog: &Catalog, req: &CollectRequest, on_episode: &(dyn Fn(&Episode) + Sync)) -> Result<Vec<Episode>> {
+pub fn collect(
+    catalog: &Catalog,
+    req: &CollectRequest,
+    on_episode: &(dyn Fn(&Episode) + Sync),
+) -> Result<Vec<Episode>> {
     let mut episodes = Vec::new();
     collect_each(catalog, req, &mut |episode| {
         on_episode(&episode);
@@ -81,10 +92,16 @@ pub fn collect(catalog: &Catalog, req: &CollectRequest, on_episode: &(dyn Fn(&Ep
 
 /// Streams the episodes of `req` to `sink` in order, without holding them all in memory;
 /// returns how many were produced. An error from `sink` stops the collection and is returned.
-pub fn collect_each(catalog: &Catalog, req: &CollectRequest, sink: &mut dyn FnMut(Episode) -> Result<()>) -> Result<usize> {
+pub fn collect_each(
+    catalog: &Catalog,
+    req: &CollectRequest,
+    sink: &mut dyn FnMut(Episode) -> Result<()>,
+) -> Result<usize> {
     let plan = Plan::new(catalog, req)?;
     let threads = match req.threads {
-        0 => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        0 => std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
         n => n,
     };
     let next = AtomicUsize::new(0);
@@ -132,7 +149,11 @@ impl<'a> Plan<'a> {
         if matches!(req.amount, Amount::Episodes(0) | Amount::Steps(0)) {
             return Err(bad("amount", "must be at least 1"));
         }
-        Ok(Plan { task, variants, req })
+        Ok(Plan {
+            task,
+            variants,
+            req,
+        })
     }
 
     /// The most episodes that may be needed (demonstrations by steps: unbounded).
@@ -147,12 +168,18 @@ impl<'a> Plan<'a> {
     /// Steps of play episode `index`.
     fn play_steps(&self, index: usize) -> usize {
         match self.req.amount {
-            Amount::Steps(n) => (n - index * self.req.play_episode_steps).min(self.req.play_episode_steps),
+            Amount::Steps(n) => {
+                (n - index * self.req.play_episode_steps).min(self.req.play_episode_steps)
+            }
             Amount::Episodes(_) => self.req.play_episode_steps,
         }
     }
 
-    fn emit_in_order(&self, rx: &mpsc::Receiver<(usize, Result<Episode>)>, sink: &mut dyn FnMut(Episode) -> Result<()>) -> Result<usize> {
+    fn emit_in_order(
+        &self,
+        rx: &mpsc::Receiver<(usize, Result<Episode>)>,
+        sink: &mut dyn FnMut(Episode) -> Result<()>,
+    ) -> Result<usize> {
         let mut pending = BTreeMap::new();
         let (mut emitted, mut total_steps) = (0usize, 0usize);
         for (index, episode) in rx.iter() {
@@ -173,7 +200,9 @@ impl<'a> Plan<'a> {
     fn done(&self, emitted: usize, total_steps: usize) -> bool {
         match (self.req.amount, self.req.kind) {
             (Amount::Episodes(n), _) => emitted >= n,
-            (Amount::Steps(n), EpisodeKind::Play) => emitted >= n.div_ceil(self.req.play_episode_steps),
+            (Amount::Steps(n), EpisodeKind::Play) => {
+                emitted >= n.div_ceil(self.req.play_episode_steps)
+            }
             (Amount::Steps(n), EpisodeKind::Demo) => total_steps >= n,
         }
     }
@@ -201,7 +230,12 @@ impl<'a> Plan<'a> {
     }
 }
 
-fn worker(plan: &Plan<'_>, next: &AtomicUsize, stop: &AtomicBool, tx: &mpsc::Sender<(usize, Result<Episode>)>) {
+fn worker(
+    plan: &Plan<'_>,
+    next: &AtomicUsize,
+    stop: &AtomicBool,
+    tx: &mpsc::Sender<(usize, Result<Episode>)>,
+) {
     let mut envs: Vec<Option<SimEnv>> = (0..plan.variants.len()).map(|_| None).collect();
     loop {
         let index = next.fetch_add(1, Ordering::Relaxed);
@@ -211,10 +245,12 @@ fn worker(plan: &Plan<'_>, next: &AtomicUsize, stop: &AtomicBool, tx: &mpsc::Sen
         let slot = index % plan.variants.len();
         let result = match &mut envs[slot] {
             Some(env) => plan.run_episode(env, index),
-            empty => SimEnv::new(plan.task, &plan.variants[slot], plan.req.embodiment).and_then(|env| {
-                let env = empty.insert(env);
-                plan.run_episode(env, index)
-            }),
+            empty => {
+                SimEnv::new(plan.task, &plan.variants[slot], plan.req.embodiment).and_then(|env| {
+                    let env = empty.insert(env);
+                    plan.run_episode(env, index)
+                })
+            }
         };
         if tx.send((index, result)).is_err() {
             return;
@@ -260,14 +296,27 @@ pub fn record_play(env: &mut SimEnv, length: usize, seed: u64) -> Result<Episode
 }
 
 fn episode(env: &SimEnv, steps: Vec<Step>, success: Option<bool>) -> Episode {
-    Episode { task: env.task().name.clone(), variant: env.variant_name().to_string(), steps, success }
+    Episode {
+        task: env.task().name.clone(),
+        variant: env.variant_name().to_string(),
+        steps,
+        success,
+    }
 }
 
 /// Robot steps carry the action; human video is unlabeled and keeps it only as `true_action`.
 fn labelled_step(embodiment: Embodiment, observation: Observation, action: Action) -> Step {
     match embodiment {
-        Embodiment::Robot => Step { observation, action: Some(action), true_action: None },
-        Embodiment::Human => Step { observation, action: None, true_action: Some(action) },
+        Embodiment::Robot => Step {
+            observation,
+            action: Some(action),
+            true_action: None,
+        },
+        Embodiment::Human => Step {
+            observation,
+            action: None,
+            true_action: Some(action),
+        },
     }
 }
 
@@ -295,47 +344,101 @@ mod tests {
     #[test]
     fn collect_is_deterministic_and_independent_of_threads() {
         let catalog = Catalog::builtin().unwrap();
-        let mut req = CollectRequest::new("cube_grasping", &["white", "blue_plate"], Embodiment::Robot, EpisodeKind::Play, Amount::Steps(50), 9);
+        let mut req = CollectRequest::new(
+            "cube_grasping",
+            &["white", "blue_plate"],
+            Embodiment::Robot,
+            EpisodeKind::Play,
+            Amount::Steps(50),
+            9,
+        );
         req.play_episode_steps = 20;
         let seen = Mutex::new(Vec::new());
-        let a = collect(&catalog, &req, &|e| seen.lock().unwrap().push(e.variant.clone())).unwrap();
-        assert_eq!(a.iter().map(|e| e.len()).collect::<Vec<_>>(), vec![20, 20, 10]);
+        let a = collect(&catalog, &req, &|e| {
+            seen.lock().unwrap().push(e.variant.clone())
+        })
+        .unwrap();
+        assert_eq!(
+            a.iter().map(|e| e.len()).collect::<Vec<_>>(),
+            vec![20, 20, 10]
+        );
         assert_eq!(*seen.lock().unwrap(), vec!["white", "blue_plate", "white"]);
         req.threads = 1;
         let b = collect(&catalog, &req, &|_| {}).unwrap();
         assert_eq!(a, b);
-        assert!(a[0].steps.iter().all(|s| s.action.is_some() && s.true_action.is_none()));
+        assert!(a[0]
+            .steps
+            .iter()
+            .all(|s| s.action.is_some() && s.true_action.is_none()));
     }
 
     #[test]
     fn human_demos_are_unlabeled_and_succeed() {
         let catalog = Catalog::builtin().unwrap();
-        let req = CollectRequest::new("reaching", &["both_distractors"], Embodiment::Human, EpisodeKind::Demo, Amount::Episodes(2), 3);
+        let req = CollectRequest::new(
+            "reaching",
+            &["both_distractors"],
+            Embodiment::Human,
+            EpisodeKind::Demo,
+            Amount::Episodes(2),
+            3,
+        );
         let episodes = collect(&catalog, &req, &|_| {}).unwrap();
         assert_eq!(episodes.len(), 2);
         for e in &episodes {
             assert_eq!(e.success, Some(true));
-            assert!(e.steps.iter().all(|s| s.action.is_none() && s.true_action.is_some()));
+            assert!(e
+                .steps
+                .iter()
+                .all(|s| s.action.is_none() && s.true_action.is_some()));
         }
     }
 
     #[test]
     fn demo_steps_amount_stops_once_reached() {
         let catalog = Catalog::builtin().unwrap();
-        let req = CollectRequest::new("cube_grasping", &["white"], Embodiment::Robot, EpisodeKind::Demo, Amount::Steps(30), 1);
+        let req = CollectRequest::new(
+            "cube_grasping",
+            &["white"],
+            Embodiment::Robot,
+            EpisodeKind::Demo,
+            Amount::Steps(30),
+            1,
+        );
         let episodes = collect(&catalog, &req, &|_| {}).unwrap();
         let total: usize = episodes.iter().map(|e| e.len()).sum();
         let without_last = total - episodes.last().unwrap().len();
-        assert!(total >= 30 && without_last < 30, "{total} steps in {} episodes", episodes.len());
+        assert!(
+            total >= 30 && without_last < 30,
+            "{total} steps in {} episodes",
+            episodes.len()
+        );
     }
 
     #[test]
     fn bad_requests_name_the_problem() {
         let catalog = Catalog::builtin().unwrap();
-        let req = CollectRequest::new("cube_grasping", &["purple"], Embodiment::Robot, EpisodeKind::Demo, Amount::Episodes(1), 1);
+        let req = CollectRequest::new(
+            "cube_grasping",
+            &["purple"],
+            Embodiment::Robot,
+            EpisodeKind::Demo,
+            Amount::Episodes(1),
+            1,
+        );
         let err = collect(&catalog, &req, &|_| {}).unwrap_err().to_string();
         assert!(err.contains("purple") && err.contains("white"), "{err}");
-        let req = CollectRequest::new("cube_grasping", &[], Embodiment::Robot, EpisodeKind::Demo, Amount::Episodes(0), 1);
-        assert!(collect(&catalog, &req, &|_| {}).unwrap_err().to_string().contains("amount"));
+        let req = CollectRequest::new(
+            "cube_grasping",
+            &[],
+            Embodiment::Robot,
+            EpisodeKind::Demo,
+            Amount::Episodes(0),
+            1,
+        );
+        assert!(collect(&catalog, &req, &|_| {})
+            .unwrap_err()
+            .to_string()
+            .contains("amount"));
     }
 }

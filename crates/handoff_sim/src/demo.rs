@@ -69,8 +69,18 @@ impl Habits {
     /// the person squeezes for two after a diagonal one.
     pub fn of(style: DemoStyle) -> Habits {
         match style {
-            DemoStyle::Robot => Habits { squeeze_steps: 1, diagonal_approach: false, aim_error_m: [0.0; 2], grasp_height_m: 0.012 },
-            DemoStyle::Human => Habits { squeeze_steps: 2, diagonal_approach: true, aim_error_m: [0.005, 0.010], grasp_height_m: 0.022 },
+            DemoStyle::Robot => Habits {
+                squeeze_steps: 1,
+                diagonal_approach: false,
+                aim_error_m: [0.0; 2],
+                grasp_height_m: 0.012,
+            },
+            DemoStyle::Human => Habits {
+                squeeze_steps: 2,
+                diagonal_approach: true,
+                aim_error_m: [0.005, 0.010],
+                grasp_height_m: 0.022,
+            },
         }
     }
 }
@@ -89,8 +99,16 @@ impl Demonstrator {
             DemoStyle::Human => rng.random_range(0.6..0.85),
         };
         let habits = Habits::of(style);
-        let mut demonstrator =
-            Demonstrator { style, success: success.clone(), phase: Phase::Approach, rng, pause_left: 0, pace, habits, aim_offset: [0.0; 2] };
+        let mut demonstrator = Demonstrator {
+            style,
+            success: success.clone(),
+            phase: Phase::Approach,
+            rng,
+            pause_left: 0,
+            pace,
+            habits,
+            aim_offset: [0.0; 2],
+        };
         demonstrator.new_aim();
         demonstrator
     }
@@ -105,7 +123,13 @@ impl Demonstrator {
     /// Draws the aiming error of the next grasp attempt.
     fn new_aim(&mut self) {
         let [ex, ey] = self.habits.aim_error_m;
-        let mut draw = |e: f32| if e > 0.0 { self.rng.random_range(-e..e) } else { 0.0 };
+        let mut draw = |e: f32| {
+            if e > 0.0 {
+                self.rng.random_range(-e..e)
+            } else {
+                0.0
+            }
+        };
         self.aim_offset = [draw(ex), draw(ey)];
     }
 
@@ -120,7 +144,11 @@ impl Demonstrator {
     fn reach(&mut self, state: &PrivilegedState) -> Action {
         let object = &state.objects[state.target];
         let top = object.position_m[2] + object.half_extents_m[2];
-        let goal = [object.position_m[0], object.position_m[1], top + REACH_CLEARANCE_M];
+        let goal = [
+            object.position_m[0],
+            object.position_m[1],
+            top + REACH_CLEARANCE_M,
+        ];
         let delta = self.move_towards(state.tcp_m, goal);
         Action::position(delta, GRIPPER_OPEN)
     }
@@ -145,10 +173,16 @@ impl Demonstrator {
             Phase::Approach => {
                 let hover = top + HOVER_M;
                 // A diagonal descent, or holding height until above the object.
-                let z_goal = if self.habits.diagonal_approach { hover + 0.6 * horizontal } else { tcp[2].max(hover) };
+                let z_goal = if self.habits.diagonal_approach {
+                    hover + 0.6 * horizontal
+                } else {
+                    tcp[2].max(hover)
+                };
                 Action::position(self.move_towards(tcp, [x, y, z_goal]), GRIPPER_OPEN)
             }
-            Phase::Descend => Action::position(self.move_towards(tcp, [x, y, grasp_z]), GRIPPER_OPEN),
+            Phase::Descend => {
+                Action::position(self.move_towards(tcp, [x, y, grasp_z]), GRIPPER_OPEN)
+            }
             Phase::Squeeze(_) => Action::position([0.0; 3], GRIPPER_CLOSE),
             Phase::Reopen(_) => Action::position([0.0, 0.0, 0.5], GRIPPER_OPEN),
             Phase::Lift => {
@@ -161,13 +195,24 @@ impl Demonstrator {
         }
     }
 
-    fn next_phase(&self, horizontal: f32, tcp_z: f32, bottom: f32, top: f32, missed: bool) -> Phase {
+    fn next_phase(
+        &self,
+        horizontal: f32,
+        tcp_z: f32,
+        bottom: f32,
+        top: f32,
+        missed: bool,
+    ) -> Phase {
         let squeeze_steps = self.habits.squeeze_steps.max(1);
         match self.phase {
             Phase::Approach if horizontal < 0.008 => Phase::Descend,
             Phase::Descend if horizontal > 0.02 && tcp_z > top => Phase::Approach,
             Phase::Descend if tcp_z <= (bottom + self.habits.grasp_height_m).max(0.014) + 0.004 => {
-                if horizontal < 0.012 { Phase::Squeeze(0) } else { Phase::Approach }
+                if horizontal < 0.012 {
+                    Phase::Squeeze(0)
+                } else {
+                    Phase::Approach
+                }
             }
             Phase::Squeeze(n) if n + 1 >= squeeze_steps => Phase::Lift,
             Phase::Squeeze(n) => Phase::Squeeze(n + 1),
@@ -218,5 +263,9 @@ impl Demonstrator {
 /// Scales `delta` so no component exceeds 1 in magnitude.
 fn clamp_max_norm(delta: [f32; 3]) -> [f32; 3] {
     let largest = delta.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-    if largest > 1.0 { delta.map(|v| v / largest) } else { delta }
+    if largest > 1.0 {
+        delta.map(|v| v / largest)
+    } else {
+        delta
+    }
 }

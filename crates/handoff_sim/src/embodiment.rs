@@ -57,7 +57,11 @@ impl CameraMount {
             offset,
             pitch_deg,
             fov_deg: 70.0,
-            response: ColorResponse { gain_rgb: Vec3::new(1.0, 1.0, 1.0), gamma: 2.2, contrast: 1.0 },
+            response: ColorResponse {
+                gain_rgb: Vec3::new(1.0, 1.0, 1.0),
+                gamma: 2.2,
+                contrast: 1.0,
+            },
         }
     }
 }
@@ -91,7 +95,12 @@ pub fn camera_info(embodiment: Embodiment) -> CameraInfo {
         Embodiment::Robot => "robot_wrist",
         Embodiment::Human => "human_forearm",
     };
-    CameraInfo { name: name.into(), fov_deg: model.camera.fov_deg, width: IMAGE_SIZE, height: IMAGE_SIZE }
+    CameraInfo {
+        name: name.into(),
+        fov_deg: model.camera.fov_deg,
+        width: IMAGE_SIZE,
+        height: IMAGE_SIZE,
+    }
 }
 
 impl HandModel {
@@ -105,7 +114,11 @@ impl HandModel {
 }
 
 fn part(shape: PartShape, offset: [f32; 3], color: Vec3) -> Part {
-    Part { shape, offset: Vec3::from(offset), color }
+    Part {
+        shape,
+        offset: Vec3::from(offset),
+        color,
+    }
 }
 
 fn robot_gripper() -> HandModel {
@@ -113,11 +126,23 @@ fn robot_gripper() -> HandModel {
     let pad = Vec3::new(0.08, 0.08, 0.09);
     // A finger is a 2 cm (x) by 1.2 cm (y) aluminium slab, 7 cm tall, with a rubber pad inside.
     let finger = vec![
-        part(PartShape::Box(Vec3::new(0.010, 0.004, 0.035)), [0.0, 0.002, 0.035], grey),
-        part(PartShape::Box(Vec3::new(0.009, 0.002, 0.022)), [0.0, -0.004, 0.022], pad),
+        part(
+            PartShape::Box(Vec3::new(0.010, 0.004, 0.035)),
+            [0.0, 0.002, 0.035],
+            grey,
+        ),
+        part(
+            PartShape::Box(Vec3::new(0.009, 0.002, 0.022)),
+            [0.0, -0.004, 0.022],
+            pad,
+        ),
     ];
     let thumb = mirror(&finger);
-    let palm = vec![part(PartShape::Box(Vec3::new(0.02, 0.065, 0.012)), [0.0, 0.0, 0.082], grey)];
+    let palm = vec![part(
+        PartShape::Box(Vec3::new(0.02, 0.065, 0.012)),
+        [0.0, 0.0, 0.082],
+        grey,
+    )];
     HandModel {
         finger,
         thumb,
@@ -138,14 +163,26 @@ fn human_hand() -> HandModel {
     let mut finger = Vec::new();
     for (i, x) in [-0.021f32, 0.0, 0.021].into_iter().enumerate() {
         let length = [0.034, 0.037, 0.033][i];
-        finger.push(part(PartShape::Box(Vec3::new(0.0095, 0.0085, length)), [x, 0.0, 0.009 + length], skin));
+        finger.push(part(
+            PartShape::Box(Vec3::new(0.0095, 0.0085, length)),
+            [x, 0.0, 0.009 + length],
+            skin,
+        ));
         finger.push(part(PartShape::Sphere(0.0095), [x, 0.0, 0.0095], skin));
     }
     let thumb = vec![
-        part(PartShape::Box(Vec3::new(0.012, 0.0105, 0.036)), [0.0, 0.0, 0.011 + 0.036], skin_dark),
+        part(
+            PartShape::Box(Vec3::new(0.012, 0.0105, 0.036)),
+            [0.0, 0.0, 0.011 + 0.036],
+            skin_dark,
+        ),
         part(PartShape::Sphere(0.0115), [0.0, 0.0, 0.0115], skin_dark),
     ];
-    let palm = vec![part(PartShape::Box(Vec3::new(0.035, 0.07, 0.02)), [0.0, 0.0, 0.105], skin)];
+    let palm = vec![part(
+        PartShape::Box(Vec3::new(0.035, 0.07, 0.02)),
+        [0.0, 0.0, 0.105],
+        skin,
+    )];
     HandModel {
         finger,
         thumb,
@@ -166,7 +203,13 @@ fn human_hand() -> HandModel {
 
 /// The parts of `finger` reflected to the other side (y ↦ −y).
 fn mirror(finger: &[Part]) -> Vec<Part> {
-    finger.iter().map(|p| Part { offset: p.offset * Vec3::new(1.0, -1.0, 1.0), ..*p }).collect()
+    finger
+        .iter()
+        .map(|p| Part {
+            offset: p.offset * Vec3::new(1.0, -1.0, 1.0),
+            ..*p
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -180,7 +223,10 @@ mod tests {
         assert_ne!(robot.name, human.name);
         assert_eq!(robot.fov_deg, human.fov_deg);
         assert_eq!((robot.width, robot.height), (IMAGE_SIZE, IMAGE_SIZE));
-        let (r, h) = (HandModel::of(Embodiment::Robot).camera, HandModel::of(Embodiment::Human).camera);
+        let (r, h) = (
+            HandModel::of(Embodiment::Robot).camera,
+            HandModel::of(Embodiment::Human).camera,
+        );
         assert_eq!(r.response, h.response);
         assert_ne!(r.offset, h.offset);
         assert_ne!(r.pitch_deg, h.pitch_deg);
@@ -199,7 +245,10 @@ mod tests {
                     PartShape::Sphere(r) => p.offset.y - r,
                 })
                 .fold(f32::INFINITY, f32::min);
-            assert!(model.closed_offset_m + inner >= -1e-4, "{embodiment:?}: {inner}");
+            assert!(
+                model.closed_offset_m + inner >= -1e-4,
+                "{embodiment:?}: {inner}"
+            );
         }
     }
 }

@@ -3,9 +3,12 @@ use crate::embodiment::{HandModel, Part, PartShape};
 use crate::error::{Result, SimError};
 use crate::physics::{BodyInit, BodyShape, Physics, PlateInit, WORKSPACE_MAX, WORKSPACE_MIN};
 use crate::render::{texture, Camera, Geometry, Prim, Renderer, ResponseLut, Scene, TableLook};
-use crate::task::{Background, ObjectSpec, PlacementRange, ShapeKind, SuccessSpec, TaskSpec, VariantSpec};
+use crate::task::{
+    Background, ObjectSpec, PlacementRange, ShapeKind, SuccessSpec, TaskSpec, VariantSpec,
+};
 use handoff_core::{
-    grasp_state_from_previous, Action, ActionSpace, Embodiment, Env, Observation, StepOutcome, IMAGE_SIZE,
+    grasp_state_from_previous, Action, ActionSpace, Embodiment, Env, Observation, StepOutcome,
+    IMAGE_SIZE,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -73,13 +76,15 @@ impl SimEnv {
     /// An environment for `variant` of `task` seen by `embodiment`, in the state `reset(0)` gives.
     pub fn new(task: &TaskSpec, variant: &str, embodiment: Embodiment) -> Result<SimEnv> {
         let variant = task.variant(variant)?.clone();
-        let target = variant.objects.iter().position(|o| o.name == task.success.object()).ok_or_else(|| {
-            SimError::Invalid {
+        let target = variant
+            .objects
+            .iter()
+            .position(|o| o.name == task.success.object())
+            .ok_or_else(|| SimError::Invalid {
                 path: format!("task:{}", task.name).into(),
                 field: format!("variants.{}.objects", variant.name),
                 reason: format!("no object `{}`", task.success.object()),
-            }
-        })?;
+            })?;
         let hand = HandModel::of(embodiment);
         let table = table_look(&variant.background);
         let lut = ResponseLut::new(&hand.camera.response);
@@ -99,7 +104,10 @@ impl SimEnv {
             wrist_target: Pose::IDENTITY,
             previous_action: None,
             steps: 0,
-            scene: Scene { prims: Vec::new(), table: TableLook::Plain(Vec3::ONE) },
+            scene: Scene {
+                prims: Vec::new(),
+                table: TableLook::Plain(Vec3::ONE),
+            },
         };
         env.reset(0)?;
         Ok(env)
@@ -127,7 +135,9 @@ impl SimEnv {
 
     /// The privileged state of the world.
     pub fn state(&self) -> PrivilegedState {
-        let objects = (0..self.shapes.len()).map(|i| self.object_state(i)).collect();
+        let objects = (0..self.shapes.len())
+            .map(|i| self.object_state(i))
+            .collect();
         PrivilegedState {
             tcp_m: self.physics.wrist_pose().translation.to_array(),
             finger_offset_m: self.physics.finger_offset(),
@@ -146,7 +156,10 @@ impl SimEnv {
         let pose = self.physics.object_pose(i);
         let half = match self.shapes[i] {
             BodyShape::Box(h) => h,
-            BodyShape::Cylinder { radius, half_height } => Vec3::new(radius, radius, half_height),
+            BodyShape::Cylinder {
+                radius,
+                half_height,
+            } => Vec3::new(radius, radius, half_height),
         };
         let forward = pose.rotation * Vec3::X;
         ObjectState {
@@ -174,40 +187,75 @@ impl SimEnv {
     fn observe(&mut self) -> Result<Observation> {
         self.scene = self.build_scene();
         let camera = Camera::on_wrist(self.physics.wrist_pose(), &self.hand.camera);
-        let image = self.renderer.render(&self.scene, &camera, &self.lut).map_err(|source| SimError::Frame {
-            task: self.task.name.clone(),
-            variant: self.variant.name.clone(),
-            source,
-        })?;
-        Ok(Observation { image, grasp_state: grasp_state_from_previous(self.previous_action.as_ref()) })
+        let image = self
+            .renderer
+            .render(&self.scene, &camera, &self.lut)
+            .map_err(|source| SimError::Frame {
+                task: self.task.name.clone(),
+                variant: self.variant.name.clone(),
+                source,
+            })?;
+        Ok(Observation {
+            image,
+            grasp_state: grasp_state_from_previous(self.previous_action.as_ref()),
+        })
     }
 
     fn build_scene(&self) -> Scene {
         let mut prims = Vec::with_capacity(self.shapes.len() + 12);
         for (i, shape) in self.shapes.iter().enumerate() {
             let color = Vec3::from(self.variant.objects[i].color);
-            prims.push(Prim::new(geometry_of(shape), &self.physics.object_pose(i), color, false));
+            prims.push(Prim::new(
+                geometry_of(shape),
+                &self.physics.object_pose(i),
+                color,
+                false,
+            ));
         }
-        if let Background::Plate { color, radius_m, thickness_m, center_m, .. } = &self.variant.background {
-            let pose = Pose::from_translation(Vec3::new(center_m[0], center_m[1], 0.5 * thickness_m));
-            let disc = Geometry::Cylinder { radius: *radius_m, half_height: 0.5 * thickness_m };
+        if let Background::Plate {
+            color,
+            radius_m,
+            thickness_m,
+            center_m,
+            ..
+        } = &self.variant.background
+        {
+            let pose =
+                Pose::from_translation(Vec3::new(center_m[0], center_m[1], 0.5 * thickness_m));
+            let disc = Geometry::Cylinder {
+                radius: *radius_m,
+                half_height: 0.5 * thickness_m,
+            };
             prims.push(Prim::new(disc, &pose, Vec3::from(*color), false).without_shadow());
         }
         let [finger, thumb] = self.physics.finger_poses();
         push_parts(&mut prims, &self.hand.palm, self.physics.wrist_pose());
         push_parts(&mut prims, &self.hand.finger, &finger);
         push_parts(&mut prims, &self.hand.thumb, &thumb);
-        Scene { prims, table: self.table.clone() }
+        Scene {
+            prims,
+            table: self.table.clone(),
+        }
     }
 
     fn sample_world(&mut self, seed: u64) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let start = &self.task.start;
         let z = start.z_m.unwrap_or([0.2, 0.2]);
-        let tcp = Vec3::new(uniform(&mut rng, start.x_m), uniform(&mut rng, start.y_m), uniform(&mut rng, z));
+        let tcp = Vec3::new(
+            uniform(&mut rng, start.x_m),
+            uniform(&mut rng, start.y_m),
+            uniform(&mut rng, z),
+        );
         let inits = self.place_objects(&mut rng);
         self.rest_heights = inits.iter().map(|o| o.pose.translation.z).collect();
-        self.physics = Physics::new(&self.hand, &inits, plate_of(&self.variant.background), tcp, CONTROL_PERIOD_S);
+        self.physics = Physics::new(
+            &self.hand,
+            &inits,
+            plate_of(&self.variant.background),
+            tcp,
+            CONTROL_PERIOD_S,
+        );
         self.wrist_target = Pose::from_translation(tcp);
     }
 
@@ -218,7 +266,10 @@ impl SimEnv {
             let radius = shape.footprint_radius();
             let mut xy = sample_xy(rng, &spec.placement);
             for _ in 0..200 {
-                if placed.iter().all(|(p, r)| (*p - xy).length() > r + radius + 0.01) {
+                if placed
+                    .iter()
+                    .all(|(p, r)| (*p - xy).length() > r + radius + 0.01)
+                {
                     break;
                 }
                 xy = sample_xy(rng, &spec.placement);
@@ -227,14 +278,23 @@ impl SimEnv {
             let yaw = uniform(rng, spec.yaw_deg).to_radians();
             let z = support_at(&self.variant.background, xy) + shape.half_height();
             let pose = Pose::from_parts(Vec3::new(xy.x, xy.y, z), Rotation::from_rotation_z(yaw));
-            inits.push(BodyInit { shape: *shape, pose, density: spec.density_kg_m3, friction: spec.friction });
+            inits.push(BodyInit {
+                shape: *shape,
+                pose,
+                density: spec.density_kg_m3,
+                friction: spec.friction,
+            });
         }
         inits
     }
 
     fn check_action(&self, action: &Action) -> Result<()> {
         let reason = if action.space() != self.task.action_space {
-            Some(format!("expected a {:?} action, got {:?}", self.task.action_space, action.space()))
+            Some(format!(
+                "expected a {:?} action, got {:?}",
+                self.task.action_space,
+                action.space()
+            ))
         } else if action.to_vec().iter().any(|v| !v.is_finite()) {
             Some(format!("non-finite component in {action:?}"))
         } else {
@@ -253,7 +313,8 @@ impl SimEnv {
     fn next_wrist_target(&self, action: &Action) -> Pose {
         let a = action.clamped();
         let delta = Vec3::from(a.delta_position) * MAX_STEP_M;
-        let translation = (self.wrist_target.translation + delta).clamp(Vec3::from(WORKSPACE_MIN), Vec3::from(WORKSPACE_MAX));
+        let translation = (self.wrist_target.translation + delta)
+            .clamp(Vec3::from(WORKSPACE_MIN), Vec3::from(WORKSPACE_MAX));
         let rotation = match (self.task.action_space, a.delta_rotation) {
             (ActionSpace::PositionRotation, Some(r)) => {
                 let [roll, pitch, yaw] = r.map(|v| v * MAX_ROTATION_STEP_RAD);
@@ -294,7 +355,10 @@ impl Env for SimEnv {
         }
         self.previous_action = Some(*action);
         let observation = self.observe()?;
-        Ok(StepOutcome { observation, success: self.judge() })
+        Ok(StepOutcome {
+            observation,
+            success: self.judge(),
+        })
     }
 
     fn success(&self) -> bool {
@@ -317,14 +381,23 @@ fn body_shape(spec: &ObjectSpec) -> BodyShape {
     let half = Vec3::from(spec.size_m) * 0.5;
     match spec.shape {
         ShapeKind::Box => BodyShape::Box(half),
-        ShapeKind::Cylinder => BodyShape::Cylinder { radius: half.x, half_height: half.z },
+        ShapeKind::Cylinder => BodyShape::Cylinder {
+            radius: half.x,
+            half_height: half.z,
+        },
     }
 }
 
 fn geometry_of(shape: &BodyShape) -> Geometry {
     match *shape {
         BodyShape::Box(h) => Geometry::Box(h),
-        BodyShape::Cylinder { radius, half_height } => Geometry::Cylinder { radius, half_height },
+        BodyShape::Cylinder {
+            radius,
+            half_height,
+        } => Geometry::Cylinder {
+            radius,
+            half_height,
+        },
     }
 }
 
@@ -338,9 +411,16 @@ fn table_look(background: &Background) -> TableLook {
 
 fn plate_of(background: &Background) -> Option<PlateInit> {
     match background {
-        Background::Plate { radius_m, thickness_m, center_m, .. } => {
-            Some(PlateInit { center: *center_m, radius: *radius_m, thickness: *thickness_m })
-        }
+        Background::Plate {
+            radius_m,
+            thickness_m,
+            center_m,
+            ..
+        } => Some(PlateInit {
+            center: *center_m,
+            radius: *radius_m,
+            thickness: *thickness_m,
+        }),
         Background::Plain { .. } | Background::Floral { .. } => None,
     }
 }
@@ -348,9 +428,18 @@ fn plate_of(background: &Background) -> Option<PlateInit> {
 /// Height of the support surface at table point `xy`.
 fn support_at(background: &Background, xy: Vec3) -> f32 {
     match background {
-        Background::Plate { radius_m, thickness_m, center_m, .. } => {
+        Background::Plate {
+            radius_m,
+            thickness_m,
+            center_m,
+            ..
+        } => {
             let d = (xy.x - center_m[0]).hypot(xy.y - center_m[1]);
-            if d <= *radius_m { *thickness_m } else { 0.0 }
+            if d <= *radius_m {
+                *thickness_m
+            } else {
+                0.0
+            }
         }
         Background::Plain { .. } | Background::Floral { .. } => 0.0,
     }
@@ -368,7 +457,10 @@ fn distance_to_shape(pose: &Pose, shape: &BodyShape, point: Vec3) -> f32 {
     let local = pose.inverse_transform_point(point);
     match *shape {
         BodyShape::Box(h) => (local.abs() - h).max(Vec3::ZERO).length(),
-        BodyShape::Cylinder { radius, half_height } => {
+        BodyShape::Cylinder {
+            radius,
+            half_height,
+        } => {
             let radial = (local.x.hypot(local.y) - radius).max(0.0);
             let axial = (local.z.abs() - half_height).max(0.0);
             radial.hypot(axial)
@@ -377,7 +469,11 @@ fn distance_to_shape(pose: &Pose, shape: &BodyShape, point: Vec3) -> f32 {
 }
 
 fn uniform(rng: &mut ChaCha8Rng, [lo, hi]: [f32; 2]) -> f32 {
-    if hi > lo { rng.random_range(lo..hi) } else { lo }
+    if hi > lo {
+        rng.random_range(lo..hi)
+    } else {
+        lo
+    }
 }
 
 fn sample_xy(rng: &mut ChaCha8Rng, range: &PlacementRange) -> Vec3 {
@@ -401,7 +497,10 @@ mod tests {
         let action = Action::position([0.5, -0.3, -0.8], -1.0);
         assert_eq!(a.reset(11).unwrap(), b.reset(11).unwrap());
         for _ in 0..4 {
-            assert_eq!(a.step(&action).unwrap().observation, b.step(&action).unwrap().observation);
+            assert_eq!(
+                a.step(&action).unwrap().observation,
+                b.step(&action).unwrap().observation
+            );
         }
         assert_eq!(a.state(), b.state());
         let other = a.reset(12).unwrap();
@@ -414,13 +513,20 @@ mod tests {
             let mut e = env("cube_grasping", "white", embodiment);
             e.reset(3).unwrap();
             for (i, gripper) in [1.0, 1.0, -1.0, -1.0, 1.0].into_iter().enumerate() {
-                e.step(&Action::position([0.0, 0.0, -1.0], gripper)).unwrap();
+                e.step(&Action::position([0.0, 0.0, -1.0], gripper))
+                    .unwrap();
                 let mask = e.embodiment_mask();
                 let n = IMAGE_SIZE as usize;
                 let top: usize = mask[..33 * n].iter().filter(|m| **m).count();
                 let below: usize = mask[36 * n..].iter().filter(|m| **m).count();
-                assert!(top > 150, "{embodiment:?} step {i}: only {top} hand pixels in the top third");
-                assert_eq!(below, 0, "{embodiment:?} step {i}: hand pixels below row 36");
+                assert!(
+                    top > 150,
+                    "{embodiment:?} step {i}: only {top} hand pixels in the top third"
+                );
+                assert_eq!(
+                    below, 0,
+                    "{embodiment:?} step {i}: hand pixels below row 36"
+                );
             }
         }
     }
@@ -428,27 +534,46 @@ mod tests {
     #[test]
     fn actions_of_the_wrong_space_are_rejected() {
         let mut e = env("reaching", "no_distractors", Embodiment::Robot);
-        let bad = Action { delta_position: [0.0; 3], delta_rotation: Some([0.0; 3]), gripper: 1.0 };
+        let bad = Action {
+            delta_position: [0.0; 3],
+            delta_rotation: Some([0.0; 3]),
+            gripper: 1.0,
+        };
         let err = e.step(&bad).unwrap_err().to_string();
-        assert!(err.contains("reaching") && err.contains("PositionRotation"), "{err}");
+        assert!(
+            err.contains("reaching") && err.contains("PositionRotation"),
+            "{err}"
+        );
         let nan = Action::position([f32::NAN, 0.0, 0.0], 1.0);
         assert!(e.step(&nan).is_err());
     }
 
     #[test]
     fn six_dof_tasks_rotate_the_wrist_and_its_camera() {
-        let text = include_str!("../../../configs/tasks/reaching.toml")
-            .replacen("action_space = \"position\"", "action_space = \"position_rotation\"", 1);
+        let text = include_str!("../../../configs/tasks/reaching.toml").replacen(
+            "action_space = \"position\"",
+            "action_space = \"position_rotation\"",
+            1,
+        );
         let task = TaskSpec::from_toml_str(&text, std::path::Path::new("six_dof.toml")).unwrap();
         let mut e = SimEnv::new(&task, "no_distractors", Embodiment::Robot).unwrap();
         let before = e.reset(4).unwrap();
-        let turn = Action { delta_position: [0.0; 3], delta_rotation: Some([0.0, 0.0, 1.0]), gripper: 1.0 };
+        let turn = Action {
+            delta_position: [0.0; 3],
+            delta_rotation: Some([0.0, 0.0, 1.0]),
+            gripper: 1.0,
+        };
         let after = e.step(&turn).unwrap().observation;
-        let yaw = (e.physics.wrist_pose().rotation * Vec3::X).y.atan2((e.physics.wrist_pose().rotation * Vec3::X).x);
+        let yaw = (e.physics.wrist_pose().rotation * Vec3::X)
+            .y
+            .atan2((e.physics.wrist_pose().rotation * Vec3::X).x);
         assert!((yaw - MAX_ROTATION_STEP_RAD).abs() < 1e-3, "yaw {yaw}");
         assert_ne!(before.image, after.image);
         let mask = e.embodiment_mask();
-        assert!(mask[40 * IMAGE_SIZE as usize..].iter().all(|m| !m), "the hand turns with its camera");
+        assert!(
+            mask[40 * IMAGE_SIZE as usize..].iter().all(|m| !m),
+            "the hand turns with its camera"
+        );
     }
 
     #[test]
@@ -467,7 +592,10 @@ mod tests {
             e.step(&Action::position([1.0, 1.0, 1.0], 1.0)).unwrap();
         }
         let tcp = e.state().tcp_m;
-        assert!((tcp[0] - WORKSPACE_MAX[0]).abs() < 1e-3 && (tcp[2] - WORKSPACE_MAX[2]).abs() < 1e-3, "{tcp:?}");
+        assert!(
+            (tcp[0] - WORKSPACE_MAX[0]).abs() < 1e-3 && (tcp[2] - WORKSPACE_MAX[2]).abs() < 1e-3,
+            "{tcp:?}"
+        );
     }
 
     #[test]
@@ -477,13 +605,22 @@ mod tests {
             e.reset(seed).unwrap();
             let s = e.state();
             for o in &s.objects {
-                assert!(o.position_m[0].abs() <= 0.25 && o.position_m[1].abs() <= 0.25, "{o:?}");
+                assert!(
+                    o.position_m[0].abs() <= 0.25 && o.position_m[1].abs() <= 0.25,
+                    "{o:?}"
+                );
                 assert!((o.position_m[2] - o.half_extents_m[2]).abs() < 1e-4);
             }
             for (i, a) in s.objects.iter().enumerate() {
                 for b in &s.objects[i + 1..] {
-                    let d = (a.position_m[0] - b.position_m[0]).hypot(a.position_m[1] - b.position_m[1]);
-                    assert!(d > 0.05, "seed {seed}: {} and {} overlap ({d})", a.name, b.name);
+                    let d = (a.position_m[0] - b.position_m[0])
+                        .hypot(a.position_m[1] - b.position_m[1]);
+                    assert!(
+                        d > 0.05,
+                        "seed {seed}: {} and {} overlap ({d})",
+                        a.name,
+                        b.name
+                    );
                 }
             }
         }

@@ -85,19 +85,21 @@ mod render;
 mod task;
 
 pub use collect::{
-    collect, collect_each, episode_seed, record_demo, record_play, Amount, CollectRequest, PLAY_EPISODE_STEPS,
+    collect, collect_each, episode_seed, record_demo, record_play, Amount, CollectRequest,
+    PLAY_EPISODE_STEPS,
 };
 pub use demo::{DemoStyle, Demonstrator, Habits};
 pub use embodiment::camera_info;
 pub use env::{
-    ObjectState, PrivilegedState, SimEnv, CONTROL_HZ, CONTROL_PERIOD_S, MAX_ROTATION_STEP_RAD, MAX_STEP_M,
+    ObjectState, PrivilegedState, SimEnv, CONTROL_HZ, CONTROL_PERIOD_S, MAX_ROTATION_STEP_RAD,
+    MAX_STEP_M,
 };
 pub use error::{Result, SimError};
 pub use physics::{PHYSICS_DT_S, WORKSPACE_MAX, WORKSPACE_MIN};
 pub use play::PlayGenerator;
 pub use task::{
-    Background, Catalog, FloralPalette, ObjectSpec, PlacementRange, Interval, Rgb, ShapeKind, SuccessSpec, TaskSpec,
-    VariantSpec,
+    Background, Catalog, FloralPalette, Interval, ObjectSpec, PlacementRange, Rgb, ShapeKind,
+    SuccessSpec, TaskSpec, VariantSpec,
 };
 
 /// The revision of what the simulator produces. It is bumped whenever a change alters the data

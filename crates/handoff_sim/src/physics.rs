@@ -8,8 +8,8 @@
 use crate::embodiment::{HandModel, Part, PartShape};
 use rapier3d::math::{Pose, Vec3};
 use rapier3d::prelude::{
-    ColliderBuilder, ImpulseJointHandle, JointAxis, MotorModel, PhysicsWorld, PrismaticJointBuilder,
-    RigidBodyBuilder, RigidBodyHandle,
+    ColliderBuilder, ImpulseJointHandle, JointAxis, MotorModel, PhysicsWorld,
+    PrismaticJointBuilder, RigidBodyBuilder, RigidBodyHandle,
 };
 
 /// Physics time step, seconds.
@@ -89,7 +89,13 @@ pub(crate) struct Physics {
 
 impl Physics {
     /// Builds the world with the wrist's TCP at `tcp`, fingers open.
-    pub fn new(hand: &HandModel, objects: &[BodyInit], plate: Option<PlateInit>, tcp: Vec3, control_dt: f32) -> Physics {
+    pub fn new(
+        hand: &HandModel,
+        objects: &[BodyInit],
+        plate: Option<PlateInit>,
+        tcp: Vec3,
+        control_dt: f32,
+    ) -> Physics {
         let mut world = PhysicsWorld::new();
         world.gravity = Vec3::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = PHYSICS_DT_S;
@@ -97,7 +103,10 @@ impl Physics {
         // One solver iteration per 5 ms step: the 40 steps of a control period are the substeps.
         world.integration_parameters.num_solver_iterations = 1;
         insert_table(&mut world, plate);
-        let objects = objects.iter().map(|o| insert_object(&mut world, o)).collect();
+        let objects = objects
+            .iter()
+            .map(|o| insert_object(&mut world, o))
+            .collect();
         let wrist = insert_wrist(&mut world, hand, tcp);
         let (fingers, joints) = insert_fingers(&mut world, hand, wrist, tcp);
         let substeps = (control_dt / PHYSICS_DT_S).round().max(1.0) as usize;
@@ -131,10 +140,15 @@ impl Physics {
 
     fn set_grip(&mut self, close: bool) {
         // Closing aims past the touching point so the motor force, not its position, holds the grasp.
-        let target = if close { self.closed_offset - 0.02 } else { self.open_offset };
+        let target = if close {
+            self.closed_offset - 0.02
+        } else {
+            self.open_offset
+        };
         for joint in self.joints {
             if let Some(j) = self.world.impulse_joints.get_mut(joint, true) {
-                j.data.set_motor_position(JointAxis::LinX, target, MOTOR_STIFFNESS, MOTOR_DAMPING);
+                j.data
+                    .set_motor_position(JointAxis::LinX, target, MOTOR_STIFFNESS, MOTOR_DAMPING);
             }
         }
     }
@@ -151,7 +165,10 @@ impl Physics {
 
     /// The pose of object `i` (in insertion order).
     pub fn object_pose(&self, i: usize) -> Pose {
-        self.objects.get(i).map(|h| *self.body_pose(*h)).unwrap_or(Pose::IDENTITY)
+        self.objects
+            .get(i)
+            .map(|h| *self.body_pose(*h))
+            .unwrap_or(Pose::IDENTITY)
     }
 
     /// The current finger opening: offset of each finger body from the wrist axis, metres.
@@ -164,18 +181,27 @@ impl Physics {
 
     /// True when every body's state is finite.
     pub fn is_finite(&self) -> bool {
-        self.world.bodies.iter().all(|(_, b)| b.translation().is_finite() && b.rotation().is_finite())
+        self.world
+            .bodies
+            .iter()
+            .all(|(_, b)| b.translation().is_finite() && b.rotation().is_finite())
     }
 
     fn body_pose(&self, handle: RigidBodyHandle) -> &Pose {
         static IDENTITY: Pose = Pose::IDENTITY;
-        self.world.bodies.get(handle).map(|b| b.position()).unwrap_or(&IDENTITY)
+        self.world
+            .bodies
+            .get(handle)
+            .map(|b| b.position())
+            .unwrap_or(&IDENTITY)
     }
 }
 
 fn insert_table(world: &mut PhysicsWorld, plate: Option<PlateInit>) {
     let table = world.insert_body(RigidBodyBuilder::fixed());
-    let top = ColliderBuilder::cuboid(1.0, 1.0, 0.05).translation(Vec3::new(0.0, 0.0, -0.05)).friction(0.8);
+    let top = ColliderBuilder::cuboid(1.0, 1.0, 0.05)
+        .translation(Vec3::new(0.0, 0.0, -0.05))
+        .friction(0.8);
     world.insert_collider(top, Some(table));
     if let Some(p) = plate {
         let disc = ColliderBuilder::cylinder(0.5 * p.thickness, p.radius)
@@ -193,10 +219,18 @@ fn insert_object(world: &mut PhysicsWorld, init: &BodyInit) -> RigidBodyHandle {
         .angular_damping(0.2);
     let collider = match init.shape {
         BodyShape::Box(h) => ColliderBuilder::cuboid(h.x, h.y, h.z),
-        BodyShape::Cylinder { radius, half_height } => ColliderBuilder::cylinder(half_height, radius)
-            .rotation(Vec3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0)),
+        BodyShape::Cylinder {
+            radius,
+            half_height,
+        } => ColliderBuilder::cylinder(half_height, radius).rotation(Vec3::new(
+            std::f32::consts::FRAC_PI_2,
+            0.0,
+            0.0,
+        )),
     };
-    world.insert(body, collider.density(init.density).friction(init.friction)).0
+    world
+        .insert(body, collider.density(init.density).friction(init.friction))
+        .0
 }
 
 fn insert_wrist(world: &mut PhysicsWorld, hand: &HandModel, tcp: Vec3) -> RigidBodyHandle {
@@ -219,13 +253,19 @@ fn insert_fingers(
     for (i, (sign, parts)) in sides.into_iter().enumerate() {
         let origin = tcp + Vec3::new(0.0, sign * hand.open_offset_m, hand.finger_height_m);
         let body = world.insert_body(
-            RigidBodyBuilder::dynamic().translation(origin).gravity_scale(0.0).can_sleep(false),
+            RigidBodyBuilder::dynamic()
+                .translation(origin)
+                .gravity_scale(0.0)
+                .can_sleep(false),
         );
         // One box around all of a finger's parts: the contact is the same where it matters (the
         // inner face) and the narrow phase has a single shape per finger to test.
         let hull = bounding_box(parts);
         let volume = part_volume(&hull);
-        world.insert_collider(part_collider(&hull, hand.finger_mass_kg / volume).friction(FINGER_FRICTION), Some(body));
+        world.insert_collider(
+            part_collider(&hull, hand.finger_mass_kg / volume).friction(FINGER_FRICTION),
+            Some(body),
+        );
         let joint = PrismaticJointBuilder::new(Vec3::new(0.0, sign, 0.0))
             .local_anchor1(Vec3::new(0.0, 0.0, hand.finger_height_m))
             .local_anchor2(Vec3::ZERO)
@@ -260,7 +300,11 @@ fn bounding_box(parts: &[Part]) -> Part {
         hi = hi.max(part.offset + half);
     }
     let color = parts.first().map(|p| p.color).unwrap_or(Vec3::ONE);
-    Part { shape: PartShape::Box((hi - lo) * 0.5), offset: (hi + lo) * 0.5, color }
+    Part {
+        shape: PartShape::Box((hi - lo) * 0.5),
+        offset: (hi + lo) * 0.5,
+        color,
+    }
 }
 
 fn part_volume(part: &Part) -> f32 {
@@ -285,7 +329,13 @@ mod tests {
     }
 
     fn world_with_cube(embodiment: Embodiment, cube_z: f32, tcp: Vec3) -> Physics {
-        Physics::new(&HandModel::of(embodiment), &[cube_at(0.0, 0.0, cube_z)], None, tcp, 0.2)
+        Physics::new(
+            &HandModel::of(embodiment),
+            &[cube_at(0.0, 0.0, cube_z)],
+            None,
+            tcp,
+            0.2,
+        )
     }
 
     #[test]
@@ -327,14 +377,23 @@ mod tests {
                 physics.advance(Pose::from_translation(target), true);
             }
             let cube = physics.object_pose(0).translation;
-            assert!(cube.z > 0.2, "{embodiment:?}: cube at {cube:?}, wrist at {target:?}");
-            assert!((cube.z - (target.z + 0.01)).abs() < 0.02, "{embodiment:?}: cube slipped to {cube:?}");
+            assert!(
+                cube.z > 0.2,
+                "{embodiment:?}: cube at {cube:?}, wrist at {target:?}"
+            );
+            assert!(
+                (cube.z - (target.z + 0.01)).abs() < 0.02,
+                "{embodiment:?}: cube slipped to {cube:?}"
+            );
             // Opening drops it.
             for _ in 0..5 {
                 physics.advance(Pose::from_translation(target), false);
             }
             let dropped = physics.object_pose(0).translation.z;
-            assert!(dropped < 0.03, "{embodiment:?}: cube did not drop: {dropped}");
+            assert!(
+                dropped < 0.03,
+                "{embodiment:?}: cube did not drop: {dropped}"
+            );
         }
     }
 
@@ -344,8 +403,16 @@ mod tests {
         let mut physics = world_with_cube(Embodiment::Robot, 0.025, tcp);
         let model = HandModel::of(Embodiment::Robot);
         physics.advance(Pose::from_translation(tcp), false);
-        assert!((physics.finger_offset() - model.open_offset_m).abs() < 0.003, "{}", physics.finger_offset());
+        assert!(
+            (physics.finger_offset() - model.open_offset_m).abs() < 0.003,
+            "{}",
+            physics.finger_offset()
+        );
         physics.advance(Pose::from_translation(tcp), true);
-        assert!((physics.finger_offset() - model.closed_offset_m).abs() < 0.003, "{}", physics.finger_offset());
+        assert!(
+            (physics.finger_offset() - model.closed_offset_m).abs() < 0.003,
+            "{}",
+            physics.finger_offset()
+        );
     }
 }

@@ -16,9 +16,16 @@ enum Primitive {
     /// Move to a random point with the gripper as it is.
     Wave { goal: [f32; 3] },
     /// Move to just above an object.
-    Reach { object: usize, expert: Box<Demonstrator> },
+    Reach {
+        object: usize,
+        expert: Box<Demonstrator>,
+    },
     /// Approach, descend, close and lift an object to `lift_to_m`.
-    Grasp { object: usize, expert: Box<Demonstrator>, lift_to_m: f32 },
+    Grasp {
+        object: usize,
+        expert: Box<Demonstrator>,
+        lift_to_m: f32,
+    },
     /// Move to a random point keeping the gripper closed (carry whatever is held).
     Carry { goal: [f32; 3] },
     /// Open the gripper where it is (drops what is held).
@@ -64,10 +71,16 @@ impl PlayGenerator {
 
     fn finished(&self, state: &PrivilegedState) -> bool {
         match &self.current {
-            Primitive::Wave { goal } | Primitive::Carry { goal } => distance(state.tcp_m, *goal) < 0.01,
-            Primitive::Grasp { object, lift_to_m, .. } => {
+            Primitive::Wave { goal } | Primitive::Carry { goal } => {
+                distance(state.tcp_m, *goal) < 0.01
+            }
+            Primitive::Grasp {
+                object, lift_to_m, ..
+            } => {
                 let o = &state.objects[*object];
-                self.closed && o.position_m[2] > o.rest_height_m + 0.02 && state.tcp_m[2] >= *lift_to_m
+                self.closed
+                    && o.position_m[2] > o.rest_height_m + 0.02
+                    && state.tcp_m[2] >= *lift_to_m
             }
             Primitive::Reach { object, .. } => {
                 let o = &state.objects[*object];
@@ -80,29 +93,62 @@ impl PlayGenerator {
 
     fn choose(&mut self, state: &PrivilegedState) {
         let holding = self.closed && is_holding(state);
-        let reachable: Vec<usize> = (0..state.objects.len()).filter(|&i| within_reach(state.objects[i].position_m)).collect();
+        let reachable: Vec<usize> = (0..state.objects.len())
+            .filter(|&i| within_reach(state.objects[i].position_m))
+            .collect();
         let mut roll: f32 = self.rng.random();
         if reachable.is_empty() && !holding {
             roll = 0.0;
         }
-        let object = reachable.get(self.rng.random_range(0..reachable.len().max(1))).copied().unwrap_or(0);
+        let object = reachable
+            .get(self.rng.random_range(0..reachable.len().max(1)))
+            .copied()
+            .unwrap_or(0);
         self.speed = self.rng.random_range(0.4..1.0);
         let stack_goal = held_object(state).and_then(|held| stack_goal(state, held, &reachable));
         let (primitive, steps) = if holding {
             match (roll, stack_goal) {
                 (r, Some(goal)) if r < 0.25 => (Primitive::Carry { goal }, 14),
-                (r, _) if r < 0.45 => (Primitive::Carry { goal: self.random_point(0.05) }, 14),
+                (r, _) if r < 0.45 => (
+                    Primitive::Carry {
+                        goal: self.random_point(0.05),
+                    },
+                    14,
+                ),
                 (r, _) if r < 0.8 => (Primitive::Release, self.rng.random_range(1..4)),
-                (r, _) if r < 0.9 => (Primitive::Wave { goal: self.random_point(0.08) }, 10),
+                (r, _) if r < 0.9 => (
+                    Primitive::Wave {
+                        goal: self.random_point(0.08),
+                    },
+                    10,
+                ),
                 _ => (Primitive::Pause, self.rng.random_range(1..4)),
             }
         } else {
             match roll {
-                r if r < 0.22 => (Primitive::Wave { goal: self.random_point(0.04) }, 14),
-                r if r < 0.42 => (Primitive::Reach { object, expert: self.expert(true) }, 16),
+                r if r < 0.22 => (
+                    Primitive::Wave {
+                        goal: self.random_point(0.04),
+                    },
+                    14,
+                ),
+                r if r < 0.42 => (
+                    Primitive::Reach {
+                        object,
+                        expert: self.expert(true),
+                    },
+                    16,
+                ),
                 r if r < 0.84 => {
                     let lift_to_m = self.rng.random_range(0.09..0.25);
-                    (Primitive::Grasp { object, expert: self.expert(false), lift_to_m }, 36)
+                    (
+                        Primitive::Grasp {
+                            object,
+                            expert: self.expert(false),
+                            lift_to_m,
+                        },
+                        36,
+                    )
                 }
                 r if r < 0.92 => (Primitive::Pause, self.rng.random_range(1..4)),
                 r if r < 0.96 => (Primitive::Squeeze, self.rng.random_range(1..3)),
@@ -118,34 +164,57 @@ impl PlayGenerator {
     fn expert(&mut self, reach: bool) -> Box<Demonstrator> {
         let name = String::new();
         let success = if reach {
-            SuccessSpec::Reach { object: name, max_distance_m: 0.02 }
+            SuccessSpec::Reach {
+                object: name,
+                max_distance_m: 0.02,
+            }
         } else {
-            SuccessSpec::Lift { object: name, min_lift_m: 0.05 }
+            SuccessSpec::Lift {
+                object: name,
+                min_lift_m: 0.05,
+            }
         };
         // Teleoperators vary: some descend diagonally, some close a little off centre, some hold
         // the gripper closed a moment before lifting.
         let habits = Habits {
             squeeze_steps: self.rng.random_range(1..=3),
             diagonal_approach: self.rng.random_bool(0.5),
-            aim_error_m: [self.rng.random_range(0.0..0.005), self.rng.random_range(0.0..0.008)],
+            aim_error_m: [
+                self.rng.random_range(0.0..0.005),
+                self.rng.random_range(0.0..0.008),
+            ],
             grasp_height_m: self.rng.random_range(0.010..0.026),
         };
-        Box::new(Demonstrator::new(DemoStyle::Robot, &success, self.rng.random()).with_habits(habits))
+        Box::new(
+            Demonstrator::new(DemoStyle::Robot, &success, self.rng.random()).with_habits(habits),
+        )
     }
 
     /// A random goal well inside the workspace (so dropped objects stay within reach).
     fn random_point(&mut self, z_min: f32) -> [f32; 3] {
         let margin = 0.12;
         let mut axis = |i: usize, lo: f32| self.rng.random_range(lo..WORKSPACE_MAX[i] - margin);
-        [axis(0, WORKSPACE_MIN[0] + margin), axis(1, WORKSPACE_MIN[1] + margin), axis(2, z_min)]
+        [
+            axis(0, WORKSPACE_MIN[0] + margin),
+            axis(1, WORKSPACE_MIN[1] + margin),
+            axis(2, z_min),
+        ]
     }
 
     fn primitive_action(&mut self, state: &PrivilegedState) -> Action {
-        let gripper = if self.closed { GRIPPER_CLOSE } else { GRIPPER_OPEN };
+        let gripper = if self.closed {
+            GRIPPER_CLOSE
+        } else {
+            GRIPPER_OPEN
+        };
         let speed = self.speed;
         match &mut self.current {
-            Primitive::Wave { goal } => Action::position(towards(state.tcp_m, *goal, speed), gripper),
-            Primitive::Carry { goal } => Action::position(towards(state.tcp_m, *goal, speed), GRIPPER_CLOSE),
+            Primitive::Wave { goal } => {
+                Action::position(towards(state.tcp_m, *goal, speed), gripper)
+            }
+            Primitive::Carry { goal } => {
+                Action::position(towards(state.tcp_m, *goal, speed), GRIPPER_CLOSE)
+            }
             Primitive::Reach { object, expert } | Primitive::Grasp { object, expert, .. } => {
                 let mut aimed = state.clone();
                 aimed.target = *object;
@@ -170,7 +239,8 @@ impl PlayGenerator {
 
 /// True when the gripper can get around an object at `position` without leaving the workspace.
 fn within_reach(position: [f32; 3]) -> bool {
-    let inside = |i: usize| position[i] > WORKSPACE_MIN[i] + 0.03 && position[i] < WORKSPACE_MAX[i] - 0.03;
+    let inside =
+        |i: usize| position[i] > WORKSPACE_MIN[i] + 0.03 && position[i] < WORKSPACE_MAX[i] - 0.03;
     inside(0) && inside(1)
 }
 
@@ -179,7 +249,8 @@ fn held_object(state: &PrivilegedState) -> Option<usize> {
     (0..state.objects.len())
         .filter(|&i| state.objects[i].position_m[2] > state.objects[i].rest_height_m + 0.015)
         .min_by(|&a, &b| {
-            distance(state.objects[a].position_m, state.tcp_m).total_cmp(&distance(state.objects[b].position_m, state.tcp_m))
+            distance(state.objects[a].position_m, state.tcp_m)
+                .total_cmp(&distance(state.objects[b].position_m, state.tcp_m))
         })
 }
 
@@ -187,9 +258,14 @@ fn held_object(state: &PrivilegedState) -> Option<usize> {
 fn stack_goal(state: &PrivilegedState, held: usize, reachable: &[usize]) -> Option<[f32; 3]> {
     let below = reachable.iter().copied().find(|&i| i != held)?;
     let o = &state.objects[below];
-    let held_bottom_below_tcp = state.tcp_m[2] - (state.objects[held].position_m[2] - state.objects[held].half_extents_m[2]);
+    let held_bottom_below_tcp = state.tcp_m[2]
+        - (state.objects[held].position_m[2] - state.objects[held].half_extents_m[2]);
     let top = o.position_m[2] + o.half_extents_m[2];
-    Some([o.position_m[0], o.position_m[1], top + held_bottom_below_tcp.max(0.0) + 0.015])
+    Some([
+        o.position_m[0],
+        o.position_m[1],
+        top + held_bottom_below_tcp.max(0.0) + 0.015,
+    ])
 }
 
 /// True when an object is lifted off its rest height near the fingertips.
@@ -211,5 +287,9 @@ fn towards(from: [f32; 3], to: [f32; 3], speed: f32) -> [f32; 3] {
     }
     let step = d.min(speed * MAX_STEP_M);
     let scale = step / d / MAX_STEP_M;
-    [(to[0] - from[0]) * scale, (to[1] - from[1]) * scale, (to[2] - from[2]) * scale]
+    [
+        (to[0] - from[0]) * scale,
+        (to[1] - from[1]) * scale,
+        (to[2] - from[2]) * scale,
+    ]
 }

@@ -40,8 +40,14 @@ use std::path::{Path, PathBuf};
 
 /// The builtin task files: (name, TOML text).
 const BUILTIN_TASKS: [(&str, &str); 2] = [
-    ("reaching", include_str!("../../../configs/tasks/reaching.toml")),
-    ("cube_grasping", include_str!("../../../configs/tasks/cube_grasping.toml")),
+    (
+        "reaching",
+        include_str!("../../../configs/tasks/reaching.toml"),
+    ),
+    (
+        "cube_grasping",
+        include_str!("../../../configs/tasks/cube_grasping.toml"),
+    ),
 ];
 
 /// A closed interval `[min, max]`, in the unit its field name says.
@@ -212,26 +218,33 @@ fn default_friction() -> f32 {
 impl TaskSpec {
     /// Parses and validates a task from TOML text; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<TaskSpec> {
-        let spec: TaskSpec = toml::from_str(text)
-            .map_err(|e| SimError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+        let spec: TaskSpec = toml::from_str(text).map_err(|e| SimError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
         spec.validate(path)?;
         Ok(spec)
     }
 
     /// Reads, parses and validates a task file.
     pub fn from_file(path: &Path) -> Result<TaskSpec> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         TaskSpec::from_toml_str(&text, path)
     }
 
     /// The variant called `name`.
     pub fn variant(&self, name: &str) -> Result<&VariantSpec> {
-        self.variants.iter().find(|v| v.name == name).ok_or_else(|| SimError::UnknownVariant {
-            task: self.name.clone(),
-            variant: name.to_string(),
-            known: self.variant_names().join(", "),
-        })
+        self.variants
+            .iter()
+            .find(|v| v.name == name)
+            .ok_or_else(|| SimError::UnknownVariant {
+                task: self.name.clone(),
+                variant: name.to_string(),
+                known: self.variant_names().join(", "),
+            })
     }
 
     /// The variant names, in file order.
@@ -240,34 +253,58 @@ impl TaskSpec {
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
-        let bad = |field: String, reason: String| SimError::Invalid { path: path.to_path_buf(), field, reason };
+        let bad = |field: String, reason: String| SimError::Invalid {
+            path: path.to_path_buf(),
+            field,
+            reason,
+        };
         if self.name.trim().is_empty() {
             return Err(bad("name".into(), "must not be empty".into()));
         }
         if self.horizon == 0 || self.horizon > 10_000 {
-            return Err(bad("horizon".into(), format!("must be in 1..=10000, got {}", self.horizon)));
+            return Err(bad(
+                "horizon".into(),
+                format!("must be in 1..=10000, got {}", self.horizon),
+            ));
         }
         self.validate_success(path)?;
         validate_range("start.x_m", self.start.x_m, -0.35, 0.35).map_err(|(f, r)| bad(f, r))?;
         validate_range("start.y_m", self.start.y_m, -0.35, 0.35).map_err(|(f, r)| bad(f, r))?;
-        let z = self.start.z_m.ok_or_else(|| bad("start.z_m".into(), "is required for the end-effector".into()))?;
+        let z = self.start.z_m.ok_or_else(|| {
+            bad(
+                "start.z_m".into(),
+                "is required for the end-effector".into(),
+            )
+        })?;
         validate_range("start.z_m", z, 0.02, 0.35).map_err(|(f, r)| bad(f, r))?;
         if self.variants.is_empty() {
-            return Err(bad("variants".into(), "at least one variant is needed".into()));
+            return Err(bad(
+                "variants".into(),
+                "at least one variant is needed".into(),
+            ));
         }
         for (i, variant) in self.variants.iter().enumerate() {
             if self.variants[..i].iter().any(|v| v.name == variant.name) {
-                return Err(bad(format!("variants[{i}].name"), format!("duplicate variant `{}`", variant.name)));
+                return Err(bad(
+                    format!("variants[{i}].name"),
+                    format!("duplicate variant `{}`", variant.name),
+                ));
             }
-            variant.validate(i, self.success.object()).map_err(|(f, r)| bad(f, r))?;
+            variant
+                .validate(i, self.success.object())
+                .map_err(|(f, r)| bad(f, r))?;
         }
         Ok(())
     }
 
     fn validate_success(&self, path: &Path) -> Result<()> {
         let (field, value, lo, hi) = match &self.success {
-            SuccessSpec::Reach { max_distance_m, .. } => ("success.max_distance_m", *max_distance_m, 0.001, 0.2),
-            SuccessSpec::Lift { min_lift_m, .. } => ("success.min_lift_m", *min_lift_m, 0.005, 0.25),
+            SuccessSpec::Reach { max_distance_m, .. } => {
+                ("success.max_distance_m", *max_distance_m, 0.001, 0.2)
+            }
+            SuccessSpec::Lift { min_lift_m, .. } => {
+                ("success.min_lift_m", *min_lift_m, 0.005, 0.25)
+            }
         };
         if !(lo..=hi).contains(&value) {
             return Err(SimError::Invalid {
@@ -290,19 +327,30 @@ impl VariantSpec {
         }
         self.validate_background().map_err(|(f, r)| (at(&f), r))?;
         if self.objects.is_empty() || self.objects.len() > 8 {
-            return Err((at("objects"), format!("needs 1 to 8 objects, got {}", self.objects.len())));
+            return Err((
+                at("objects"),
+                format!("needs 1 to 8 objects, got {}", self.objects.len()),
+            ));
         }
         for (j, object) in self.objects.iter().enumerate() {
             if self.objects[..j].iter().any(|o| o.name == object.name) {
-                return Err((at(&format!("objects[{j}].name")), format!("duplicate object `{}`", object.name)));
+                return Err((
+                    at(&format!("objects[{j}].name")),
+                    format!("duplicate object `{}`", object.name),
+                ));
             }
-            object.validate().map_err(|(f, r)| (at(&format!("objects[{j}].{f}")), r))?;
+            object
+                .validate()
+                .map_err(|(f, r)| (at(&format!("objects[{j}].{f}")), r))?;
         }
         if !self.objects.iter().any(|o| o.name == success_object) {
             let names: Vec<&str> = self.objects.iter().map(|o| o.name.as_str()).collect();
             return Err((
                 at("objects"),
-                format!("the success object `{success_object}` is missing (objects: {})", names.join(", ")),
+                format!(
+                    "the success object `{success_object}` is missing (objects: {})",
+                    names.join(", ")
+                ),
             ));
         }
         Ok(())
@@ -312,11 +360,22 @@ impl VariantSpec {
         match &self.background {
             Background::Plain { color } => validate_color("background.color", *color),
             Background::Floral { .. } => Ok(()),
-            Background::Plate { table_color, color, radius_m, thickness_m, center_m } => {
+            Background::Plate {
+                table_color,
+                color,
+                radius_m,
+                thickness_m,
+                center_m,
+            } => {
                 validate_color("background.table_color", *table_color)?;
                 validate_color("background.color", *color)?;
                 validate_range("background.radius_m", [*radius_m, *radius_m], 0.03, 0.4)?;
-                validate_range("background.thickness_m", [*thickness_m, *thickness_m], 0.002, 0.05)?;
+                validate_range(
+                    "background.thickness_m",
+                    [*thickness_m, *thickness_m],
+                    0.002,
+                    0.05,
+                )?;
                 validate_range("background.center_m", *center_m, -0.3, 0.3).map(|_| ())
             }
         }
@@ -330,18 +389,30 @@ impl ObjectSpec {
         }
         for (axis, size) in self.size_m.iter().enumerate() {
             if !(0.005..=0.3).contains(size) {
-                return Err((format!("size_m[{axis}]"), format!("must be in [0.005, 0.3] m, got {size}")));
+                return Err((
+                    format!("size_m[{axis}]"),
+                    format!("must be in [0.005, 0.3] m, got {size}"),
+                ));
             }
         }
         if self.shape == ShapeKind::Cylinder && (self.size_m[0] - self.size_m[1]).abs() > 1e-6 {
-            return Err(("size_m".into(), "a cylinder needs equal x and y sizes (its diameter)".into()));
+            return Err((
+                "size_m".into(),
+                "a cylinder needs equal x and y sizes (its diameter)".into(),
+            ));
         }
         validate_color("color", self.color)?;
         if !(10.0..=20_000.0).contains(&self.density_kg_m3) {
-            return Err(("density_kg_m3".into(), format!("must be in [10, 20000], got {}", self.density_kg_m3)));
+            return Err((
+                "density_kg_m3".into(),
+                format!("must be in [10, 20000], got {}", self.density_kg_m3),
+            ));
         }
         if !(0.0..=3.0).contains(&self.friction) {
-            return Err(("friction".into(), format!("must be in [0, 3], got {}", self.friction)));
+            return Err((
+                "friction".into(),
+                format!("must be in [0, 3], got {}", self.friction),
+            ));
         }
         validate_range("placement.x_m", self.placement.x_m, -0.35, 0.35)?;
         validate_range("placement.y_m", self.placement.y_m, -0.35, 0.35)?;
@@ -349,17 +420,28 @@ impl ObjectSpec {
     }
 }
 
-fn validate_range(field: &str, range: Interval, lo: f32, hi: f32) -> std::result::Result<(), FieldError> {
+fn validate_range(
+    field: &str,
+    range: Interval,
+    lo: f32,
+    hi: f32,
+) -> std::result::Result<(), FieldError> {
     let [a, b] = range;
     if !(a.is_finite() && b.is_finite()) || a > b || a < lo || b > hi {
-        return Err((field.into(), format!("must be an ordered range inside [{lo}, {hi}], got [{a}, {b}]")));
+        return Err((
+            field.into(),
+            format!("must be an ordered range inside [{lo}, {hi}], got [{a}, {b}]"),
+        ));
     }
     Ok(())
 }
 
 fn validate_color(field: &str, color: Rgb) -> std::result::Result<(), FieldError> {
     if color.iter().any(|c| !(0.0..=1.0).contains(c)) {
-        return Err((field.into(), format!("components must be in [0, 1], got {color:?}")));
+        return Err((
+            field.into(),
+            format!("components must be in [0, 1], got {color:?}"),
+        ));
     }
     Ok(())
 }
@@ -375,7 +457,9 @@ impl Catalog {
     pub fn builtin() -> Result<Catalog> {
         let tasks = BUILTIN_TASKS
             .iter()
-            .map(|(name, text)| TaskSpec::from_toml_str(text, &PathBuf::from(format!("builtin:{name}.toml"))))
+            .map(|(name, text)| {
+                TaskSpec::from_toml_str(text, &PathBuf::from(format!("builtin:{name}.toml")))
+            })
             .collect::<Result<Vec<_>>>()?;
         Ok(Catalog { tasks })
     }
@@ -391,10 +475,13 @@ impl Catalog {
 
     /// The task called `name`.
     pub fn task(&self, name: &str) -> Result<&TaskSpec> {
-        self.tasks.iter().find(|t| t.name == name).ok_or_else(|| SimError::UnknownTask {
-            name: name.to_string(),
-            known: self.names().join(", "),
-        })
+        self.tasks
+            .iter()
+            .find(|t| t.name == name)
+            .ok_or_else(|| SimError::UnknownTask {
+                name: name.to_string(),
+                known: self.names().join(", "),
+            })
     }
 
     /// The task names, in load order.
@@ -414,7 +501,12 @@ mod tests {
         let reaching = catalog.task("reaching").unwrap();
         assert_eq!(
             reaching.variant_names(),
-            vec!["no_distractors", "blue_cube", "green_sponge", "both_distractors"]
+            vec![
+                "no_distractors",
+                "blue_cube",
+                "green_sponge",
+                "both_distractors"
+            ]
         );
         let grasping = catalog.task("cube_grasping").unwrap();
         assert_eq!(grasping.variants.len(), 7);
@@ -424,39 +516,75 @@ mod tests {
     fn unknown_task_and_variant_list_the_known_ones() {
         let catalog = Catalog::builtin().unwrap();
         let err = catalog.task("juggling").unwrap_err().to_string();
-        assert!(err.contains("juggling") && err.contains("cube_grasping"), "{err}");
-        let err = catalog.task("reaching").unwrap().variant("purple").unwrap_err().to_string();
+        assert!(
+            err.contains("juggling") && err.contains("cube_grasping"),
+            "{err}"
+        );
+        let err = catalog
+            .task("reaching")
+            .unwrap()
+            .variant("purple")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("purple") && err.contains("blue_cube"), "{err}");
     }
 
     #[test]
     fn unknown_field_is_named_with_the_file() {
         let text = BUILTIN_TASKS[0].1.replacen("horizon", "horizen", 1);
-        let err = TaskSpec::from_toml_str(&text, Path::new("my_task.toml")).unwrap_err().to_string();
-        assert!(err.contains("my_task.toml") && err.contains("horizen"), "{err}");
+        let err = TaskSpec::from_toml_str(&text, Path::new("my_task.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("my_task.toml") && err.contains("horizen"),
+            "{err}"
+        );
     }
 
     #[test]
     fn unknown_field_inside_a_tagged_table_is_rejected() {
-        let text = BUILTIN_TASKS[1].1.replacen("kind = \"plain\",", "kind = \"plain\", shiny = true,", 1);
-        let err = TaskSpec::from_toml_str(&text, Path::new("shiny.toml")).unwrap_err().to_string();
+        let text =
+            BUILTIN_TASKS[1]
+                .1
+                .replacen("kind = \"plain\",", "kind = \"plain\", shiny = true,", 1);
+        let err = TaskSpec::from_toml_str(&text, Path::new("shiny.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("shiny.toml") && err.contains("shiny"), "{err}");
-        let text = BUILTIN_TASKS[1].1.replacen("kind = \"lift\"", "kind = \"juggle\"", 1);
-        let err = TaskSpec::from_toml_str(&text, Path::new("j.toml")).unwrap_err().to_string();
+        let text = BUILTIN_TASKS[1]
+            .1
+            .replacen("kind = \"lift\"", "kind = \"juggle\"", 1);
+        let err = TaskSpec::from_toml_str(&text, Path::new("j.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("juggle"), "{err}");
     }
 
     #[test]
     fn out_of_range_value_names_the_field() {
-        let text = BUILTIN_TASKS[1].1.replacen("size_m = [0.05, 0.05, 0.05]", "size_m = [0.05, 0.9, 0.05]", 1);
-        let err = TaskSpec::from_toml_str(&text, Path::new("cube.toml")).unwrap_err().to_string();
-        assert!(err.contains("cube.toml") && err.contains("variants[0].objects[0].size_m[1]"), "{err}");
+        let text = BUILTIN_TASKS[1].1.replacen(
+            "size_m = [0.05, 0.05, 0.05]",
+            "size_m = [0.05, 0.9, 0.05]",
+            1,
+        );
+        let err = TaskSpec::from_toml_str(&text, Path::new("cube.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("cube.toml") && err.contains("variants[0].objects[0].size_m[1]"),
+            "{err}"
+        );
     }
 
     #[test]
     fn missing_success_object_is_reported() {
-        let text = BUILTIN_TASKS[0].1.replacen("object = \"red_cube\"", "object = \"gold_cube\"", 1);
-        let err = TaskSpec::from_toml_str(&text, Path::new("r.toml")).unwrap_err().to_string();
+        let text =
+            BUILTIN_TASKS[0]
+                .1
+                .replacen("object = \"red_cube\"", "object = \"gold_cube\"", 1);
+        let err = TaskSpec::from_toml_str(&text, Path::new("r.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("gold_cube"), "{err}");
     }
 
@@ -464,11 +592,20 @@ mod tests {
     fn load_file_reads_a_user_task() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("mine.toml");
-        std::fs::write(&path, BUILTIN_TASKS[0].1.replacen("name = \"reaching\"", "name = \"my_reach\"", 1)).unwrap();
+        std::fs::write(
+            &path,
+            BUILTIN_TASKS[0]
+                .1
+                .replacen("name = \"reaching\"", "name = \"my_reach\"", 1),
+        )
+        .unwrap();
         let mut catalog = Catalog::builtin().unwrap();
         assert_eq!(catalog.load_file(&path).unwrap(), "my_reach");
         assert!(catalog.task("my_reach").is_ok());
-        let missing = catalog.load_file(&dir.path().join("nope.toml")).unwrap_err().to_string();
+        let missing = catalog
+            .load_file(&dir.path().join("nope.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(missing.contains("nope.toml"), "{missing}");
     }
 }

@@ -5,10 +5,20 @@ use handoff_core::Embodiment;
 use handoff_sim::{episode_seed, record_demo, Catalog, SimEnv};
 
 /// First-attempt success count and mean length of `episodes` demonstrations.
-fn rate(catalog: &Catalog, task: &str, variant: &str, embodiment: Embodiment, episodes: u64) -> (u64, f32) {
+fn rate(
+    catalog: &Catalog,
+    task: &str,
+    variant: &str,
+    embodiment: Embodiment,
+    episodes: u64,
+) -> (u64, f32) {
     let spec = catalog.task(task).unwrap();
     let mut env = SimEnv::new(spec, variant, embodiment).unwrap();
-    let salt = spec.variant_names().iter().position(|v| *v == variant).unwrap() as u64;
+    let salt = spec
+        .variant_names()
+        .iter()
+        .position(|v| *v == variant)
+        .unwrap() as u64;
     let mut successes = 0;
     let mut steps = 0;
     for i in 0..episodes {
@@ -61,7 +71,10 @@ fn demonstrator_success_rates() {
                 })
             })
             .collect();
-        handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap())
+            .collect()
     });
     for row in rows {
         println!("{row}");

@@ -13,13 +13,20 @@ fn scene(task: &str, variant: &str, embodiment: Embodiment, seed: u64) -> Frame 
     env.reset(seed).unwrap();
     let mut frame = None;
     for gripper in [1.0, 1.0, -1.0] {
-        frame = Some(env.step(&Action::position([0.3, -0.2, -0.6], gripper)).unwrap().observation.image);
+        frame = Some(
+            env.step(&Action::position([0.3, -0.2, -0.6], gripper))
+                .unwrap()
+                .observation
+                .image,
+        );
     }
     frame.unwrap()
 }
 
 fn check(name: &str, frame: &Frame) {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden").join(name);
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/golden")
+        .join(name);
     if std::env::var_os("HANDOFF_UPDATE_GOLDEN").is_some() {
         std::fs::write(&path, frame.to_png().unwrap()).unwrap();
         return;
@@ -28,24 +35,44 @@ fn check(name: &str, frame: &Frame) {
         panic!("{}: {e}; create it with HANDOFF_UPDATE_GOLDEN=1 cargo test -p handoff_sim --test golden", path.display())
     });
     let golden = Frame::from_png(&bytes).unwrap();
-    assert_eq!((golden.width(), golden.height()), (frame.width(), frame.height()));
-    let diffs: Vec<u8> = golden.pixels().iter().zip(frame.pixels()).map(|(a, b)| a.abs_diff(*b)).collect();
+    assert_eq!(
+        (golden.width(), golden.height()),
+        (frame.width(), frame.height())
+    );
+    let diffs: Vec<u8> = golden
+        .pixels()
+        .iter()
+        .zip(frame.pixels())
+        .map(|(a, b)| a.abs_diff(*b))
+        .collect();
     let mean = diffs.iter().map(|d| *d as f64).sum::<f64>() / diffs.len() as f64;
     let large = diffs.iter().filter(|d| **d > 40).count();
-    assert!(mean < 1.5 && large < diffs.len() / 200, "{name}: mean abs diff {mean:.2}, {large} channels off by > 40");
+    assert!(
+        mean < 1.5 && large < diffs.len() / 200,
+        "{name}: mean abs diff {mean:.2}, {large} channels off by > 40"
+    );
 }
 
 #[test]
 fn golden_robot_rainbow_floral() {
-    check("cube_grasping_rainbow_floral_robot.png", &scene("cube_grasping", "rainbow_floral", Embodiment::Robot, 7));
+    check(
+        "cube_grasping_rainbow_floral_robot.png",
+        &scene("cube_grasping", "rainbow_floral", Embodiment::Robot, 7),
+    );
 }
 
 #[test]
 fn golden_human_blue_plate() {
-    check("cube_grasping_blue_plate_human.png", &scene("cube_grasping", "blue_plate", Embodiment::Human, 7));
+    check(
+        "cube_grasping_blue_plate_human.png",
+        &scene("cube_grasping", "blue_plate", Embodiment::Human, 7),
+    );
 }
 
 #[test]
 fn golden_robot_reaching_distractors() {
-    check("reaching_both_distractors_robot.png", &scene("reaching", "both_distractors", Embodiment::Robot, 3));
+    check(
+        "reaching_both_distractors_robot.png",
+        &scene("reaching", "both_distractors", Embodiment::Robot, 3),
+    );
 }

@@ -9,10 +9,25 @@ const N: usize = IMAGE_SIZE as usize;
 /// object near the fingers may hide them).
 fn hand_extent(env: &SimEnv) -> (usize, usize) {
     let mask = env.embodiment_mask();
-    let lowest = (0..N).filter(|r| mask[r * N..(r + 1) * N].iter().any(|m| *m)).max().unwrap_or(0);
+    let lowest = (0..N)
+        .filter(|r| mask[r * N..(r + 1) * N].iter().any(|m| *m))
+        .max()
+        .unwrap_or(0);
     let s = env.state();
-    let near = s.objects.iter().any(|o| (0..3).map(|i| (o.position_m[i] - s.tcp_m[i]).powi(2)).sum::<f32>() < 0.1f32.powi(2));
-    (lowest, if near { usize::MAX } else { mask.iter().filter(|m| **m).count() })
+    let near = s.objects.iter().any(|o| {
+        (0..3)
+            .map(|i| (o.position_m[i] - s.tcp_m[i]).powi(2))
+            .sum::<f32>()
+            < 0.1f32.powi(2)
+    });
+    (
+        lowest,
+        if near {
+            usize::MAX
+        } else {
+            mask.iter().filter(|m| **m).count()
+        },
+    )
 }
 
 #[test]
@@ -46,6 +61,9 @@ fn hand_stays_in_the_top_third_during_demos_and_play() {
         }
         println!("{embodiment:?}: lowest hand row {lowest}, fewest visible hand pixels {fewest}");
         assert!(lowest <= 33, "{embodiment:?}: hand reaches row {lowest}");
-        assert!(fewest >= 100, "{embodiment:?}: a frame shows only {fewest} hand pixels");
+        assert!(
+            fewest >= 100,
+            "{embodiment:?}: a frame shows only {fewest} hand pixels"
+        );
     }
 }

@@ -14,7 +14,10 @@ fn play_stats(task: &str, variant: &str, steps: usize, seed: u64) -> (usize, usi
         let action = play.act(&env.state());
         env.step(&action).unwrap();
         let s = env.state();
-        let lifted = s.objects.iter().any(|o| o.position_m[2] > o.rest_height_m + 0.03);
+        let lifted = s
+            .objects
+            .iter()
+            .any(|o| o.position_m[2] > o.rest_height_m + 0.03);
         lifted_steps += usize::from(lifted);
         lifts += usize::from(lifted && !was_lifted);
         drops += usize::from(!lifted && was_lifted);
@@ -26,22 +29,43 @@ fn play_stats(task: &str, variant: &str, steps: usize, seed: u64) -> (usize, usi
 #[test]
 fn play_grasps_lifts_and_drops() {
     let (lifted_steps, lifts, drops) = play_stats("reaching", "both_distractors", 300, 4);
-    assert!(lifts >= 2 && drops >= 1, "lifts {lifts}, drops {drops}, lifted steps {lifted_steps}");
-    assert!(lifted_steps > 20 && lifted_steps < 250, "lifted steps {lifted_steps}");
+    assert!(
+        lifts >= 2 && drops >= 1,
+        "lifts {lifts}, drops {drops}, lifted steps {lifted_steps}"
+    );
+    assert!(
+        lifted_steps > 20 && lifted_steps < 250,
+        "lifted steps {lifted_steps}"
+    );
 }
 
 #[test]
 #[ignore]
 fn play_statistics_and_collect_speed() {
-    for (task, variant) in [("reaching", "both_distractors"), ("cube_grasping", "white"), ("cube_grasping", "green_plate")] {
+    for (task, variant) in [
+        ("reaching", "both_distractors"),
+        ("cube_grasping", "white"),
+        ("cube_grasping", "green_plate"),
+    ] {
         let (lifted_steps, lifts, drops) = play_stats(task, variant, 2000, 1);
         println!("{task}/{variant}: 2000 play steps, {lifted_steps} with an object lifted, {lifts} lifts, {drops} drops");
     }
     let catalog = Catalog::builtin().unwrap();
     let variants = catalog.task("cube_grasping").unwrap().variant_names();
-    let req = CollectRequest::new("cube_grasping", &variants, Embodiment::Robot, EpisodeKind::Play, Amount::Steps(20_000), 7);
+    let req = CollectRequest::new(
+        "cube_grasping",
+        &variants,
+        Embodiment::Robot,
+        EpisodeKind::Play,
+        Amount::Steps(20_000),
+        7,
+    );
     let start = std::time::Instant::now();
     let episodes = collect(&catalog, &req, &|_| {}).unwrap();
     let steps: usize = episodes.iter().map(|e| e.len()).sum();
-    println!("collect: {steps} play steps in {} episodes, {:.1} s", episodes.len(), start.elapsed().as_secs_f64());
+    println!(
+        "collect: {steps} play steps in {} episodes, {:.1} s",
+        episodes.len(),
+        start.elapsed().as_secs_f64()
+    );
 }

@@ -27,13 +27,23 @@ fn write_samples() {
     let dir = std::path::Path::new("/tmp/sim_samples");
     std::fs::create_dir_all(dir).unwrap();
     let mut all = Vec::new();
-    let scenes = [("cube_grasping", "white"), ("cube_grasping", "rainbow_floral"), ("cube_grasping", "orange_plate"), ("reaching", "both_distractors")];
+    let scenes = [
+        ("cube_grasping", "white"),
+        ("cube_grasping", "rainbow_floral"),
+        ("cube_grasping", "orange_plate"),
+        ("reaching", "both_distractors"),
+    ];
     for (task, variant) in scenes {
         for embodiment in [Embodiment::Robot, Embodiment::Human] {
             let mut env = SimEnv::new(catalog.task(task).unwrap(), variant, embodiment).unwrap();
             let episode = record_demo(&mut env, 5).unwrap();
             let n = episode.len();
-            for (label, i) in [("start", 0), ("middle", n / 2), ("late", n.saturating_sub(2)), ("last", n - 1)] {
+            for (label, i) in [
+                ("start", 0),
+                ("middle", n / 2),
+                ("late", n.saturating_sub(2)),
+                ("last", n - 1),
+            ] {
                 let frame = &episode.steps[i].observation.image;
                 let name = format!("{task}_{variant}_{embodiment:?}_{label}.png").to_lowercase();
                 std::fs::write(dir.join(name), frame.to_png().unwrap()).unwrap();
@@ -41,9 +51,27 @@ fn write_samples() {
             }
         }
     }
-    std::fs::write(dir.join("montage.png"), montage(&all, 8, 2).to_png().unwrap()).unwrap();
-    let mut env = SimEnv::new(catalog.task("reaching").unwrap(), "both_distractors", Embodiment::Robot).unwrap();
+    std::fs::write(
+        dir.join("montage.png"),
+        montage(&all, 8, 2).to_png().unwrap(),
+    )
+    .unwrap();
+    let mut env = SimEnv::new(
+        catalog.task("reaching").unwrap(),
+        "both_distractors",
+        Embodiment::Robot,
+    )
+    .unwrap();
     let play = record_play(&mut env, 96, 3).unwrap();
-    let frames: Vec<Frame> = play.steps.iter().step_by(6).map(|s| s.observation.image.clone()).collect();
-    std::fs::write(dir.join("play_montage.png"), montage(&frames, 8, 2).to_png().unwrap()).unwrap();
+    let frames: Vec<Frame> = play
+        .steps
+        .iter()
+        .step_by(6)
+        .map(|s| s.observation.image.clone())
+        .collect();
+    std::fs::write(
+        dir.join("play_montage.png"),
+        montage(&frames, 8, 2).to_png().unwrap(),
+    )
+    .unwrap();
 }

@@ -65,7 +65,9 @@ impl MaskSpec {
     pub fn validated(self) -> Result<Self, VisionError> {
         match self.top_fraction.is_finite() && (0.0..=1.0).contains(&self.top_fraction) {
             true => Ok(self),
-            false => Err(VisionError::MaskFraction { value: self.top_fraction }),
+            false => Err(VisionError::MaskFraction {
+                value: self.top_fraction,
+            }),
         }
     }
 
@@ -98,19 +100,27 @@ pub struct ShiftSpec {
 impl ShiftSpec {
     /// The paper's augmentation: pad 4, applied with probability 0.8.
     pub fn paper() -> Self {
-        ShiftSpec { pad: 4, probability: 0.8 }
+        ShiftSpec {
+            pad: 4,
+            probability: 0.8,
+        }
     }
 
     /// No augmentation.
     pub fn none() -> Self {
-        ShiftSpec { pad: 0, probability: 0.0 }
+        ShiftSpec {
+            pad: 0,
+            probability: 0.0,
+        }
     }
 
     /// Checks that the probability is within [0, 1].
     pub fn validated(self) -> Result<Self, VisionError> {
         match self.probability.is_finite() && (0.0..=1.0).contains(&self.probability) {
             true => Ok(self),
-            false => Err(VisionError::Probability { value: self.probability }),
+            false => Err(VisionError::Probability {
+                value: self.probability,
+            }),
         }
     }
 
@@ -156,7 +166,11 @@ pub fn normalize_byte(x: u8) -> f32 {
 /// When `out.len() != 3 * width * height` (a caller bug: buffers are sized from the frame).
 pub fn prepare_into(frame: &Frame, mask: &MaskSpec, shift: Shift, out: &mut [f32]) {
     let (w, h) = (frame.width() as usize, frame.height() as usize);
-    assert_eq!(out.len(), 3 * w * h, "output buffer must hold 3×{h}×{w} values");
+    assert_eq!(
+        out.len(),
+        3 * w * h,
+        "output buffer must hold 3×{h}×{w} values"
+    );
     let masked = mask.masked_rows(frame.height()) as usize;
     let pixels = frame.pixels();
     let plane = w * h;
@@ -183,7 +197,13 @@ pub fn prepare(frame: &Frame, mask: &MaskSpec, shift: Shift) -> Vec<f32> {
 
 /// Prepares an inverse-model pair with the SAME shift on both frames, into a 6-channel buffer
 /// (`[frame_t; frame_t+1]`, early fusion).
-pub fn prepare_pair_into(first: &Frame, second: &Frame, mask: &MaskSpec, shift: Shift, out: &mut [f32]) {
+pub fn prepare_pair_into(
+    first: &Frame,
+    second: &Frame,
+    mask: &MaskSpec,
+    shift: Shift,
+    out: &mut [f32],
+) {
     let half = out.len() / 2;
     let (a, b) = out.split_at_mut(half);
     prepare_into(first, mask, shift, a);
@@ -245,24 +265,32 @@ mod tests {
     fn mask_golden_4x4() {
         // round(0.5 * 4) = 2 rows.
         let m = MaskSpec { top_fraction: 0.5 }.apply(&ramp());
-        assert_eq!(channel0(&m), vec![0, 0, 0, 0, 0, 0, 0, 0, 80, 90, 100, 110, 120, 130, 140, 150]);
+        assert_eq!(
+            channel0(&m),
+            vec![0, 0, 0, 0, 0, 0, 0, 0, 80, 90, 100, 110, 120, 130, 140, 150]
+        );
     }
 
     #[test]
     fn shift_golden_4x4() {
         let s = shift_frame(&ramp(), Shift { dx: 1, dy: -1 });
         // Row 0 reads row -1 -> clamped to row 0; columns read x + 1, clamped to 3.
-        assert_eq!(channel0(&s), vec![10, 20, 30, 30, 10, 20, 30, 30, 50, 60, 70, 70, 90, 100, 110, 110]);
+        assert_eq!(
+            channel0(&s),
+            vec![10, 20, 30, 30, 10, 20, 30, 30, 50, 60, 70, 70, 90, 100, 110, 110]
+        );
     }
 
     #[test]
     fn prepare_masks_then_shifts_then_normalizes() {
         let mask = MaskSpec { top_fraction: 0.25 }; // 1 row
         let out = prepare(&ramp(), &mask, Shift { dx: 0, dy: 1 });
-        let expected: Vec<f32> = [40u8, 50, 60, 70, 80, 90, 100, 110, 120, 130, 140, 150, 120, 130, 140, 150]
-            .iter()
-            .map(|&b| normalize_byte(b))
-            .collect();
+        let expected: Vec<f32> = [
+            40u8, 50, 60, 70, 80, 90, 100, 110, 120, 130, 140, 150, 120, 130, 140, 150,
+        ]
+        .iter()
+        .map(|&b| normalize_byte(b))
+        .collect();
         assert_eq!(&out[..16], &expected[..]);
         let up = prepare(&ramp(), &mask, Shift { dx: 0, dy: -1 });
         assert_eq!(up[0], -0.5); // the masked row 0 replicates upward as zeros
@@ -302,6 +330,11 @@ mod tests {
     #[test]
     fn invalid_specs_are_refused() {
         assert!(MaskSpec { top_fraction: 1.5 }.validated().is_err());
-        assert!(ShiftSpec { pad: 4, probability: f32::NAN }.validated().is_err());
+        assert!(ShiftSpec {
+            pad: 4,
+            probability: f32::NAN
+        }
+        .validated()
+        .is_err());
     }
 }

@@ -1,8 +1,8 @@
 //! Arrow column builders and typed column readers for the parquet files.
 use crate::error::{CoreError, Result};
 use arrow::array::{
-    Array, ArrayRef, BinaryArray, BooleanArray, FixedSizeListArray, Float32Array, Int64Array, ListBuilder, RecordBatch,
-    StringArray, StringBuilder, StructArray,
+    Array, ArrayRef, BinaryArray, BooleanArray, FixedSizeListArray, Float32Array, Int64Array,
+    ListBuilder, RecordBatch, StringArray, StringBuilder, StructArray,
 };
 use arrow::datatypes::{DataType, Field, Fields, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -15,7 +15,10 @@ use std::sync::Arc;
 
 /// The struct fields of a Hugging Face `Image` value.
 pub fn image_fields() -> Fields {
-    Fields::from(vec![Field::new("bytes", DataType::Binary, true), Field::new("path", DataType::Utf8, true)])
+    Fields::from(vec![
+        Field::new("bytes", DataType::Binary, true),
+        Field::new("path", DataType::Utf8, true),
+    ])
 }
 
 /// An image column: `struct<bytes: binary, path: string>` with null paths.
@@ -31,7 +34,10 @@ pub fn f32_list_column(values: Vec<f32>, dim: usize) -> Result<ArrayRef> {
     let values: ArrayRef = Arc::new(Float32Array::from(values));
     FixedSizeListArray::try_new(item, dim as i32, values, None)
         .map(|a| Arc::new(a) as ArrayRef)
-        .map_err(|source| CoreError::Arrow { path: "<in memory>".into(), source })
+        .map_err(|source| CoreError::Arrow {
+            path: "<in memory>".into(),
+            source,
+        })
 }
 
 /// An int64 column.
@@ -67,15 +73,30 @@ pub fn string_list_column(rows: Vec<Vec<String>>) -> ArrayRef {
 }
 
 /// Writes named columns to a parquet file, with optional schema metadata.
-pub fn write_parquet(path: &Path, columns: Vec<(&str, ArrayRef)>, metadata: HashMap<String, String>) -> Result<()> {
-    let fields: Vec<Field> = columns.iter().map(|(n, a)| Field::new(*n, a.data_type().clone(), true)).collect();
+pub fn write_parquet(
+    path: &Path,
+    columns: Vec<(&str, ArrayRef)>,
+    metadata: HashMap<String, String>,
+) -> Result<()> {
+    let fields: Vec<Field> = columns
+        .iter()
+        .map(|(n, a)| Field::new(*n, a.data_type().clone(), true))
+        .collect();
     let schema = Arc::new(Schema::new_with_metadata(fields, metadata));
     let arrays = columns.into_iter().map(|(_, a)| a).collect();
-    let arrow_err = |source| CoreError::Arrow { path: path.into(), source };
+    let arrow_err = |source| CoreError::Arrow {
+        path: path.into(),
+        source,
+    };
     let batch = RecordBatch::try_new(schema.clone(), arrays).map_err(arrow_err)?;
     let file = std::fs::File::create(path).map_err(|e| CoreError::io(path, e))?;
-    let props = WriterProperties::builder().set_compression(Compression::SNAPPY).build();
-    let pq_err = |source| CoreError::Parquet { path: path.into(), source };
+    let props = WriterProperties::builder()
+        .set_compression(Compression::SNAPPY)
+        .build();
+    let pq_err = |source| CoreError::Parquet {
+        path: path.into(),
+        source,
+    };
     let mut writer = ArrowWriter::try_new(file, schema, Some(props)).map_err(pq_err)?;
     writer.write(&batch).map_err(pq_err)?;
     writer.close().map_err(pq_err)?;
@@ -85,11 +106,20 @@ pub fn write_parquet(path: &Path, columns: Vec<(&str, ArrayRef)>, metadata: Hash
 /// Reads a whole parquet file into record batches.
 pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
     let file = std::fs::File::open(path).map_err(|e| CoreError::io(path, e))?;
-    let pq_err = |source| CoreError::Parquet { path: path.into(), source };
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq_err)?.build().map_err(pq_err)?;
+    let pq_err = |source| CoreError::Parquet {
+        path: path.into(),
+        source,
+    };
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+        .map_err(pq_err)?
+        .build()
+        .map_err(pq_err)?;
     reader
         .collect::<std::result::Result<Vec<_>, _>>()
-        .map_err(|e| CoreError::Parquet { path: path.into(), source: parquet::errors::ParquetError::ArrowError(e.to_string()) })
+        .map_err(|e| CoreError::Parquet {
+            path: path.into(),
+            source: parquet::errors::ParquetError::ArrowError(e.to_string()),
+        })
 }
 
 /// A typed view of one record batch that names its file in every error.
@@ -115,7 +145,9 @@ impl<'a> Columns<'a> {
     }
 
     fn column(&self, name: &str) -> Result<&'a ArrayRef> {
-        self.batch.column_by_name(name).ok_or_else(|| CoreError::field(self.path, name, "column is missing"))
+        self.batch
+            .column_by_name(name)
+            .ok_or_else(|| CoreError::field(self.path, name, "column is missing"))
     }
 
     fn typed<T: Array + 'static>(&self, name: &str, expected: &str) -> Result<&'a T> {
@@ -124,7 +156,11 @@ impl<'a> Columns<'a> {
             return Err(CoreError::field(self.path, name, "column has null values"));
         }
         col.as_any().downcast_ref::<T>().ok_or_else(|| {
-            CoreError::field(self.path, name, format!("expected {expected}, found {}", col.data_type()))
+            CoreError::field(
+                self.path,
+                name,
+                format!("expected {expected}, found {}", col.data_type()),
+            )
         })
     }
 
@@ -155,9 +191,16 @@ impl<'a> Columns<'a> {
             let reason = format!("expected {dim} values a row, found {}", list.value_length());
             return Err(CoreError::field(self.path, name, reason));
         }
-        list.values().as_any().downcast_ref::<Float32Array>().ok_or_else(|| {
-            CoreError::field(self.path, name, format!("expected float32 items, found {}", list.value_type()))
-        })
+        list.values()
+            .as_any()
+            .downcast_ref::<Float32Array>()
+            .ok_or_else(|| {
+                CoreError::field(
+                    self.path,
+                    name,
+                    format!("expected float32 items, found {}", list.value_type()),
+                )
+            })
     }
 
     /// The first string of each row of a `list<string>` column.
@@ -169,7 +212,11 @@ impl<'a> Columns<'a> {
                 let strings = row.as_any().downcast_ref::<StringArray>();
                 match strings {
                     Some(s) if !s.is_empty() => Ok(s.value(0).to_string()),
-                    _ => Err(CoreError::field(self.path, name, format!("row {i} has no task string"))),
+                    _ => Err(CoreError::field(
+                        self.path,
+                        name,
+                        format!("row {i} has no task string"),
+                    )),
                 }
             })
             .collect()
@@ -178,11 +225,20 @@ impl<'a> Columns<'a> {
     /// The PNG bytes of an image column.
     pub fn image_bytes(&self, name: &str) -> Result<&'a BinaryArray> {
         let s: &StructArray = self.typed(name, "struct")?;
-        let bytes = s.column_by_name("bytes").ok_or_else(|| CoreError::field(self.path, name, "image struct has no `bytes`"))?;
+        let bytes = s
+            .column_by_name("bytes")
+            .ok_or_else(|| CoreError::field(self.path, name, "image struct has no `bytes`"))?;
         if bytes.null_count() > 0 {
-            return Err(CoreError::field(self.path, name, "image without bytes (external image paths are not supported)"));
+            return Err(CoreError::field(
+                self.path,
+                name,
+                "image without bytes (external image paths are not supported)",
+            ));
         }
-        bytes.as_any().downcast_ref::<BinaryArray>().ok_or_else(|| CoreError::field(self.path, name, "image `bytes` is not binary"))
+        bytes
+            .as_any()
+            .downcast_ref::<BinaryArray>()
+            .ok_or_else(|| CoreError::field(self.path, name, "image `bytes` is not binary"))
     }
 
     /// The path this batch was read from.

@@ -43,21 +43,49 @@ pub struct Info {
 }
 
 fn scalar(dtype: &str) -> Feature {
-    Feature { dtype: dtype.into(), shape: vec![1], names: None }
+    Feature {
+        dtype: dtype.into(),
+        shape: vec![1],
+        names: None,
+    }
 }
 
 fn action_feature(info: &DatasetInfo) -> Feature {
-    let names = info.action_space.names().into_iter().map(String::from).collect();
-    Feature { dtype: "float32".into(), shape: vec![info.action_space.dim()], names: Some(names) }
+    let names = info
+        .action_space
+        .names()
+        .into_iter()
+        .map(String::from)
+        .collect();
+    Feature {
+        dtype: "float32".into(),
+        shape: vec![info.action_space.dim()],
+        names: Some(names),
+    }
 }
 
 /// The feature table for a dataset with the given columns.
-pub fn features(info: &DatasetInfo, actions: bool, true_actions: bool) -> BTreeMap<String, Feature> {
+pub fn features(
+    info: &DatasetInfo,
+    actions: bool,
+    true_actions: bool,
+) -> BTreeMap<String, Feature> {
     let (w, h) = (info.camera.width as usize, info.camera.height as usize);
     let image_names = ["height", "width", "channels"].map(String::from).to_vec();
     let mut f = BTreeMap::new();
-    f.insert(IMAGE_KEY.into(), Feature { dtype: "image".into(), shape: vec![h, w, 3], names: Some(image_names) });
-    let state = Feature { dtype: "float32".into(), shape: vec![1], names: Some(vec!["grasp_state".into()]) };
+    f.insert(
+        IMAGE_KEY.into(),
+        Feature {
+            dtype: "image".into(),
+            shape: vec![h, w, 3],
+            names: Some(image_names),
+        },
+    );
+    let state = Feature {
+        dtype: "float32".into(),
+        shape: vec![1],
+        names: Some(vec!["grasp_state".into()]),
+    };
     f.insert(STATE_KEY.into(), state);
     if actions {
         f.insert(ACTION_KEY.into(), action_feature(info));
@@ -73,7 +101,14 @@ pub fn features(info: &DatasetInfo, actions: bool, true_actions: bool) -> BTreeM
 }
 
 /// Builds `info.json` for a dataset.
-pub fn build_info(info: &DatasetInfo, episodes: usize, frames: usize, tasks: usize, actions: bool, true_actions: bool) -> Info {
+pub fn build_info(
+    info: &DatasetInfo,
+    episodes: usize,
+    frames: usize,
+    tasks: usize,
+    actions: bool,
+    true_actions: bool,
+) -> Info {
     let robot_type = match info.embodiment {
         crate::Embodiment::Robot => "handoff_parallel_gripper",
         crate::Embodiment::Human => "human_hand",
@@ -98,14 +133,20 @@ pub fn build_info(info: &DatasetInfo, episodes: usize, frames: usize, tasks: usi
 
 /// Writes a value as pretty JSON.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|source| CoreError::Json { path: path.into(), source })?;
+    let text = serde_json::to_string_pretty(value).map_err(|source| CoreError::Json {
+        path: path.into(),
+        source,
+    })?;
     std::fs::write(path, text).map_err(|e| CoreError::io(path, e))
 }
 
 /// Reads `info.json`.
 pub fn read_info(path: &Path) -> Result<Info> {
     let text = std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
-    serde_json::from_str(&text).map_err(|source| CoreError::Json { path: path.into(), source })
+    serde_json::from_str(&text).map_err(|source| CoreError::Json {
+        path: path.into(),
+        source,
+    })
 }
 
 /// Statistics of one feature, LeRobot style (per component; images per channel as `[3,1,1]`).
@@ -131,7 +172,13 @@ pub struct Accumulator {
 impl Accumulator {
     /// An accumulator for `dim` components.
     pub fn new(dim: usize) -> Self {
-        Accumulator { min: vec![f64::INFINITY; dim], max: vec![f64::NEG_INFINITY; dim], sum: vec![0.0; dim], sum_sq: vec![0.0; dim], count: 0 }
+        Accumulator {
+            min: vec![f64::INFINITY; dim],
+            max: vec![f64::NEG_INFINITY; dim],
+            sum: vec![0.0; dim],
+            sum_sq: vec![0.0; dim],
+            count: 0,
+        }
     }
 
     /// Adds one sample of `dim` components.
@@ -146,7 +193,14 @@ impl Accumulator {
     }
 
     /// Adds pre-summed image statistics: per-channel sums over `pixels` values.
-    pub fn push_sums(&mut self, mins: &[f64], maxs: &[f64], sums: &[f64], sums_sq: &[f64], pixels: usize) {
+    pub fn push_sums(
+        &mut self,
+        mins: &[f64],
+        maxs: &[f64],
+        sums: &[f64],
+        sums_sq: &[f64],
+        pixels: usize,
+    ) {
         for i in 0..self.min.len() {
             self.min[i] = self.min[i].min(mins[i]);
             self.max[i] = self.max[i].max(maxs[i]);
@@ -160,7 +214,12 @@ impl Accumulator {
     pub fn finish(&self, image: bool, frames: usize) -> FeatureStats {
         let n = self.count.max(1) as f64;
         let mean: Vec<f64> = self.sum.iter().map(|s| s / n).collect();
-        let std: Vec<f64> = self.sum_sq.iter().zip(&mean).map(|(s, m)| (s / n - m * m).max(0.0).sqrt()).collect();
+        let std: Vec<f64> = self
+            .sum_sq
+            .iter()
+            .zip(&mean)
+            .map(|(s, m)| (s / n - m * m).max(0.0).sqrt())
+            .collect();
         let shape = |v: &[f64]| -> serde_json::Value {
             if image {
                 serde_json::json!(v.iter().map(|x| vec![vec![*x]]).collect::<Vec<_>>())
@@ -168,6 +227,12 @@ impl Accumulator {
                 serde_json::json!(v)
             }
         };
-        FeatureStats { min: shape(&self.min), max: shape(&self.max), mean: shape(&mean), std: shape(&std), count: vec![frames] }
+        FeatureStats {
+            min: shape(&self.min),
+            max: shape(&self.max),
+            mean: shape(&mean),
+            std: shape(&std),
+            count: vec![frames],
+        }
     }
 }

@@ -1,10 +1,12 @@
 //! Reading and validating a dataset.
 use super::columns::{read_parquet, Columns};
-use arrow::array::Array;
 use super::info::{features, read_info, Info};
-use super::{Dataset, DatasetInfo, ACTION_KEY, FORMAT_VERSION, IMAGE_KEY, STATE_KEY, TRUE_ACTION_KEY};
+use super::{
+    Dataset, DatasetInfo, ACTION_KEY, FORMAT_VERSION, IMAGE_KEY, STATE_KEY, TRUE_ACTION_KEY,
+};
 use crate::data::{Action, Episode, Frame, Observation, Step};
 use crate::error::{CoreError, Result};
+use arrow::array::Array;
 use std::path::{Path, PathBuf};
 
 /// One episode's row of `meta/episodes/*.parquet`.
@@ -43,7 +45,10 @@ pub fn read_dataset(root: &Path) -> Result<Dataset> {
     let has_truths = info.features.contains_key(TRUE_ACTION_KEY);
     let rows = read_rows(root, &info, &meta, &episodes, has_actions, has_truths)?;
     let episodes = assemble(&meta, &episodes, rows, has_actions, has_truths)?;
-    Ok(Dataset { info: meta, episodes })
+    Ok(Dataset {
+        info: meta,
+        episodes,
+    })
 }
 
 fn check_info(info: &Info, path: &Path) -> Result<DatasetInfo> {
@@ -51,16 +56,36 @@ fn check_info(info: &Info, path: &Path) -> Result<DatasetInfo> {
         let reason = format!("expected {FORMAT_VERSION}, found {}", info.codebase_version);
         return Err(CoreError::field(path, "codebase_version", reason));
     }
-    let meta = info.handoff.clone().ok_or_else(|| CoreError::field(path, "handoff", "handoff metadata is missing"))?;
+    let meta = info
+        .handoff
+        .clone()
+        .ok_or_else(|| CoreError::field(path, "handoff", "handoff metadata is missing"))?;
     if meta.fps != info.fps {
-        return Err(CoreError::field(path, "fps", format!("{} disagrees with handoff.fps {}", info.fps, meta.fps)));
+        return Err(CoreError::field(
+            path,
+            "fps",
+            format!("{} disagrees with handoff.fps {}", info.fps, meta.fps),
+        ));
     }
-    let expected = features(&meta, info.features.contains_key(ACTION_KEY), info.features.contains_key(TRUE_ACTION_KEY));
+    let expected = features(
+        &meta,
+        info.features.contains_key(ACTION_KEY),
+        info.features.contains_key(TRUE_ACTION_KEY),
+    );
     for (key, want) in &expected {
         match info.features.get(key) {
-            None => return Err(CoreError::field(path, &format!("features.{key}"), "feature is missing")),
+            None => {
+                return Err(CoreError::field(
+                    path,
+                    &format!("features.{key}"),
+                    "feature is missing",
+                ))
+            }
             Some(have) if have.shape != want.shape || have.dtype != want.dtype => {
-                let reason = format!("expected {} {:?}, found {} {:?}", want.dtype, want.shape, have.dtype, have.shape);
+                let reason = format!(
+                    "expected {} {:?}, found {} {:?}",
+                    want.dtype, want.shape, have.dtype, have.shape
+                );
                 return Err(CoreError::field(path, &format!("features.{key}"), reason));
             }
             Some(_) => {}
@@ -73,7 +98,11 @@ fn read_tasks(path: &Path, expected: usize) -> Result<Vec<String>> {
     let mut tasks = vec![];
     for batch in read_parquet(path)? {
         let c = Columns::new(&batch, path);
-        let name = if c.has("__index_level_0__") { "__index_level_0__" } else { "task" };
+        let name = if c.has("__index_level_0__") {
+            "__index_level_0__"
+        } else {
+            "task"
+        };
         let (idx, names) = (c.i64s("task_index")?, c.strings(name)?);
         for i in 0..c.len() {
             tasks.push((idx.value(i), names.value(i).to_string()));
@@ -81,7 +110,10 @@ fn read_tasks(path: &Path, expected: usize) -> Result<Vec<String>> {
     }
     tasks.sort();
     if tasks.len() != expected || tasks.iter().enumerate().any(|(i, t)| t.0 != i as i64) {
-        let reason = format!("info.json says {expected} tasks indexed 0..{expected}, file has {}", tasks.len());
+        let reason = format!(
+            "info.json says {expected} tasks indexed 0..{expected}, file has {}",
+            tasks.len()
+        );
         return Err(CoreError::field(path, "task_index", reason));
     }
     Ok(tasks.into_iter().map(|t| t.1).collect())
@@ -113,7 +145,11 @@ fn read_episode_meta(root: &Path, info: &Info, tasks: &[String]) -> Result<Vec<E
     }
     let path = root.join("meta/episodes");
     if out.len() != info.total_episodes {
-        let reason = format!("info.json says {} episodes, the episode table has {}", info.total_episodes, out.len());
+        let reason = format!(
+            "info.json says {} episodes, the episode table has {}",
+            info.total_episodes,
+            out.len()
+        );
         return Err(CoreError::field(path, "total_episodes", reason));
     }
     let mut next = 0;
@@ -131,13 +167,30 @@ fn read_episode_batch(c: &Columns, tasks: &[String], out: &mut Vec<EpisodeMeta>)
     let (idx, len) = (c.i64s("episode_index")?, c.i64s("length")?);
     let (from, to) = (c.i64s("dataset_from_index")?, c.i64s("dataset_to_index")?);
     let (chunk, file) = (c.i64s("data/chunk_index")?, c.i64s("data/file_index")?);
-    let variants = if c.has("handoff/variant") { Some(c.strings("handoff/variant")?) } else { None };
-    let success = if c.has("handoff/success") { Some(c.bools("handoff/success")?) } else { None };
+    let variants = if c.has("handoff/variant") {
+        Some(c.strings("handoff/variant")?)
+    } else {
+        None
+    };
+    let success = if c.has("handoff/success") {
+        Some(c.bools("handoff/success")?)
+    } else {
+        None
+    };
     let names = c.first_strings("tasks")?;
     for i in 0..c.len() {
         let e = out.len();
-        if idx.value(i) != e as i64 || len.value(i) <= 0 || to.value(i) - from.value(i) != len.value(i) {
-            let reason = format!("row {i}: episode_index {}, length {}, from {} to {}", idx.value(i), len.value(i), from.value(i), to.value(i));
+        if idx.value(i) != e as i64
+            || len.value(i) <= 0
+            || to.value(i) - from.value(i) != len.value(i)
+        {
+            let reason = format!(
+                "row {i}: episode_index {}, length {}, from {} to {}",
+                idx.value(i),
+                len.value(i),
+                from.value(i),
+                to.value(i)
+            );
             return Err(CoreError::field(c.path(), "episode_index/length", reason));
         }
         out.push(EpisodeMeta {
@@ -155,11 +208,22 @@ fn read_episode_batch(c: &Columns, tasks: &[String], out: &mut Vec<EpisodeMeta>)
 fn known_task(c: &Columns, tasks: &[String], name: &str) -> Result<String> {
     match tasks.iter().find(|t| *t == name) {
         Some(t) => Ok(t.clone()),
-        None => Err(CoreError::field(c.path(), "tasks", format!("task {name:?} is not in meta/tasks.parquet"))),
+        None => Err(CoreError::field(
+            c.path(),
+            "tasks",
+            format!("task {name:?} is not in meta/tasks.parquet"),
+        )),
     }
 }
 
-fn read_rows(root: &Path, info: &Info, meta: &DatasetInfo, episodes: &[EpisodeMeta], actions: bool, truths: bool) -> Result<Rows> {
+fn read_rows(
+    root: &Path,
+    info: &Info,
+    meta: &DatasetInfo,
+    episodes: &[EpisodeMeta],
+    actions: bool,
+    truths: bool,
+) -> Result<Rows> {
     let mut files: Vec<(i64, i64)> = episodes.iter().map(|e| e.data_file).collect();
     files.dedup();
     let dim = meta.action_space.dim();
@@ -168,30 +232,50 @@ fn read_rows(root: &Path, info: &Info, meta: &DatasetInfo, episodes: &[EpisodeMe
         let path = root.join(format!("data/chunk-{chunk:03}/file-{file:03}.parquet"));
         let start = rows.index.len();
         for batch in read_parquet(&path)? {
-            read_row_batch(&Columns::new(&batch, &path), dim, actions, truths, &mut rows)?;
+            read_row_batch(
+                &Columns::new(&batch, &path),
+                dim,
+                actions,
+                truths,
+                &mut rows,
+            )?;
         }
         rows.files.push((path, rows.index.len() - start));
     }
     if rows.index.len() != info.total_frames {
-        let reason = format!("info.json says {} frames, the data files hold {}", info.total_frames, rows.index.len());
+        let reason = format!(
+            "info.json says {} frames, the data files hold {}",
+            info.total_frames,
+            rows.index.len()
+        );
         return Err(CoreError::field(root.join("data"), "total_frames", reason));
     }
     Ok(rows)
 }
 
-fn read_row_batch(c: &Columns, dim: usize, actions: bool, truths: bool, rows: &mut Rows) -> Result<()> {
+fn read_row_batch(
+    c: &Columns,
+    dim: usize,
+    actions: bool,
+    truths: bool,
+    rows: &mut Rows,
+) -> Result<()> {
     rows.index.extend(c.i64s("index")?.values().iter());
-    rows.episode.extend(c.i64s("episode_index")?.values().iter());
+    rows.episode
+        .extend(c.i64s("episode_index")?.values().iter());
     rows.frame.extend(c.i64s("frame_index")?.values().iter());
     rows.state.extend(c.f32s(STATE_KEY)?.values().iter());
     if actions {
-        rows.actions.extend(c.f32_lists(ACTION_KEY, dim)?.values().iter());
+        rows.actions
+            .extend(c.f32_lists(ACTION_KEY, dim)?.values().iter());
     }
     if truths {
-        rows.truths.extend(c.f32_lists(TRUE_ACTION_KEY, dim)?.values().iter());
+        rows.truths
+            .extend(c.f32_lists(TRUE_ACTION_KEY, dim)?.values().iter());
     }
     let images = c.image_bytes(IMAGE_KEY)?;
-    rows.pngs.extend((0..images.len()).map(|i| images.value(i).to_vec()));
+    rows.pngs
+        .extend((0..images.len()).map(|i| images.value(i).to_vec()));
     Ok(())
 }
 
@@ -207,7 +291,13 @@ fn file_of(rows: &Rows, row: usize) -> PathBuf {
     PathBuf::from("data")
 }
 
-fn assemble(meta: &DatasetInfo, episodes: &[EpisodeMeta], rows: Rows, actions: bool, truths: bool) -> Result<Vec<Episode>> {
+fn assemble(
+    meta: &DatasetInfo,
+    episodes: &[EpisodeMeta],
+    rows: Rows,
+    actions: bool,
+    truths: bool,
+) -> Result<Vec<Episode>> {
     let frames = decode_all(meta, episodes, &rows)?;
     let dim = meta.action_space.dim();
     let mut out = Vec::with_capacity(episodes.len());
@@ -216,31 +306,68 @@ fn assemble(meta: &DatasetInfo, episodes: &[EpisodeMeta], rows: Rows, actions: b
         let mut steps = Vec::with_capacity(ep.length);
         for t in 0..ep.length {
             let row = ep.from + t;
-            let bad = |field: &str, reason: String| CoreError::Episode { path: file_of(&rows, row), episode: e, frame: t, field: field.into(), reason };
-            if rows.index[row] != row as i64 || rows.episode[row] != e as i64 || rows.frame[row] != t as i64 {
-                let reason = format!("row {row} has index {}, episode {}, frame {}", rows.index[row], rows.episode[row], rows.frame[row]);
+            let bad = |field: &str, reason: String| CoreError::Episode {
+                path: file_of(&rows, row),
+                episode: e,
+                frame: t,
+                field: field.into(),
+                reason,
+            };
+            if rows.index[row] != row as i64
+                || rows.episode[row] != e as i64
+                || rows.frame[row] != t as i64
+            {
+                let reason = format!(
+                    "row {row} has index {}, episode {}, frame {}",
+                    rows.index[row], rows.episode[row], rows.frame[row]
+                );
                 return Err(bad("index", reason));
             }
-            let action = actions.then(|| Action::from_slice(meta.action_space, &rows.actions[row * dim..(row + 1) * dim]));
-            let action = action.transpose().map_err(|err| bad(ACTION_KEY, err.to_string()))?;
-            let truth = truths.then(|| Action::from_slice(meta.action_space, &rows.truths[row * dim..(row + 1) * dim]));
-            let true_action = truth.transpose().map_err(|err| bad(TRUE_ACTION_KEY, err.to_string()))?;
+            let action = actions.then(|| {
+                Action::from_slice(meta.action_space, &rows.actions[row * dim..(row + 1) * dim])
+            });
+            let action = action
+                .transpose()
+                .map_err(|err| bad(ACTION_KEY, err.to_string()))?;
+            let truth = truths.then(|| {
+                Action::from_slice(meta.action_space, &rows.truths[row * dim..(row + 1) * dim])
+            });
+            let true_action = truth
+                .transpose()
+                .map_err(|err| bad(TRUE_ACTION_KEY, err.to_string()))?;
             let grasp_state = rows.state[row];
             if !grasp_state.is_finite() {
                 return Err(bad(STATE_KEY, "grasp state is not finite".into()));
             }
-            let image = frames.next().ok_or_else(|| bad(IMAGE_KEY, "frame missing".into()))?;
-            steps.push(Step { observation: Observation { image, grasp_state }, action, true_action });
+            let image = frames
+                .next()
+                .ok_or_else(|| bad(IMAGE_KEY, "frame missing".into()))?;
+            steps.push(Step {
+                observation: Observation { image, grasp_state },
+                action,
+                true_action,
+            });
         }
-        out.push(Episode { task: ep.task.clone(), variant: ep.variant.clone(), steps, success: ep.success });
+        out.push(Episode {
+            task: ep.task.clone(),
+            variant: ep.variant.clone(),
+            steps,
+            success: ep.success,
+        });
     }
     Ok(out)
 }
 
 /// Decodes every PNG on all cores, checking each against the camera's size.
 fn decode_all(meta: &DatasetInfo, episodes: &[EpisodeMeta], rows: &Rows) -> Result<Vec<Frame>> {
-    let owners: Vec<(usize, usize)> = episodes.iter().enumerate().flat_map(|(e, ep)| (0..ep.length).map(move |t| (e, t))).collect();
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let owners: Vec<(usize, usize)> = episodes
+        .iter()
+        .enumerate()
+        .flat_map(|(e, ep)| (0..ep.length).map(move |t| (e, t)))
+        .collect();
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let per = rows.pngs.len().div_ceil(threads).max(1);
     let size = (meta.camera.width, meta.camera.height);
     std::thread::scope(|s| {
@@ -249,23 +376,46 @@ fn decode_all(meta: &DatasetInfo, episodes: &[EpisodeMeta], rows: &Rows) -> Resu
             .map(|start| {
                 let owners = &owners;
                 s.spawn(move || {
-                    (start..(start + per).min(rows.pngs.len())).map(|row| decode_one(rows, row, owners[row], size)).collect::<Result<Vec<_>>>()
+                    (start..(start + per).min(rows.pngs.len()))
+                        .map(|row| decode_one(rows, row, owners[row], size))
+                        .collect::<Result<Vec<_>>>()
                 })
             })
             .collect();
         let mut out = Vec::with_capacity(rows.pngs.len());
         for h in handles {
-            out.extend(h.join().map_err(|_| CoreError::invalid("PNG decoding", "a decoder thread panicked"))??);
+            out.extend(
+                h.join().map_err(|_| {
+                    CoreError::invalid("PNG decoding", "a decoder thread panicked")
+                })??,
+            );
         }
         Ok(out)
     })
 }
 
-fn decode_one(rows: &Rows, row: usize, (episode, frame): (usize, usize), size: (u32, u32)) -> Result<Frame> {
-    let bad = |reason: String| CoreError::Episode { path: file_of(rows, row), episode, frame, field: IMAGE_KEY.into(), reason };
+fn decode_one(
+    rows: &Rows,
+    row: usize,
+    (episode, frame): (usize, usize),
+    size: (u32, u32),
+) -> Result<Frame> {
+    let bad = |reason: String| CoreError::Episode {
+        path: file_of(rows, row),
+        episode,
+        frame,
+        field: IMAGE_KEY.into(),
+        reason,
+    };
     let img = Frame::from_png(&rows.pngs[row]).map_err(|e| bad(e.to_string()))?;
     if (img.width(), img.height()) != size {
-        return Err(bad(format!("image is {}x{}, expected {}x{}", img.width(), img.height(), size.0, size.1)));
+        return Err(bad(format!(
+            "image is {}x{}, expected {}x{}",
+            img.width(),
+            img.height(),
+            size.0,
+            size.1
+        )));
     }
     Ok(img)
 }

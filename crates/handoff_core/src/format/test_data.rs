@@ -4,11 +4,20 @@ use crate::data::*;
 
 /// A dataset of `episodes` episodes of `len` steps with patterned frames.
 pub fn tiny(episodes: usize, len: usize, actions: bool, truths: bool) -> Dataset {
-    let camera = CameraInfo { name: "test".into(), fov_deg: 60.0, width: 100, height: 100 };
+    let camera = CameraInfo {
+        name: "test".into(),
+        fov_deg: 60.0,
+        width: 100,
+        height: 100,
+    };
     let info = DatasetInfo {
         fps: 5,
         action_space: ActionSpace::Position,
-        embodiment: if actions { Embodiment::Robot } else { Embodiment::Human },
+        embodiment: if actions {
+            Embodiment::Robot
+        } else {
+            Embodiment::Human
+        },
         kind: EpisodeKind::Demo,
         task: "cube_grasping".into(),
         variants: vec!["white".into()],
@@ -30,9 +39,15 @@ fn step(e: usize, t: usize, actions: bool, truths: bool) -> Step {
     for (i, p) in image.pixels_mut().iter_mut().enumerate() {
         *p = ((i * 7 + e * 31 + t * 13) % 251) as u8;
     }
-    let a = Action::position([t as f32 * 0.1 - 0.2, 0.5, -0.25], if t % 3 == 0 { -1.0 } else { 1.0 });
+    let a = Action::position(
+        [t as f32 * 0.1 - 0.2, 0.5, -0.25],
+        if t % 3 == 0 { -1.0 } else { 1.0 },
+    );
     Step {
-        observation: Observation { image, grasp_state: if t % 2 == 0 { 1.0 } else { -1.0 } },
+        observation: Observation {
+            image,
+            grasp_state: if t % 2 == 0 { 1.0 } else { -1.0 },
+        },
         action: actions.then_some(a),
         true_action: truths.then_some(a),
     }

@@ -1,6 +1,8 @@
 //! Writing a dataset atomically.
 use super::columns::*;
-use super::info::{build_info, write_json, Accumulator, FeatureStats, CHUNKS_SIZE, DATA_FILE_SIZE_MB};
+use super::info::{
+    build_info, write_json, Accumulator, FeatureStats, CHUNKS_SIZE, DATA_FILE_SIZE_MB,
+};
 use super::{Dataset, WriteMode, ACTION_KEY, IMAGE_KEY, STATE_KEY, TRUE_ACTION_KEY};
 use crate::data::{Action, Episode};
 use crate::error::{CoreError, Result};
@@ -34,10 +36,19 @@ pub fn write_dataset(ds: &Dataset, root: &Path, mode: WriteMode) -> Result<()> {
 
 /// `parent/.name.KIND-pid`: a sibling on the same file system, so rename is atomic.
 fn sibling(root: &Path, kind: &str) -> Result<PathBuf> {
-    let name = root.file_name().ok_or_else(|| CoreError::field(root, "path", "dataset path has no folder name"))?;
-    let parent = root.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = root
+        .file_name()
+        .ok_or_else(|| CoreError::field(root, "path", "dataset path has no folder name"))?;
+    let parent = root
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(|e| CoreError::io(parent, e))?;
-    Ok(parent.join(format!(".{}.{kind}-{}", name.to_string_lossy(), std::process::id())))
+    Ok(parent.join(format!(
+        ".{}.{kind}-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    )))
 }
 
 fn replace(tmp: &Path, root: &Path) -> Result<()> {
@@ -56,7 +67,11 @@ fn validate(ds: &Dataset) -> Result<()> {
     let dim = ds.info.action_space.dim();
     for (e, ep) in ds.episodes.iter().enumerate() {
         let bad = |frame: usize, field: &str, reason: String| CoreError::Episode {
-            path: here.into(), episode: e, frame, field: field.into(), reason,
+            path: here.into(),
+            episode: e,
+            frame,
+            field: field.into(),
+            reason,
         };
         if ep.is_empty() {
             return Err(bad(0, "steps", "episode has no steps".into()));
@@ -64,11 +79,18 @@ fn validate(ds: &Dataset) -> Result<()> {
         for (t, step) in ep.steps.iter().enumerate() {
             let img = &step.observation.image;
             if (img.width(), img.height()) != (ds.info.camera.width, ds.info.camera.height) {
-                let reason = format!("image is {}x{}, camera says {}x{}", img.width(), img.height(), ds.info.camera.width, ds.info.camera.height);
+                let reason = format!(
+                    "image is {}x{}, camera says {}x{}",
+                    img.width(),
+                    img.height(),
+                    ds.info.camera.width,
+                    ds.info.camera.height
+                );
                 return Err(bad(t, IMAGE_KEY, reason));
             }
             check_action(step.action.as_ref(), actions, dim).map_err(|r| bad(t, ACTION_KEY, r))?;
-            check_action(step.true_action.as_ref(), truths, dim).map_err(|r| bad(t, TRUE_ACTION_KEY, r))?;
+            check_action(step.true_action.as_ref(), truths, dim)
+                .map_err(|r| bad(t, TRUE_ACTION_KEY, r))?;
             if !step.observation.grasp_state.is_finite() {
                 return Err(bad(t, STATE_KEY, "grasp state is not finite".into()));
             }
@@ -77,7 +99,11 @@ fn validate(ds: &Dataset) -> Result<()> {
     Ok(())
 }
 
-fn check_action(action: Option<&Action>, required: bool, dim: usize) -> std::result::Result<(), String> {
+fn check_action(
+    action: Option<&Action>,
+    required: bool,
+    dim: usize,
+) -> std::result::Result<(), String> {
     match action {
         None if required => Err("some steps have an action and this one has none".into()),
         None => Ok(()),
@@ -85,7 +111,10 @@ fn check_action(action: Option<&Action>, required: bool, dim: usize) -> std::res
         Some(a) => {
             let v = a.to_vec();
             if v.len() != dim {
-                return Err(format!("action has {} values, the action space needs {dim}", v.len()));
+                return Err(format!(
+                    "action has {} values, the action space needs {dim}",
+                    v.len()
+                ));
             }
             match v.iter().find(|x| !x.is_finite()) {
                 Some(x) => Err(format!("action component {x} is not finite")),
@@ -107,7 +136,10 @@ pub(crate) fn write_into(ds: &Dataset, dir: &Path) -> Result<()> {
     let mut offset = 0usize;
     let mut episode_files = vec![(0, 0); ds.episodes.len()];
     for slot in &slots {
-        let path = dir.join(format!("data/chunk-{:03}/file-{:03}.parquet", slot.chunk, slot.file));
+        let path = dir.join(format!(
+            "data/chunk-{:03}/file-{:03}.parquet",
+            slot.chunk, slot.file
+        ));
         std::fs::create_dir_all(path.parent().unwrap_or(dir)).map_err(|e| CoreError::io(dir, e))?;
         let columns = data_columns(ds, slot, &pngs, &tasks, offset, &mut stats)?;
         write_parquet(&path, columns, HashMap::new())?;
@@ -118,23 +150,37 @@ pub(crate) fn write_into(ds: &Dataset, dir: &Path) -> Result<()> {
     }
     write_episodes(ds, dir, &tasks, &episode_files)?;
     write_tasks(dir, &tasks)?;
-    let info = build_info(&ds.info, ds.episodes.len(), ds.num_frames(), tasks.len(), ds.has_actions(), ds.has_true_actions());
+    let info = build_info(
+        &ds.info,
+        ds.episodes.len(),
+        ds.num_frames(),
+        tasks.len(),
+        ds.has_actions(),
+        ds.has_true_actions(),
+    );
     write_json(&dir.join("meta/stats.json"), &stats.finish(ds.num_frames()))?;
     write_json(&dir.join("meta/info.json"), &info)
 }
 
 /// PNG bytes of every frame, episode by episode, encoded on all cores.
 fn encode_all(episodes: &[Episode]) -> Result<Vec<Vec<Vec<u8>>>> {
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(episodes.len().max(1));
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .min(episodes.len().max(1));
     let per = episodes.len().div_ceil(threads.max(1)).max(1);
     std::thread::scope(|s| {
         let handles: Vec<_> = episodes
             .chunks(per)
-            .map(|chunk| s.spawn(move || chunk.iter().map(encode_episode).collect::<Result<Vec<_>>>()))
+            .map(|chunk| {
+                s.spawn(move || chunk.iter().map(encode_episode).collect::<Result<Vec<_>>>())
+            })
             .collect();
         let mut out = Vec::with_capacity(episodes.len());
         for h in handles {
-            let part = h.join().map_err(|_| CoreError::invalid("PNG encoding", "an encoder thread panicked"))??;
+            let part = h
+                .join()
+                .map_err(|_| CoreError::invalid("PNG encoding", "an encoder thread panicked"))??;
             out.extend(part);
         }
         Ok(out)
@@ -142,7 +188,10 @@ fn encode_all(episodes: &[Episode]) -> Result<Vec<Vec<Vec<u8>>>> {
 }
 
 fn encode_episode(ep: &Episode) -> Result<Vec<Vec<u8>>> {
-    ep.steps.iter().map(|s| s.observation.image.to_png()).collect()
+    ep.steps
+        .iter()
+        .map(|s| s.observation.image.to_png())
+        .collect()
 }
 
 /// Distinct task strings in order of first use.
@@ -175,7 +224,11 @@ fn plan_files(pngs: &[Vec<Vec<u8>>]) -> Vec<FileSlot> {
     bounds
         .windows(2)
         .enumerate()
-        .map(|(i, w)| FileSlot { chunk: i / CHUNKS_SIZE, file: i % CHUNKS_SIZE, episodes: w[0]..w[1] })
+        .map(|(i, w)| FileSlot {
+            chunk: i / CHUNKS_SIZE,
+            file: i % CHUNKS_SIZE,
+            episodes: w[0]..w[1],
+        })
         .collect()
 }
 
@@ -206,7 +259,13 @@ fn data_columns<'a>(
             c.episode.push(e as i64);
             c.index.push((offset + c.frame.len() - 1) as i64);
             c.task.push(task);
-            let scalars = [t as f64 / ds.info.fps as f64, t as f64, e as f64, (offset + c.frame.len() - 1) as f64, task as f64];
+            let scalars = [
+                t as f64 / ds.info.fps as f64,
+                t as f64,
+                e as f64,
+                (offset + c.frame.len() - 1) as f64,
+                task as f64,
+            ];
             stats.push(step, scalars);
         }
     }
@@ -228,7 +287,10 @@ struct RowColumns<'a> {
 
 impl RowColumns<'_> {
     fn into_columns(self, dim: usize) -> Result<Vec<(&'static str, ArrayRef)>> {
-        let mut cols = vec![(IMAGE_KEY, image_column(&self.images)), (STATE_KEY, f32_column(self.state))];
+        let mut cols = vec![
+            (IMAGE_KEY, image_column(&self.images)),
+            (STATE_KEY, f32_column(self.state)),
+        ];
         if !self.actions.is_empty() {
             cols.push((ACTION_KEY, f32_list_column(self.actions, dim)?));
         }
@@ -244,7 +306,12 @@ impl RowColumns<'_> {
     }
 }
 
-fn write_episodes(ds: &Dataset, dir: &Path, tasks: &[String], files: &[(usize, usize)]) -> Result<()> {
+fn write_episodes(
+    ds: &Dataset,
+    dir: &Path,
+    tasks: &[String],
+    files: &[(usize, usize)],
+) -> Result<()> {
     let n = ds.episodes.len();
     let mut from = Vec::with_capacity(n);
     let mut acc = 0i64;
@@ -254,21 +321,47 @@ fn write_episodes(ds: &Dataset, dir: &Path, tasks: &[String], files: &[(usize, u
     }
     let lengths: Vec<i64> = ds.episodes.iter().map(|e| e.len() as i64).collect();
     let to: Vec<i64> = from.iter().zip(&lengths).map(|(f, l)| f + l).collect();
-    let task_rows = ds.episodes.iter().map(|e| vec![tasks.iter().find(|t| **t == e.task).cloned().unwrap_or_default()]).collect();
+    let task_rows = ds
+        .episodes
+        .iter()
+        .map(|e| {
+            vec![tasks
+                .iter()
+                .find(|t| **t == e.task)
+                .cloned()
+                .unwrap_or_default()]
+        })
+        .collect();
     let columns = vec![
         ("episode_index", i64_column((0..n as i64).collect())),
         ("tasks", string_list_column(task_rows)),
         ("length", i64_column(lengths)),
-        ("data/chunk_index", i64_column(files.iter().map(|f| f.0 as i64).collect())),
-        ("data/file_index", i64_column(files.iter().map(|f| f.1 as i64).collect())),
+        (
+            "data/chunk_index",
+            i64_column(files.iter().map(|f| f.0 as i64).collect()),
+        ),
+        (
+            "data/file_index",
+            i64_column(files.iter().map(|f| f.1 as i64).collect()),
+        ),
         ("dataset_from_index", i64_column(from)),
         ("dataset_to_index", i64_column(to)),
         ("meta/episodes/chunk_index", i64_column(vec![0; n])),
         ("meta/episodes/file_index", i64_column(vec![0; n])),
-        ("handoff/variant", string_column(ds.episodes.iter().map(|e| e.variant.clone()).collect())),
-        ("handoff/success", bool_column(ds.episodes.iter().map(|e| e.success).collect())),
+        (
+            "handoff/variant",
+            string_column(ds.episodes.iter().map(|e| e.variant.clone()).collect()),
+        ),
+        (
+            "handoff/success",
+            bool_column(ds.episodes.iter().map(|e| e.success).collect()),
+        ),
     ];
-    write_parquet(&dir.join("meta/episodes/chunk-000/file-000.parquet"), columns, HashMap::new())
+    write_parquet(
+        &dir.join("meta/episodes/chunk-000/file-000.parquet"),
+        columns,
+        HashMap::new(),
+    )
 }
 
 /// `tasks.parquet` as pandas writes a DataFrame indexed by task string (what LeRobot reads).
@@ -340,7 +433,8 @@ impl StatsSet {
                 sq[c] += v * v;
             }
         }
-        self.image.push_sums(&mins, &maxs, &sums, &sq, pixels.len() / 3);
+        self.image
+            .push_sums(&mins, &maxs, &sums, &sq, pixels.len() / 3);
     }
 
     fn finish(&self, frames: usize) -> BTreeMap<String, FeatureStats> {
@@ -353,7 +447,16 @@ impl StatsSet {
         if let Some(a) = &self.truth {
             out.insert(TRUE_ACTION_KEY.to_string(), a.finish(false, frames));
         }
-        for (name, acc) in ["timestamp", "frame_index", "episode_index", "index", "task_index"].iter().zip(&self.scalars) {
+        for (name, acc) in [
+            "timestamp",
+            "frame_index",
+            "episode_index",
+            "index",
+            "task_index",
+        ]
+        .iter()
+        .zip(&self.scalars)
+        {
             out.insert(name.to_string(), acc.finish(false, frames));
         }
         out

@@ -22,7 +22,11 @@ pub struct TorchBatchNormConfig {
 impl TorchBatchNormConfig {
     /// PyTorch's defaults for `num_features` channels.
     pub fn new(num_features: usize) -> Self {
-        TorchBatchNormConfig { num_features, momentum: 0.1, epsilon: 1e-5 }
+        TorchBatchNormConfig {
+            num_features,
+            momentum: 0.1,
+            epsilon: 1e-5,
+        }
     }
 
     /// Builds the layer: weight 1, bias 0, running mean 0, running variance 1.
@@ -72,7 +76,14 @@ impl TorchBatchNorm {
         let device = input.device();
         let mean = self.running_mean.value().to_device(&device);
         let var = self.running_var.value().to_device(&device);
-        burn::tensor::module::batch_norm(input, self.weight.val(), self.bias.val(), mean, var, self.epsilon)
+        burn::tensor::module::batch_norm(
+            input,
+            self.weight.val(),
+            self.bias.val(),
+            mean,
+            var,
+            self.epsilon,
+        )
     }
 
     fn forward_train<const D: usize>(&self, input: Tensor<D>) -> Tensor<D> {
@@ -80,12 +91,21 @@ impl TorchBatchNorm {
         let dims = input.dims();
         let per_channel = dims.iter().product::<usize>() / dims[1].max(1);
         let unbias = per_channel as f64 / (per_channel.max(2) - 1) as f64;
-        let result = burn::tensor::module::batch_norm_train(input, self.weight.val(), self.bias.val(), self.epsilon);
+        let result = burn::tensor::module::batch_norm_train(
+            input,
+            self.weight.val(),
+            self.bias.val(),
+            self.epsilon,
+        );
         let m = self.momentum;
         let mean = self.running_mean.value_sync().to_device(&device);
         let var = self.running_var.value_sync().to_device(&device);
-        let mean = mean.mul_scalar(1.0 - m).add(result.mean.detach().mul_scalar(m));
-        let var = var.mul_scalar(1.0 - m).add(result.variance.detach().mul_scalar(m * unbias));
+        let mean = mean
+            .mul_scalar(1.0 - m)
+            .add(result.mean.detach().mul_scalar(m));
+        let var = var
+            .mul_scalar(1.0 - m)
+            .add(result.variance.detach().mul_scalar(m * unbias));
         self.running_mean.update(mean.detach());
         self.running_var.update(var.detach());
         result.output

@@ -99,11 +99,18 @@ impl BcPolicyNet {
             true => Tensor::cat(vec![latent, grasp], 1), // [batch, 51]
             false => latent,                             // [batch, 50]
         };
-        let x = self.relu.forward(self.head1_norm.forward(self.head1.forward(x))); // [batch, 64]
-        let x = self.relu.forward(self.head2_norm.forward(self.head2.forward(x))); // [batch, 64]
+        let x = self
+            .relu
+            .forward(self.head1_norm.forward(self.head1.forward(x))); // [batch, 64]
+        let x = self
+            .relu
+            .forward(self.head2_norm.forward(self.head2.forward(x))); // [batch, 64]
         let out = self.output.forward(x); // [batch, 2 * action_dim]
         let mean = out.clone().narrow(1, 0, self.action_dim); // [batch, action_dim]
         let log_std = out.narrow(1, self.action_dim, self.action_dim); // [batch, action_dim]
-        Gaussian { mean, log_std: log_std.clamp(LOG_STD_RANGE.0, LOG_STD_RANGE.1) }
+        Gaussian {
+            mean,
+            log_std: log_std.clamp(LOG_STD_RANGE.0, LOG_STD_RANGE.1),
+        }
     }
 }

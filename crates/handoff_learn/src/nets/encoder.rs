@@ -94,7 +94,10 @@ impl Encoder {
             x = self.relu.forward(norm.forward(conv.forward(x))); // [batch, 128, 49, 49] .. [batch, 128, 43, 43]
         }
         let x: Tensor<2> = x.flatten(1, 3); // [batch, 128 * 43 * 43]
-        let x = self.relu.forward(self.fc1_norm.forward(self.fc1.forward(x))); // [batch, hidden]
-        self.relu.forward(self.fc2_norm.forward(self.fc2.forward(x))) // [batch, latent]
+        let x = self
+            .relu
+            .forward(self.fc1_norm.forward(self.fc1.forward(x))); // [batch, hidden]
+        self.relu
+            .forward(self.fc2_norm.forward(self.fc2.forward(x))) // [batch, latent]
     }
 }

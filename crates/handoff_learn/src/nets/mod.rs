@@ -16,7 +16,11 @@ use rand_chacha::ChaCha8Rng;
 /// burn's initializers draw from a process-wide RNG that any concurrent computation can advance;
 /// this makes initialization a pure function of the seed.
 pub fn seeded_init<M: Module>(model: M, seed: u64) -> M {
-    let mut mapper = SeededInit { rng: ChaCha8Rng::seed_from_u64(seed), fan_in: 1, containers: Vec::new() };
+    let mut mapper = SeededInit {
+        rng: ChaCha8Rng::seed_from_u64(seed),
+        fan_in: 1,
+        containers: Vec::new(),
+    };
     model.map(&mut mapper)
 }
 
@@ -37,7 +41,11 @@ impl ModuleMapper for SeededInit {
     }
 
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        if self.containers.iter().any(|c| c.ends_with("TorchBatchNorm")) {
+        if self
+            .containers
+            .iter()
+            .any(|c| c.ends_with("TorchBatchNorm"))
+        {
             return param;
         }
         param.map(|tensor| {
@@ -49,9 +57,12 @@ impl ModuleMapper for SeededInit {
             };
             let bound = 1.0 / (self.fan_in.max(1) as f32).sqrt();
             let count = dims.iter().product::<usize>();
-            let values: Vec<f32> = (0..count).map(|_| self.rng.random_range(-bound..bound)).collect();
+            let values: Vec<f32> = (0..count)
+                .map(|_| self.rng.random_range(-bound..bound))
+                .collect();
             let require_grad = tensor.is_require_grad();
-            Tensor::from_data(TensorData::new(values, dims), &tensor.device()).set_require_grad(require_grad)
+            Tensor::from_data(TensorData::new(values, dims), &tensor.device())
+                .set_require_grad(require_grad)
         })
     }
 }
@@ -62,11 +73,38 @@ mod tests {
     use crate::nets::encoder::EncoderConfig;
 
     fn weights(seed: u64) -> Vec<f32> {
-        let config = EncoderConfig { in_channels: 3, image_size: [12, 12], filters: 2, strides: vec![2, 1], hidden: 4, latent: 3 };
+        let config = EncoderConfig {
+            in_channels: 3,
+            image_size: [12, 12],
+            filters: 2,
+            strides: vec![2, 1],
+            hidden: 4,
+            latent: 3,
+        };
         let encoder = seeded_init(config.init(&crate::inference_device()), seed);
-        let mut all = encoder.convs[0].weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
-        all.extend(encoder.fc2.bias.as_ref().map(|b| b.val().into_data().try_to_vec::<f32>().unwrap_or_default()).unwrap_or_default());
-        all.extend(encoder.fc2_norm.weight.val().into_data().try_to_vec::<f32>().unwrap_or_default());
+        let mut all = encoder.convs[0]
+            .weight
+            .val()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        all.extend(
+            encoder
+                .fc2
+                .bias
+                .as_ref()
+                .map(|b| b.val().into_data().try_to_vec::<f32>().unwrap_or_default())
+                .unwrap_or_default(),
+        );
+        all.extend(
+            encoder
+                .fc2_norm
+                .weight
+                .val()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap_or_default(),
+        );
         all
     }
 

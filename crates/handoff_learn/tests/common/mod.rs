@@ -2,9 +2,12 @@
 //! exactly the commanded translation (2 px per unit) and turns green while the gripper is closed.
 #![allow(dead_code)]
 use handoff_core::{
-    Action, ActionSpace, CameraInfo, Dataset, DatasetInfo, Embodiment, Episode, EpisodeKind, Frame, Observation, Step,
+    Action, ActionSpace, CameraInfo, Dataset, DatasetInfo, Embodiment, Episode, EpisodeKind, Frame,
+    Observation, Step,
 };
-use handoff_learn::{BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, MaskSpec, ShiftSpec, TrainConfig};
+use handoff_learn::{
+    BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, MaskSpec, ShiftSpec, TrainConfig,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -15,7 +18,11 @@ fn render(x: i32, y: i32, closed: bool) -> Frame {
     for yy in y..y + 5 {
         for xx in x..x + 5 {
             if (0..SIZE as i32).contains(&xx) && (0..SIZE as i32).contains(&yy) {
-                f.set(xx as u32, yy as u32, if closed { [40, 220, 40] } else { [220, 40, 40] });
+                f.set(
+                    xx as u32,
+                    yy as u32,
+                    if closed { [40, 220, 40] } else { [220, 40, 40] },
+                );
             }
         }
     }
@@ -31,8 +38,16 @@ fn episode(rng: &mut ChaCha8Rng, steps: usize, with_truth: bool, with_action: bo
         let levels = [-1.0f32, -0.5, 0.0, 0.5, 1.0];
         let dx = levels[rng.random_range(0..5)];
         let dy = levels[rng.random_range(0..5)];
-        let dx = if (x + (2.0 * dx) as i32) < 0 || x + (2.0 * dx) as i32 > 19 { -dx } else { dx };
-        let dy = if (y + (2.0 * dy) as i32) < 7 || y + (2.0 * dy) as i32 > 19 { -dy } else { dy };
+        let dx = if (x + (2.0 * dx) as i32) < 0 || x + (2.0 * dx) as i32 > 19 {
+            -dx
+        } else {
+            dx
+        };
+        let dy = if (y + (2.0 * dy) as i32) < 7 || y + (2.0 * dy) as i32 > 19 {
+            -dy
+        } else {
+            dy
+        };
         if rng.random::<f32>() < 0.15 {
             closed = !closed;
         }
@@ -51,10 +66,21 @@ fn episode(rng: &mut ChaCha8Rng, steps: usize, with_truth: bool, with_action: bo
         y += (2.0 * dy) as i32;
         previous = Some(action);
     }
-    Episode { task: "square".into(), variant: "grey".into(), steps: out, success: Some(true) }
+    Episode {
+        task: "square".into(),
+        variant: "grey".into(),
+        steps: out,
+        success: Some(true),
+    }
 }
 
-pub fn dataset(episodes: usize, steps: usize, seed: u64, embodiment: Embodiment, kind: EpisodeKind) -> Dataset {
+pub fn dataset(
+    episodes: usize,
+    steps: usize,
+    seed: u64,
+    embodiment: Embodiment,
+    kind: EpisodeKind,
+) -> Dataset {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let human = embodiment == Embodiment::Human;
     let info = DatasetInfo {
@@ -64,9 +90,16 @@ pub fn dataset(episodes: usize, steps: usize, seed: u64, embodiment: Embodiment,
         kind,
         task: "square".into(),
         variants: vec!["grey".into()],
-        camera: CameraInfo { name: "test".into(), fov_deg: 60.0, width: SIZE, height: SIZE },
+        camera: CameraInfo {
+            name: "test".into(),
+            fov_deg: 60.0,
+            width: SIZE,
+            height: SIZE,
+        },
     };
-    let episodes = (0..episodes).map(|_| episode(&mut rng, steps, human, !human)).collect();
+    let episodes = (0..episodes)
+        .map(|_| episode(&mut rng, steps, human, !human))
+        .collect();
     Dataset { info, episodes }
 }
 
@@ -83,7 +116,12 @@ pub fn train_config(steps: usize) -> TrainConfig {
 }
 
 pub fn tiny_encoder() -> EncoderSizes {
-    EncoderSizes { filters: 6, strides: vec![2, 1, 1, 1], hidden: 24, latent: 16 }
+    EncoderSizes {
+        filters: 6,
+        strides: vec![2, 1, 1, 1],
+        hidden: 24,
+        latent: 16,
+    }
 }
 
 pub fn idm_config(steps: usize) -> IdmTrainConfig {
@@ -91,15 +129,25 @@ pub fn idm_config(steps: usize) -> IdmTrainConfig {
         network: tiny_encoder(),
         train: train_config(steps),
         mask: MaskSpec { top_fraction: 0.25 },
-        shift: ShiftSpec { pad: 1, probability: 0.8 },
+        shift: ShiftSpec {
+            pad: 1,
+            probability: 0.8,
+        },
     }
 }
 
 pub fn bc_config(steps: usize) -> BcTrainConfig {
     BcTrainConfig {
-        network: BcSizes { encoder: tiny_encoder(), head: 16, grasp_state: true },
+        network: BcSizes {
+            encoder: tiny_encoder(),
+            head: 16,
+            grasp_state: true,
+        },
         train: train_config(steps),
         mask: MaskSpec { top_fraction: 0.25 },
-        shift: ShiftSpec { pad: 1, probability: 0.8 },
+        shift: ShiftSpec {
+            pad: 1,
+            probability: 0.8,
+        },
     }
 }

@@ -8,7 +8,7 @@
 //! primitives that can cover its pixel; shadow rays reject casters by a bounding sphere first.
 pub(crate) mod texture;
 
-use crate::embodiment::{ColorResponse, CameraMount};
+use crate::embodiment::{CameraMount, ColorResponse};
 use handoff_core::Frame;
 use rapier3d::math::{Mat3, Pose, Vec3};
 use std::sync::Arc;
@@ -23,7 +23,12 @@ const TABLE_ID: u16 = 0;
 /// Id bit marking a shadowed sample.
 const SHADOW_BIT: u16 = 0x8000;
 /// Offsets (in pixels) of the four extra samples at edges (rotated grid).
-const EDGE_SAMPLES: [[f32; 2]; 4] = [[-0.125, -0.375], [0.375, -0.125], [0.125, 0.375], [-0.375, 0.125]];
+const EDGE_SAMPLES: [[f32; 2]; 4] = [
+    [-0.125, -0.375],
+    [0.375, -0.125],
+    [0.125, 0.375],
+    [-0.375, 0.125],
+];
 
 /// The geometry of a primitive, in its local frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -63,7 +68,10 @@ impl Prim {
         let bound_radius = match geometry {
             Geometry::Box(h) => h.length(),
             Geometry::Sphere(r) => r,
-            Geometry::Cylinder { radius, half_height } => (radius * radius + half_height * half_height).sqrt(),
+            Geometry::Cylinder {
+                radius,
+                half_height,
+            } => (radius * radius + half_height * half_height).sqrt(),
         };
         Prim {
             geometry,
@@ -79,18 +87,33 @@ impl Prim {
 
     /// The same primitive, casting no shadow (for flat fixtures such as plates).
     pub fn without_shadow(self) -> Prim {
-        Prim { casts_shadow: false, ..self }
+        Prim {
+            casts_shadow: false,
+            ..self
+        }
     }
 
     /// The table rectangle [x0, x1, y0, y1] that the primitive's shadow can fall on.
     fn shadow_footprint(&self, light: Vec3) -> [f32; 4] {
         let half = self.half_box();
-        let mut r = [f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY];
+        let mut r = [
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ];
         for corner in 0..8 {
             let sign = |bit: usize| if corner & bit == 0 { -1.0 } else { 1.0 };
-            let p = self.center + self.world_from_local * Vec3::new(sign(1) * half.x, sign(2) * half.y, sign(4) * half.z);
+            let p = self.center
+                + self.world_from_local
+                    * Vec3::new(sign(1) * half.x, sign(2) * half.y, sign(4) * half.z);
             let on_table = p - light * (p.z.max(0.0) / light.z);
-            r = [r[0].min(on_table.x), r[1].max(on_table.x), r[2].min(on_table.y), r[3].max(on_table.y)];
+            r = [
+                r[0].min(on_table.x),
+                r[1].max(on_table.x),
+                r[2].min(on_table.y),
+                r[3].max(on_table.y),
+            ];
         }
         r
     }
@@ -100,7 +123,10 @@ impl Prim {
         match self.geometry {
             Geometry::Box(h) => h,
             Geometry::Sphere(r) => Vec3::splat(r),
-            Geometry::Cylinder { radius, half_height } => Vec3::new(radius, radius, half_height),
+            Geometry::Cylinder {
+                radius,
+                half_height,
+            } => Vec3::new(radius, radius, half_height),
         }
     }
 
@@ -112,7 +138,10 @@ impl Prim {
         let (t, n) = match self.geometry {
             Geometry::Box(h) => intersect_box(o, d, h)?,
             Geometry::Sphere(r) => intersect_sphere(o, d, r)?,
-            Geometry::Cylinder { radius, half_height } => intersect_cylinder(o, d, radius, half_height)?,
+            Geometry::Cylinder {
+                radius,
+                half_height,
+            } => intersect_cylinder(o, d, radius, half_height)?,
         };
         Some((t, self.world_from_local * n))
     }
@@ -247,7 +276,12 @@ impl Camera {
     /// oriented bounding box), or the whole image when the box reaches behind the camera.
     fn bounds(&self, prim: &Prim, size: f32) -> [f32; 4] {
         let half = prim.half_box();
-        let (mut x0, mut x1, mut y0, mut y1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        );
         for corner in 0..8 {
             let sign = |bit: usize| if corner & bit == 0 { -1.0 } else { 1.0 };
             let local = Vec3::new(sign(1) * half.x, sign(2) * half.y, sign(4) * half.z);
@@ -265,7 +299,12 @@ impl Camera {
         let to_px = |t: f32| (t / self.tan_half_fov + 1.0) * 0.5 * size;
         let to_py = |t: f32| (1.0 - t / self.tan_half_fov) * 0.5 * size;
         let margin = 1.0;
-        [to_px(x0) - margin, to_px(x1) + margin, to_py(y1) - margin, to_py(y0) + margin]
+        [
+            to_px(x0) - margin,
+            to_px(x1) + margin,
+            to_py(y1) - margin,
+            to_py(y0) + margin,
+        ]
     }
 }
 
@@ -290,13 +329,18 @@ impl ResponseLut {
                 (contrasted.clamp(0.0, 1.0) * 255.0).round() as u8
             })
         };
-        ResponseLut { tables: Box::new(gains.map(table)) }
+        ResponseLut {
+            tables: Box::new(gains.map(table)),
+        }
     }
 
     #[inline]
     fn map(&self, c: Vec3) -> [u8; 3] {
-        let scaled = (c * (LUT_SIZE - 1) as f32 + 0.5).clamp(Vec3::ZERO, Vec3::splat((LUT_SIZE - 1) as f32));
-        let [r, g, b] = scaled.to_array().map(|v| v as u32 as usize & (LUT_SIZE - 1));
+        let scaled =
+            (c * (LUT_SIZE - 1) as f32 + 0.5).clamp(Vec3::ZERO, Vec3::splat((LUT_SIZE - 1) as f32));
+        let [r, g, b] = scaled
+            .to_array()
+            .map(|v| v as u32 as usize & (LUT_SIZE - 1));
         [self.tables[0][r], self.tables[1][g], self.tables[2][b]]
     }
 }
@@ -360,14 +404,28 @@ impl Renderer {
     }
 
     /// Renders `scene` from `camera` and maps it through `lut`.
-    pub fn render(&mut self, scene: &Scene, camera: &Camera, lut: &ResponseLut) -> handoff_core::Result<Frame> {
+    pub fn render(
+        &mut self,
+        scene: &Scene,
+        camera: &Camera,
+        lut: &ResponseLut,
+    ) -> handoff_core::Result<Frame> {
         let size_f = self.size as f32;
         self.rects.clear();
-        self.rects.extend(scene.prims.iter().map(|p| camera.bounds(p, size_f)));
+        self.rects
+            .extend(scene.prims.iter().map(|p| camera.bounds(p, size_f)));
         self.casters.clear();
         let light = light_dir();
-        for (i, p) in scene.prims.iter().enumerate().filter(|(_, p)| p.casts_shadow) {
-            self.casters.push(Caster { prim: i as u16, footprint: p.shadow_footprint(light) });
+        for (i, p) in scene
+            .prims
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.casts_shadow)
+        {
+            self.casters.push(Caster {
+                prim: i as u16,
+                footprint: p.shadow_footprint(light),
+            });
         }
         self.primary_pass(scene, camera);
         self.edge_pass(scene, camera);
@@ -399,7 +457,12 @@ impl Renderer {
         self.rays = (0..self.size * self.size)
             .map(|i| {
                 let (px, py) = ((i % self.size) as f32 + 0.5, (i / self.size) as f32 + 0.5);
-                Vec3::new((2.0 * px / size - 1.0) * t, (1.0 - 2.0 * py / size) * t, 1.0).normalize()
+                Vec3::new(
+                    (2.0 * px / size - 1.0) * t,
+                    (1.0 - 2.0 * py / size) * t,
+                    1.0,
+                )
+                .normalize()
             })
             .collect();
         self.rays_fov = t;
@@ -417,7 +480,12 @@ impl Renderer {
             }
             for col in 0..self.size {
                 let px = col as f32 + 0.5;
-                let view = View { scene, camera, rects: &self.rects, casters: &self.casters };
+                let view = View {
+                    scene,
+                    camera,
+                    rects: &self.rects,
+                    casters: &self.casters,
+                };
                 let d = self.rays[row * self.size + col];
                 let dir = camera.right * d.x + camera.up * d.y + camera.forward * d.z;
                 let sample = view.trace(&self.row_prims, px, py, dir);
@@ -438,7 +506,12 @@ impl Renderer {
                 }
             }
         }
-        let view = View { scene, camera, rects: &self.rects, casters: &self.casters };
+        let view = View {
+            scene,
+            camera,
+            rects: &self.rects,
+            casters: &self.casters,
+        };
         for (row, col) in edges {
             let mut sum = self.linear[row * n + col];
             for [dx, dy] in EDGE_SAMPLES {
@@ -475,7 +548,11 @@ impl View<'_> {
     #[inline]
     fn trace(&self, candidates: &[u16], px: f32, py: f32, dir: Vec3) -> Sample {
         let camera = self.camera;
-        let mut best_t = if dir.z < -1e-6 { -camera.eye.z / dir.z } else { f32::INFINITY };
+        let mut best_t = if dir.z < -1e-6 {
+            -camera.eye.z / dir.z
+        } else {
+            f32::INFINITY
+        };
         let mut best: Option<(usize, Vec3)> = None;
         for &i in candidates {
             let r = self.rects[i as usize];
@@ -490,7 +567,10 @@ impl View<'_> {
             }
         }
         if !best_t.is_finite() {
-            return Sample { color: Vec3::splat(0.02), id: u16::MAX };
+            return Sample {
+                color: Vec3::splat(0.02),
+                id: u16::MAX,
+            };
         }
         let point = camera.eye + dir * best_t;
         match best {
@@ -513,23 +593,42 @@ impl View<'_> {
         let prim = &self.scene.prims[i];
         let light = light_dir();
         let lambert = normal.dot(light).max(0.0);
-        let lit = prim.hand || lambert <= 0.0 || !self.shadowed(point + normal * 1e-4, light, Some(i));
+        let lit =
+            prim.hand || lambert <= 0.0 || !self.shadowed(point + normal * 1e-4, light, Some(i));
         let id = i as u16 + 1;
-        let (shade, id) = if lit { (AMBIENT + DIFFUSE * lambert, id) } else { (AMBIENT, id | SHADOW_BIT) };
-        Sample { color: prim.color * shade, id }
+        let (shade, id) = if lit {
+            (AMBIENT + DIFFUSE * lambert, id)
+        } else {
+            (AMBIENT, id | SHADOW_BIT)
+        };
+        Sample {
+            color: prim.color * shade,
+            id,
+        }
     }
 
     fn shade_table(&self, point: Vec3, albedo: Vec3) -> Sample {
         let light = light_dir();
         let blocked = self.casters.iter().any(|c| {
             let f = c.footprint;
-            point.x >= f[0] && point.x <= f[1] && point.y >= f[2] && point.y <= f[3]
-                && self.scene.prims[c.prim as usize].intersect(Vec3::new(point.x, point.y, 1e-4), light).is_some()
+            point.x >= f[0]
+                && point.x <= f[1]
+                && point.y >= f[2]
+                && point.y <= f[3]
+                && self.scene.prims[c.prim as usize]
+                    .intersect(Vec3::new(point.x, point.y, 1e-4), light)
+                    .is_some()
         });
         if blocked {
-            Sample { color: albedo * AMBIENT, id: TABLE_ID | SHADOW_BIT }
+            Sample {
+                color: albedo * AMBIENT,
+                id: TABLE_ID | SHADOW_BIT,
+            }
         } else {
-            Sample { color: albedo * (AMBIENT + DIFFUSE * light.z), id: TABLE_ID }
+            Sample {
+                color: albedo * (AMBIENT + DIFFUSE * light.z),
+                id: TABLE_ID,
+            }
         }
     }
 
@@ -561,30 +660,64 @@ mod tests {
     }
 
     fn lut() -> ResponseLut {
-        ResponseLut::new(&ColorResponse { gain_rgb: Vec3::ONE, gamma: 2.2, contrast: 1.0 })
+        ResponseLut::new(&ColorResponse {
+            gain_rgb: Vec3::ONE,
+            gamma: 2.2,
+            contrast: 1.0,
+        })
     }
 
     #[test]
     fn box_hit_has_outward_normal() {
-        let (t, n) = intersect_box(Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0), Vec3::splat(0.1)).unwrap();
+        let (t, n) = intersect_box(
+            Vec3::new(0.0, 0.0, 1.0),
+            Vec3::new(0.0, 0.0, -1.0),
+            Vec3::splat(0.1),
+        )
+        .unwrap();
         assert!((t - 0.9).abs() < 1e-5);
         assert_eq!(n, Vec3::Z);
-        assert!(intersect_box(Vec3::new(0.5, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0), Vec3::splat(0.1)).is_none());
+        assert!(intersect_box(
+            Vec3::new(0.5, 0.0, 1.0),
+            Vec3::new(0.0, 0.0, -1.0),
+            Vec3::splat(0.1)
+        )
+        .is_none());
     }
 
     #[test]
     fn cylinder_cap_and_side_hits() {
-        let (t, n) = intersect_cylinder(Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0), 0.2, 0.01).unwrap();
+        let (t, n) = intersect_cylinder(
+            Vec3::new(0.0, 0.0, 1.0),
+            Vec3::new(0.0, 0.0, -1.0),
+            0.2,
+            0.01,
+        )
+        .unwrap();
         assert!((t - 0.99).abs() < 1e-5 && n == Vec3::Z);
-        let (t, n) = intersect_cylinder(Vec3::new(1.0, 0.0, 0.0), Vec3::new(-1.0, 0.0, 0.0), 0.2, 0.01).unwrap();
+        let (t, n) = intersect_cylinder(
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(-1.0, 0.0, 0.0),
+            0.2,
+            0.01,
+        )
+        .unwrap();
         assert!((t - 0.8).abs() < 1e-5 && (n - Vec3::X).length() < 1e-5);
     }
 
     #[test]
     fn cube_is_centred_and_casts_a_shadow() {
         let pose = Pose::from_parts(Vec3::new(0.0, 0.0, 0.1), Rotation::IDENTITY);
-        let cube = Prim::new(Geometry::Box(Vec3::splat(0.025)), &pose, Vec3::new(0.8, 0.1, 0.1), false);
-        let scene = Scene { prims: vec![cube], table: TableLook::plain(Vec3::splat(0.9)) };
+        let cube = Prim::new(
+            Geometry::Box(Vec3::splat(0.025)),
+            &pose,
+            Vec3::new(0.8, 0.1, 0.1),
+            false,
+        );
+        let scene = Scene {
+            prims: vec![cube],
+            table: TableLook::plain(Vec3::splat(0.9)),
+        };
         let mut renderer = Renderer::new(100);
         let frame = renderer.render(&scene, &looking_down(0.4), &lut()).unwrap();
         let centre = frame.get(50, 50);
@@ -607,10 +740,24 @@ mod tests {
     #[test]
     fn edges_are_anti_aliased() {
         let pose = Pose::from_parts(Vec3::new(0.0, 0.0, 0.1), Rotation::from_rotation_z(0.3));
-        let cube = Prim::new(Geometry::Box(Vec3::splat(0.04)), &pose, Vec3::new(0.0, 0.0, 0.0), false);
-        let scene = Scene { prims: vec![cube], table: TableLook::plain(Vec3::splat(1.0)) };
-        let frame = Renderer::new(100).render(&scene, &looking_down(0.4), &lut()).unwrap();
-        let intermediate = frame.pixels().chunks(3).filter(|p| p[0] > 30 && p[0] < 150).count();
+        let cube = Prim::new(
+            Geometry::Box(Vec3::splat(0.04)),
+            &pose,
+            Vec3::new(0.0, 0.0, 0.0),
+            false,
+        );
+        let scene = Scene {
+            prims: vec![cube],
+            table: TableLook::plain(Vec3::splat(1.0)),
+        };
+        let frame = Renderer::new(100)
+            .render(&scene, &looking_down(0.4), &lut())
+            .unwrap();
+        let intermediate = frame
+            .pixels()
+            .chunks(3)
+            .filter(|p| p[0] > 30 && p[0] < 150)
+            .count();
         assert!(intermediate > 20, "only {intermediate} blended edge pixels");
     }
 }

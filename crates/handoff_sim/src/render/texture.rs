@@ -102,7 +102,11 @@ impl Level {
                 texels.push(encode((at(0, 0) + at(1, 0) + at(0, 1) + at(1, 1)) * 0.25));
             }
         }
-        Level { side, texels_per_m: self.texels_per_m * 0.5, texels }
+        Level {
+            side,
+            texels_per_m: self.texels_per_m * 0.5,
+            texels,
+        }
     }
 }
 
@@ -126,7 +130,11 @@ fn bake(palette: FloralPalette) -> Texture {
             texels.push(encode(texel(palette, i, j)));
         }
     }
-    let mut levels = vec![Level { side, texels_per_m: side as f32 / (2.0 * HALF_EXTENT_M), texels }];
+    let mut levels = vec![Level {
+        side,
+        texels_per_m: side as f32 / (2.0 * HALF_EXTENT_M),
+        texels,
+    }];
     while levels.len() < LEVELS {
         let next = levels[levels.len() - 1].halved();
         levels.push(next);
@@ -158,7 +166,15 @@ fn print_color(palette: FloralPalette, x: f32, y: f32) -> Vec3 {
 }
 
 /// The colour of the flower covering (x, y) in a grid of `cell`-sized cells, if any.
-fn flower_layer(palette: FloralPalette, x: f32, y: f32, cell: f32, r_min: f32, r_max: f32, salt: u32) -> Option<Vec3> {
+fn flower_layer(
+    palette: FloralPalette,
+    x: f32,
+    y: f32,
+    cell: f32,
+    r_min: f32,
+    r_max: f32,
+    salt: u32,
+) -> Option<Vec3> {
     let (ci, cj) = ((x / cell).floor() as i32, (y / cell).floor() as i32);
     let h = hash(ci, cj, salt);
     let radius = r_min + (r_max - r_min) * unit(h, 0);
@@ -199,8 +215,24 @@ fn center_color(palette: FloralPalette) -> Vec3 {
 fn petal_color(palette: FloralPalette, pick: f32, radial: f32) -> Vec3 {
     let color = match palette {
         FloralPalette::Rainbow => hue(pick),
-        FloralPalette::Green => choose(pick, &[[0.13, 0.52, 0.20], [0.42, 0.68, 0.14], [0.08, 0.38, 0.26], [0.62, 0.76, 0.28]]),
-        FloralPalette::Blue => choose(pick, &[[0.10, 0.20, 0.68], [0.30, 0.42, 0.86], [0.42, 0.28, 0.74], [0.12, 0.50, 0.80]]),
+        FloralPalette::Green => choose(
+            pick,
+            &[
+                [0.13, 0.52, 0.20],
+                [0.42, 0.68, 0.14],
+                [0.08, 0.38, 0.26],
+                [0.62, 0.76, 0.28],
+            ],
+        ),
+        FloralPalette::Blue => choose(
+            pick,
+            &[
+                [0.10, 0.20, 0.68],
+                [0.30, 0.42, 0.86],
+                [0.42, 0.28, 0.74],
+                [0.12, 0.50, 0.80],
+            ],
+        ),
     };
     color * (1.0 - 0.18 * radial)
 }
@@ -225,7 +257,9 @@ pub(crate) fn srgb_to_linear(c: Vec3) -> Vec3 {
 }
 
 fn hash(i: i32, j: i32, salt: u32) -> u32 {
-    let mut h = (i as u32).wrapping_mul(0x8da6_b343) ^ (j as u32).wrapping_mul(0xd816_3841) ^ salt.wrapping_mul(0xcb1a_b31f);
+    let mut h = (i as u32).wrapping_mul(0x8da6_b343)
+        ^ (j as u32).wrapping_mul(0xd816_3841)
+        ^ salt.wrapping_mul(0xcb1a_b31f);
     h ^= h >> 15;
     h = h.wrapping_mul(0x2c1b_3c6d);
     h ^= h >> 12;
@@ -251,7 +285,11 @@ mod tests {
     #[test]
     fn palettes_differ_and_have_flowers() {
         let mut means = Vec::new();
-        for palette in [FloralPalette::Rainbow, FloralPalette::Green, FloralPalette::Blue] {
+        for palette in [
+            FloralPalette::Rainbow,
+            FloralPalette::Green,
+            FloralPalette::Blue,
+        ] {
             let mut flowered = 0;
             let mut mean = Vec3::ZERO;
             for k in 0..2000 {
@@ -260,7 +298,10 @@ mod tests {
                 flowered += usize::from((c - base_color(palette)).length() > 0.05);
                 mean += c / 2000.0;
             }
-            assert!((300..1700).contains(&flowered), "{palette:?}: {flowered} flower samples");
+            assert!(
+                (300..1700).contains(&flowered),
+                "{palette:?}: {flowered} flower samples"
+            );
             means.push(mean);
         }
         assert!((means[1] - means[2]).length() > 0.1);
@@ -274,7 +315,10 @@ mod tests {
         assert!((a - b).length() < 0.2);
         // Coarse levels average to about the same colour as the fine one.
         let mean = |footprint: f32| {
-            (0..400).map(|k| t.sample((k % 20) as f32 * 0.01, (k / 20) as f32 * 0.01, footprint)).sum::<Vec3>() / 400.0
+            (0..400)
+                .map(|k| t.sample((k % 20) as f32 * 0.01, (k / 20) as f32 * 0.01, footprint))
+                .sum::<Vec3>()
+                / 400.0
         };
         assert!((mean(0.002) - mean(0.05)).length() < 0.05);
     }
