@@ -83,6 +83,31 @@ pub enum CoreError {
         /// The path that exists.
         path: PathBuf,
     },
+    /// An output folder exists but may not be replaced: handoff did not write it, or wrote
+    /// another kind of output there.
+    #[error("refusing to replace {path}: {reason}")]
+    NotOutput {
+        /// The output folder.
+        path: PathBuf,
+        /// Why it may not be replaced.
+        reason: String,
+    },
+    /// A command was asked to write its output over one of its own inputs.
+    #[error("the output {output} is (or contains, or lies inside) the input {input}; choose another --out")]
+    OutputIsInput {
+        /// The output path.
+        output: PathBuf,
+        /// The input it collides with.
+        input: PathBuf,
+    },
+    /// Another running process is writing the same output.
+    #[error("{path} is being written by another handoff process (PID {pid}); wait for it or choose another --out")]
+    BeingWritten {
+        /// The output path.
+        path: PathBuf,
+        /// The process holding the lock.
+        pid: u32,
+    },
     /// A value given to a constructor is invalid (wrong length, non-finite, out of range).
     #[error("invalid {what}: {reason}")]
     Invalid {

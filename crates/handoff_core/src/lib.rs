@@ -15,6 +15,7 @@ mod data;
 mod error;
 mod format;
 pub mod media;
+pub mod output;
 mod traits;
 
 pub use data::{
