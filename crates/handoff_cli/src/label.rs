@@ -1,5 +1,6 @@
 //! `handoff label`: give unlabeled human videos actions with a trained inverse model.
 use anyhow::{bail, Context, Result};
+use handoff_core::output::check_not_input;
 use handoff_core::{Dataset, WriteMode};
 use std::path::PathBuf;
 
@@ -26,6 +27,7 @@ pub struct Args {
 
 /// Labels, writes, and prints the label quality where it can be measured.
 pub fn run(args: Args) -> Result<()> {
+    check_not_input(&args.out, &[&args.human, &args.idm])?;
     if args.out.exists() && !args.overwrite {
         bail!(
             "{} already exists; pass --overwrite to replace it",
@@ -34,7 +36,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     let human =
         Dataset::read(&args.human).with_context(|| format!("reading {}", args.human.display()))?;
-    let (labeled, report) = handoff_learn::label(&args.idm, &human)?;
+    let handoff_learn::Labeling {
+        labeled,
+        report,
+        skipped_one_frame_episodes,
+    } = handoff_learn::label(&args.idm, &human)
+        .with_context(|| format!("labeling {}", args.human.display()))?;
     let mode = if args.overwrite {
         WriteMode::Overwrite
     } else {
@@ -50,6 +57,9 @@ pub fn run(args: Args) -> Result<()> {
         labeled.num_frames(),
         args.idm.display()
     );
+    if skipped_one_frame_episodes > 0 {
+        println!("skipped {skipped_one_frame_episodes} one-frame episodes (no pair to label)");
+    }
     if let Some(report) = report {
         let dir = args
             .report

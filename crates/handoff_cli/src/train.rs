@@ -1,7 +1,8 @@
 //! `handoff train-idm` and `handoff train-bc`: one training loop, two networks.
 use anyhow::{bail, Context, Result};
-use handoff_core::Dataset;
-use handoff_learn::{BcTrainConfig, IdmTrainConfig, Preset, RunOptions};
+use handoff_learn::{
+    BcTrainConfig, IdmTrainConfig, InputDataset, OnExisting, Preset, RunOptions, RunOutcome,
+};
 use std::path::PathBuf;
 
 /// Arguments shared by both training commands.
@@ -13,7 +14,7 @@ pub struct Args {
     /// A preset shipped in `configs/`: `paper` or `cpu`.
     #[arg(long, default_value = "cpu")]
     preset: String,
-    /// Dataset folders to train on (repeat or comma-separate).
+    /// Dataset folders to train on (repeat or comma-separate; each folder once).
     #[arg(long = "data", required = true, value_delimiter = ',')]
     data: Vec<PathBuf>,
     /// The run folder to write.
@@ -22,31 +23,37 @@ pub struct Args {
     /// Train for this many steps instead of the config's.
     #[arg(long)]
     steps: Option<usize>,
-    /// Replace an existing run folder.
+    /// Replace an existing run folder (only one handoff wrote as a training run).
     #[arg(long, conflicts_with = "resume")]
     overwrite: bool,
-    /// Continue an interrupted run from its last checkpoint.
+    /// Continue an interrupted run from its last checkpoint (a finished run is left as it is).
     #[arg(long)]
     resume: bool,
 }
 
 impl Args {
     fn options(&self) -> RunOptions {
+        let on_existing = match (self.overwrite, self.resume) {
+            (true, _) => OnExisting::Overwrite,
+            (false, true) => OnExisting::Resume,
+            (false, false) => OnExisting::Refuse,
+        };
         RunOptions {
-            overwrite: self.overwrite,
-            resume: self.resume,
+            on_existing,
             steps_override: self.steps,
             progress: true,
         }
     }
 
-    fn datasets(&self) -> Result<Vec<Dataset>> {
+    fn datasets(&self) -> Result<Vec<InputDataset>> {
         if self.data.is_empty() {
             bail!("give at least one --data folder");
         }
         self.data
             .iter()
-            .map(|p| Dataset::read(p).with_context(|| format!("reading dataset {}", p.display())))
+            .map(|p| {
+                InputDataset::read(p).with_context(|| format!("reading dataset {}", p.display()))
+            })
             .collect()
     }
 }
@@ -57,8 +64,8 @@ pub fn run_idm(args: Args) -> Result<()> {
         Some(path) => IdmTrainConfig::from_toml_file(path)?,
         None => IdmTrainConfig::preset(Preset::from_name(&args.preset)?)?,
     };
-    let summary = handoff_learn::train_idm(&config, &args.datasets()?, &args.out, args.options())?;
-    print_summary(&summary);
+    let outcome = handoff_learn::train_idm(&config, &args.datasets()?, &args.out, args.options())?;
+    print_outcome(&outcome);
     Ok(())
 }
 
@@ -68,9 +75,30 @@ pub fn run_bc(args: Args) -> Result<()> {
         Some(path) => BcTrainConfig::from_toml_file(path)?,
         None => BcTrainConfig::preset(Preset::from_name(&args.preset)?)?,
     };
-    let summary = handoff_learn::train_bc(&config, &args.datasets()?, &args.out, args.options())?;
-    print_summary(&summary);
+    let outcome = handoff_learn::train_bc(&config, &args.datasets()?, &args.out, args.options())?;
+    print_outcome(&outcome);
     Ok(())
+}
+
+fn print_outcome(outcome: &RunOutcome) {
+    let s = outcome.summary();
+    if let RunOutcome::AlreadyFinished(_) = outcome {
+        println!(
+            "{} already finished {} steps; nothing to resume (no file changed)",
+            s.run_dir.display(),
+            s.steps
+        );
+    }
+    for warning in &s.warnings {
+        eprintln!("warning: {warning}");
+    }
+    if s.skipped_episodes > 0 {
+        println!(
+            "skipped {} episodes without a usable sample (e.g. one frame)",
+            s.skipped_episodes
+        );
+    }
+    print_summary(s);
 }
 
 fn print_summary(s: &handoff_learn::RunSummary) {

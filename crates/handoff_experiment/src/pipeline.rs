@@ -13,7 +13,10 @@ use crate::report::{task_table, write_report, LabelQuality, Report, RolloutRecor
 use crate::spec::{Method, Plan, TaskSpec};
 use crate::stage::{file_digest, Stage};
 use handoff_core::{Dataset, DatasetInfo, Embodiment, EpisodeKind, WriteMode};
-use handoff_learn::{BcTrainConfig, IdmTrainConfig, MaskSpec, RunOptions, TrainedPolicy};
+use handoff_learn::{
+    BcTrainConfig, IdmTrainConfig, InputDataset, MaskSpec, OnExisting, RunDir, RunOptions,
+    RunState, TrainedPolicy,
+};
 use handoff_sim::{Amount, Catalog, CollectRequest, SimEnv};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -375,7 +378,7 @@ impl<'a> Planner<'a> {
         )?;
         let play_dir = play.dir.clone();
         let work: Work = Box::new(move |s, resumable| {
-            let play = Dataset::read(&play_dir)?;
+            let play = InputDataset::read(&play_dir)?;
             handoff_learn::train_idm(&config, &[play], &s.dir, train_options(s, steps, resumable))?;
             Ok(())
         });
@@ -407,7 +410,9 @@ impl<'a> Planner<'a> {
         let (idm_dir, human_dir) = (idm.dir.clone(), human.dir.clone());
         let work: Work = Box::new(move |s, _| {
             let human = Dataset::read(&human_dir)?;
-            let (labeled, report) = handoff_learn::label(&idm_dir, &human)?;
+            let handoff_learn::Labeling {
+                labeled, report, ..
+            } = handoff_learn::label(&idm_dir, &human)?;
             labeled.write(&s.path("dataset"), WriteMode::Overwrite)?;
             if let Some(report) = report {
                 handoff_learn::write_label_report(&s.dir, &report, &labeled)?;
@@ -483,8 +488,8 @@ impl<'a> Planner<'a> {
         let work: Work = Box::new(move |s, resumable| {
             let datasets = sources
                 .iter()
-                .map(|p| Dataset::read(p))
-                .collect::<std::result::Result<Vec<_>, _>>()?;
+                .map(InputDataset::read)
+                .collect::<handoff_learn::Result<Vec<_>>>()?;
             handoff_learn::train_bc(
                 &config,
                 &datasets,
@@ -632,10 +637,12 @@ fn amount_len(amount: Amount) -> u64 {
 
 /// Resume a training run interrupted after a checkpoint; otherwise start it afresh.
 fn train_options(stage: &Stage, steps: Option<usize>, resumable: bool) -> RunOptions {
-    let resume = resumable && stage.path("checkpoint").join("state.json").is_file();
+    let resume = resumable && RunDir::new(&stage.dir).state() != RunState::Fresh;
     RunOptions {
-        overwrite: !resume,
-        resume,
+        on_existing: match resume {
+            true => OnExisting::Resume,
+            false => OnExisting::Overwrite,
+        },
         steps_override: steps,
         progress: false,
     }

@@ -6,7 +6,6 @@
 //! The PyTorch side is `scripts/bench_torch.py`; `scripts/bench_train.sh` runs both.
 use burn::module::Module;
 use burn::optim::GradientsParams;
-use burn::prelude::*;
 use handoff_core::Frame;
 use handoff_learn::bc::BcTask;
 use handoff_learn::data::{BcSample, IdmSample};

@@ -8,7 +8,10 @@ use handoff_core::{
     grasp_state_from_previous, Action, ActionSpace, CameraInfo, Dataset, DatasetInfo, Embodiment,
     Episode, EpisodeKind, Frame, Observation, Step,
 };
-use handoff_learn::{train_bc, train_idm, BcTrainConfig, IdmTrainConfig, Preset, RunOptions};
+use handoff_learn::{
+    train_bc, train_idm, BcTrainConfig, IdmTrainConfig, InputDataset, OnExisting, Preset,
+    RunOptions,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
@@ -135,9 +138,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let idm_steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(60);
     let bc_steps: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(300);
     let only = args.get(4).cloned().unwrap_or_default();
-    let data = [dataset(20, 50, 1)];
+    let data = [InputDataset::new("memory/preset_cost", dataset(20, 50, 1))];
     let opts = RunOptions {
-        overwrite: true,
+        on_existing: OnExisting::Overwrite,
         ..RunOptions::default()
     };
     for (name, preset) in [("cpu", Preset::Cpu), ("paper", Preset::Paper)] {
@@ -152,7 +155,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             idm.train.checkpoint_every,
         ) = (idm_steps, 32, idm_steps, idm_steps);
         idm.train.validation_fraction = 0.2;
-        let s = train_idm(&idm, &data, &out.join(format!("idm_{name}")), opts)?;
+        let s = train_idm(&idm, &data, &out.join(format!("idm_{name}")), opts)?.into_summary();
         println!(
             "idm {name}: steps {} val_l1 {:?} train_l1 {:.4} seconds {:.1} samples_per_s {:.1}",
             s.steps, s.final_val_loss, s.final_train_loss, s.seconds, s.samples_per_s
@@ -165,7 +168,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             bc.train.checkpoint_every,
         ) = (bc_steps, 32, bc_steps, bc_steps);
         bc.train.validation_fraction = 0.2;
-        let s = train_bc(&bc, &data, &out.join(format!("bc_{name}")), opts)?;
+        let s = train_bc(&bc, &data, &out.join(format!("bc_{name}")), opts)?.into_summary();
         println!(
             "bc {name}: steps {} val_nll {:?} train_nll {:.4} seconds {:.1} samples_per_s {:.1}",
             s.steps, s.final_val_loss, s.final_train_loss, s.seconds, s.samples_per_s

@@ -10,7 +10,8 @@ use handoff_core::{
 };
 use handoff_learn::data::{image_tensor, pair_tensor, tensor_rows};
 use handoff_learn::{
-    train_bc, train_idm, BcTrainConfig, IdmTrainConfig, Preset, RunOptions, TrainedPolicy,
+    train_bc, train_idm, BcTrainConfig, IdmTrainConfig, InputDataset, OnExisting, Preset,
+    RunOptions, TrainedPolicy,
 };
 use handoff_vision::Shift;
 use std::path::PathBuf;
@@ -79,11 +80,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .unwrap_or_else(|| "/tmp/handoff_parity".into()),
     );
     let opts = RunOptions {
-        overwrite: true,
+        on_existing: OnExisting::Overwrite,
         steps_override: Some(3),
         ..RunOptions::default()
     };
-    let data = [dataset()];
+    let data = [InputDataset::new("memory/parity", dataset())];
     train_idm(
         &IdmTrainConfig::preset(Preset::Cpu)?,
         &data,

@@ -3,10 +3,11 @@ use crate::config::BcTrainConfig;
 use crate::data::{bc_samples, image_tensor, rows_tensor, BcSample};
 use crate::error::Result;
 use crate::nets::bc::BcPolicyNet;
-use crate::run::{self, ModelCard, ModelKind, Normalization, RunOptions, RunSummary};
+use crate::preprocessing::Normalization;
+use crate::run::{self, ModelCard, ModelKind, RunOptions, RunOutcome};
 use crate::train::TrainTask;
+use crate::training_data::InputDataset;
 use burn::prelude::*;
-use handoff_core::Dataset;
 use handoff_vision::{MaskSpec, Shift, ShiftSpec};
 use rand_chacha::ChaCha8Rng;
 use std::marker::PhantomData;
@@ -49,24 +50,24 @@ impl<'a> TrainTask for BcTask<'a> {
 }
 
 /// Trains a BC policy on `datasets` (robot demos and/or labeled human demos; steps without an
-/// action are skipped) and writes the run folder `out_dir`.
+/// action are skipped) and writes the run folder `out_dir`. Everything is checked (inputs
+/// distinct and apart from `out_dir`, layer sizes, batch size) before anything is written.
 pub fn train_bc(
     config: &BcTrainConfig,
-    datasets: &[Dataset],
+    datasets: &[InputDataset],
     out_dir: &Path,
     opts: RunOptions,
-) -> Result<RunSummary> {
-    let mut config = config.clone();
-    if let Some(steps) = opts.steps_override {
-        config.train.steps = steps;
-    }
-    config.validate()?;
+) -> Result<RunOutcome> {
+    let config = run::resolved_config(config, &opts)?;
+    run::check_inputs(datasets, out_dir)?;
+    let borrowed = run::datasets(datasets);
     let (splits, shape) = bc_samples(
-        datasets,
+        &borrowed,
         config.train.validation_fraction,
         config.train.seed,
     )?;
     let network = config.resolve(shape.image_size, shape.action_space.dim())?;
+    run::check_batch(&config.train, splits.train.len(), &network.encoder)?;
     let card = ModelCard {
         kind: ModelKind::BcPolicy,
         action_space: shape.action_space,
@@ -82,9 +83,8 @@ pub fn train_bc(
     };
     let plan = run::RunPlan {
         config: &config,
-        train: &config.train,
         card,
-        steps_of: |c: &mut BcTrainConfig| &mut c.train.steps,
+        data: datasets,
     };
     run::execute(
         plan,

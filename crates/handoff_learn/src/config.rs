@@ -6,7 +6,7 @@
 //! into every run folder as `model.toml`.
 use crate::error::{LearnError, Result};
 use crate::nets::bc::BcPolicyConfig;
-use crate::nets::encoder::EncoderConfig;
+use crate::nets::encoder::{EncoderConfig, KERNEL};
 use crate::nets::idm::InverseModelConfig;
 use handoff_vision::{MaskSpec, ShiftSpec};
 use serde::de::DeserializeOwned;
@@ -80,7 +80,8 @@ pub struct EncoderSizes {
 }
 
 impl EncoderSizes {
-    fn validate(&self, prefix: &str) -> Result<()> {
+    /// Checks every field; `prefix` is where the sizes sit in the file (e.g. `network`).
+    pub fn validate_at(&self, prefix: &str) -> Result<()> {
         let field = |f: &str| format!("{prefix}.{f}");
         check(self.filters >= 1, &field("filters"), "must be at least 1")?;
         check(
@@ -97,24 +98,52 @@ impl EncoderSizes {
         check(self.latent >= 1, &field("latent"), "must be at least 1")
     }
 
-    /// The resolved encoder for images of `image_size` with `in_channels` channels.
-    pub fn resolve(&self, in_channels: usize, image_size: [usize; 2]) -> Result<EncoderConfig> {
-        let config = EncoderConfig {
+    /// The resolved encoder for images of `image_size` with `in_channels` channels; refuses a
+    /// conv stack in which a layer's input is smaller than its kernel, naming the layer and
+    /// every size (`prefix`: where the sizes sit in the file).
+    pub fn resolve_encoder(
+        &self,
+        prefix: &str,
+        in_channels: usize,
+        image_size: [usize; 2],
+    ) -> Result<EncoderConfig> {
+        check_conv_stack(&format!("{prefix}.strides"), image_size, &self.strides)?;
+        Ok(EncoderConfig {
             in_channels,
             image_size,
             filters: self.filters,
             strides: self.strides.clone(),
             hidden: self.hidden,
             latent: self.latent,
-        };
-        let too_small = image_size.iter().any(|&n| n < 3) || config.conv_output_size().contains(&0);
-        check(
-            !too_small,
-            "network.strides",
-            format!("images of {image_size:?} are too small for the conv stack"),
-        )?;
-        Ok(config)
+        })
     }
+}
+
+/// Follows the image through the conv stack; the first layer whose input is smaller than
+/// its kernel is an error listing the sizes up to it.
+fn check_conv_stack(field: &str, image_size: [usize; 2], strides: &[usize]) -> Result<()> {
+    let mut size = image_size;
+    let mut sizes = vec![format!("{}x{}", size[0], size[1])];
+    for (layer, &stride) in strides.iter().enumerate() {
+        if size.iter().any(|&n| n < KERNEL) {
+            return Err(LearnError::config(
+                field,
+                format!(
+                    "conv layer {} of {} (stride {stride}) gets a {}x{} input, smaller than its \
+                     {KERNEL}x{KERNEL} kernel (sizes through the stack: {}); use smaller strides \
+                     or fewer layers",
+                    layer + 1,
+                    strides.len(),
+                    size[0],
+                    size[1],
+                    sizes.join(" -> ")
+                ),
+            ));
+        }
+        size = size.map(|n| (n - KERNEL) / stride + 1);
+        sizes.push(format!("{}x{}", size[0], size[1]));
+    }
+    Ok(())
 }
 
 /// Policy network sizes as chosen in a config file.
@@ -129,32 +158,113 @@ pub struct BcSizes {
     pub grasp_state: bool,
 }
 
-/// Everything needed to train an inverse model (`configs/idm/*.toml`).
+/// A training config file (`configs/idm/*.toml` with [`EncoderSizes`] as the network,
+/// `configs/bc/*.toml` with [`BcSizes`]): the network sizes, the optimization, the mask and
+/// the augmentation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct IdmTrainConfig {
-    /// Encoder sizes (the input is the 6-channel fused pair).
-    pub network: EncoderSizes,
+pub struct TrainFileConfig<N> {
+    /// Network sizes (the inverse model's input is the 6-channel fused pair).
+    pub network: N,
     /// Optimization.
     pub train: TrainConfig,
-    /// The fixed mask (top_fraction 0 is the no-mask ablation).
+    /// The fixed mask (top_fraction 0 is the no-mask ablation); a policy trained on labeled
+    /// human data must use the inverse model's mask.
     pub mask: MaskSpec,
     /// Random-shift augmentation.
     pub shift: ShiftSpec,
 }
 
+/// Everything needed to train an inverse model (`configs/idm/*.toml`).
+pub type IdmTrainConfig = TrainFileConfig<EncoderSizes>;
+
 /// Everything needed to train a BC policy (`configs/bc/*.toml`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BcTrainConfig {
-    /// Network sizes.
-    pub network: BcSizes,
-    /// Optimization.
-    pub train: TrainConfig,
-    /// The fixed mask; it must equal the inverse model's mask when training on labeled human data.
-    pub mask: MaskSpec,
-    /// Random-shift augmentation.
-    pub shift: ShiftSpec,
+pub type BcTrainConfig = TrainFileConfig<BcSizes>;
+
+/// The network part of a [`TrainFileConfig`]: how to check it and resolve it against the data.
+pub trait NetworkSizes: Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwned {
+    /// The resolved network (written into `model.toml`).
+    type Network;
+
+    /// The text of a shipped preset (`configs/<kind>/<name>.toml`).
+    fn preset_text(preset: Preset) -> &'static str;
+
+    /// Names the preset in errors (e.g. `configs/idm (preset)`).
+    fn preset_origin() -> &'static str;
+
+    /// Checks every field (as found under `[network]`).
+    fn validate(&self) -> Result<()>;
+
+    /// The resolved network for the data's image size and action dimension.
+    fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<Self::Network>;
+
+    /// The resolved network's image encoder (for the memory estimate).
+    fn encoder(network: &Self::Network) -> &EncoderConfig;
+}
+
+impl NetworkSizes for EncoderSizes {
+    type Network = InverseModelConfig;
+
+    fn preset_text(preset: Preset) -> &'static str {
+        match preset {
+            Preset::Paper => include_str!("../../../configs/idm/paper.toml"),
+            Preset::Cpu => include_str!("../../../configs/idm/cpu.toml"),
+        }
+    }
+
+    fn preset_origin() -> &'static str {
+        "configs/idm (preset)"
+    }
+
+    fn validate(&self) -> Result<()> {
+        self.validate_at("network")
+    }
+
+    fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<InverseModelConfig> {
+        Ok(InverseModelConfig {
+            encoder: self.resolve_encoder("network", 6, image_size)?,
+            action_dim,
+        })
+    }
+
+    fn encoder(network: &InverseModelConfig) -> &EncoderConfig {
+        &network.encoder
+    }
+}
+
+impl NetworkSizes for BcSizes {
+    type Network = BcPolicyConfig;
+
+    fn preset_text(preset: Preset) -> &'static str {
+        match preset {
+            Preset::Paper => include_str!("../../../configs/bc/paper.toml"),
+            Preset::Cpu => include_str!("../../../configs/bc/cpu.toml"),
+        }
+    }
+
+    fn preset_origin() -> &'static str {
+        "configs/bc (preset)"
+    }
+
+    fn validate(&self) -> Result<()> {
+        self.encoder.validate_at("network.encoder")?;
+        check(self.head >= 1, "network.head", "must be at least 1")
+    }
+
+    fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<BcPolicyConfig> {
+        Ok(BcPolicyConfig {
+            encoder: self
+                .encoder
+                .resolve_encoder("network.encoder", 3, image_size)?,
+            head: self.head,
+            grasp_state: self.grasp_state,
+            action_dim,
+        })
+    }
+
+    fn encoder(network: &BcPolicyConfig) -> &EncoderConfig {
+        &network.encoder
+    }
 }
 
 /// The presets shipped in `configs/`.
@@ -180,19 +290,15 @@ impl Preset {
     }
 }
 
-impl IdmTrainConfig {
+impl<N: NetworkSizes> TrainFileConfig<N> {
     /// Reads and validates a TOML file.
     pub fn from_toml_file(path: &Path) -> Result<Self> {
         read_toml(path).and_then(Self::validated)
     }
 
-    /// A shipped preset (the same text as `configs/idm/<name>.toml`).
+    /// A shipped preset (the same text as the file in `configs/`).
     pub fn preset(preset: Preset) -> Result<Self> {
-        let text = match preset {
-            Preset::Paper => include_str!("../../../configs/idm/paper.toml"),
-            Preset::Cpu => include_str!("../../../configs/idm/cpu.toml"),
-        };
-        parse_toml(text, Path::new("configs/idm (preset)")).and_then(Self::validated)
+        parse_toml(N::preset_text(preset), Path::new(N::preset_origin())).and_then(Self::validated)
     }
 
     fn validated(self) -> Result<Self> {
@@ -201,59 +307,16 @@ impl IdmTrainConfig {
 
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
-        self.network.validate("network")?;
+        self.network.validate()?;
         self.train.validate()?;
         self.mask.validated()?;
         self.shift.validated()?;
         Ok(())
     }
 
-    /// The resolved inverse model for the data's image size and action dimension.
-    pub fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<InverseModelConfig> {
-        Ok(InverseModelConfig {
-            encoder: self.network.resolve(6, image_size)?,
-            action_dim,
-        })
-    }
-}
-
-impl BcTrainConfig {
-    /// Reads and validates a TOML file.
-    pub fn from_toml_file(path: &Path) -> Result<Self> {
-        read_toml(path).and_then(Self::validated)
-    }
-
-    /// A shipped preset (the same text as `configs/bc/<name>.toml`).
-    pub fn preset(preset: Preset) -> Result<Self> {
-        let text = match preset {
-            Preset::Paper => include_str!("../../../configs/bc/paper.toml"),
-            Preset::Cpu => include_str!("../../../configs/bc/cpu.toml"),
-        };
-        parse_toml(text, Path::new("configs/bc (preset)")).and_then(Self::validated)
-    }
-
-    fn validated(self) -> Result<Self> {
-        self.validate().map(|()| self)
-    }
-
-    /// Checks every field.
-    pub fn validate(&self) -> Result<()> {
-        self.network.encoder.validate("network.encoder")?;
-        check(self.network.head >= 1, "network.head", "must be at least 1")?;
-        self.train.validate()?;
-        self.mask.validated()?;
-        self.shift.validated()?;
-        Ok(())
-    }
-
-    /// The resolved policy network for the data's image size and action dimension.
-    pub fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<BcPolicyConfig> {
-        Ok(BcPolicyConfig {
-            encoder: self.network.encoder.resolve(3, image_size)?,
-            head: self.network.head,
-            grasp_state: self.network.grasp_state,
-            action_dim,
-        })
+    /// The resolved network for the data's image size and action dimension.
+    pub fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<N::Network> {
+        self.network.resolve(image_size, action_dim)
     }
 }
 

@@ -7,6 +7,7 @@ use handoff_vision::{prepare_into, prepare_pair_into, MaskSpec, Shift};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 /// One inverse-model transition: `(o_t, o_{t+1}) -> a_t`.
 #[derive(Clone, Debug)]
@@ -35,8 +36,25 @@ pub struct BcSample<'a> {
 pub struct Splits<S> {
     /// Samples to train on.
     pub train: Vec<S>,
-    /// Held-out samples (whole episodes).
+    /// Held-out samples (whole episodes, unless `split` says otherwise).
     pub val: Vec<S>,
+    /// How the validation samples were chosen.
+    pub split: SplitKind,
+    /// Episodes that yield no sample (one frame, or no action), left out of both splits.
+    pub skipped_episodes: usize,
+    /// What a person should know about the split (e.g. why it is not by episode).
+    pub warnings: Vec<String>,
+}
+
+/// How validation samples were held out.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SplitKind {
+    /// Whole episodes (the normal case).
+    #[default]
+    Episodes,
+    /// Single samples: too few episodes to hold whole ones out (validation is optimistic).
+    Samples,
 }
 
 /// What the samples have in common: image size and action space.
@@ -48,27 +66,119 @@ pub struct DataShape {
     pub action_space: ActionSpace,
 }
 
-/// Episode ids (dataset, episode) held out for validation: a seeded shuffle, `ceil(fraction * n)`
-/// episodes (none when there is a single episode).
-pub fn validation_episodes(datasets: &[Dataset], fraction: f32, seed: u64) -> Vec<(usize, usize)> {
-    let mut ids: Vec<(usize, usize)> = datasets
-        .iter()
-        .enumerate()
-        .flat_map(|(d, ds)| (0..ds.episodes.len()).map(move |e| (d, e)))
-        .collect();
+/// Episode ids (dataset, episode) of `ids` held out for validation: a seeded shuffle,
+/// `ceil(fraction * n)` episodes, at most `n - 1`.
+pub fn held_out_episodes(ids: &[(usize, usize)], fraction: f32, seed: u64) -> Vec<(usize, usize)> {
+    let mut ids = ids.to_vec();
     let count = ((fraction * ids.len() as f32).ceil() as usize).min(ids.len().saturating_sub(1));
-    ids.shuffle(&mut ChaCha8Rng::seed_from_u64(
-        seed.wrapping_add(SPLIT_SEED_OFFSET),
-    ));
+    ids.shuffle(&mut split_rng(seed));
     ids.truncate(count);
     ids
+}
+
+fn split_rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed.wrapping_add(SPLIT_SEED_OFFSET))
 }
 
 /// Offset that keeps the split's random stream apart from training's (same `seed`).
 const SPLIT_SEED_OFFSET: u64 = 0x9E37_79B9_7F4A_7C15;
 
+/// The samples of one episode.
+struct EpisodeSamples<S> {
+    id: (usize, usize),
+    samples: Vec<S>,
+}
+
+/// The smallest share of the samples an episode split must leave for training: half of what
+/// `1 - fraction` asks for (with two or more episodes of similar length this always holds).
+fn train_floor(total: usize, fraction: f32) -> usize {
+    (((1.0 - fraction) * total as f32 / 2.0).ceil() as usize).max(1)
+}
+
+/// Splits by episode ([`held_out_episodes`] over the episodes that yield samples); when that
+/// holds out no episode, or leaves fewer than [`train_floor`] samples for training, splits by
+/// sample instead, with a warning. `what` names the samples in errors.
+fn split<S>(
+    episodes: Vec<EpisodeSamples<S>>,
+    skipped: usize,
+    fraction: f32,
+    seed: u64,
+    what: &str,
+) -> Result<Splits<S>> {
+    let total: usize = episodes.iter().map(|e| e.samples.len()).sum();
+    if total == 0 {
+        return Err(LearnError::NoSamples {
+            what: format!("{what} ({skipped} episodes without one)"),
+        });
+    }
+    let ids: Vec<(usize, usize)> = episodes.iter().map(|e| e.id).collect();
+    let val = held_out_episodes(&ids, fraction, seed);
+    let mut splits = Splits {
+        train: Vec::new(),
+        val: Vec::new(),
+        split: SplitKind::Episodes,
+        skipped_episodes: skipped,
+        warnings: Vec::new(),
+    };
+    if fraction > 0.0 && val.is_empty() {
+        return Ok(split_by_sample(episodes, splits, fraction, seed));
+    }
+    let in_val: Vec<bool> = ids.iter().map(|id| val.contains(id)).collect();
+    let train_count: usize = episodes
+        .iter()
+        .zip(&in_val)
+        .filter(|(_, v)| !**v)
+        .map(|(e, _)| e.samples.len())
+        .sum();
+    if train_count < train_floor(total, fraction) {
+        return Ok(split_by_sample(episodes, splits, fraction, seed));
+    }
+    for (episode, held) in episodes.into_iter().zip(in_val) {
+        let target = if held {
+            &mut splits.val
+        } else {
+            &mut splits.train
+        };
+        target.extend(episode.samples);
+    }
+    Ok(splits)
+}
+
+/// Holds out `ceil(fraction * n)` single samples (at most `n - 1`), chosen by a seeded shuffle.
+fn split_by_sample<S>(
+    episodes: Vec<EpisodeSamples<S>>,
+    mut splits: Splits<S>,
+    fraction: f32,
+    seed: u64,
+) -> Splits<S> {
+    let episode_count = episodes.len();
+    let samples: Vec<S> = episodes.into_iter().flat_map(|e| e.samples).collect();
+    let n = samples.len();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut split_rng(seed));
+    let count = ((fraction * n as f32).ceil() as usize).min(n - 1);
+    let mut held = vec![false; n];
+    order[..count].iter().for_each(|&i| held[i] = true);
+    for (sample, held) in samples.into_iter().zip(held) {
+        let target = if held {
+            &mut splits.val
+        } else {
+            &mut splits.train
+        };
+        target.push(sample);
+    }
+    splits.split = SplitKind::Samples;
+    splits.warnings.push(format!(
+        "validation split by sample, not by episode: {episode_count} episodes with {n} samples are \
+         too few to hold out whole episodes and keep at least {} samples for training; held-out \
+         samples neighbour training samples, so the validation loss is optimistic",
+        train_floor(n, fraction)
+    ));
+    splits
+}
+
 /// Checks that all datasets share one action space and frame size.
-pub fn data_shape(datasets: &[Dataset]) -> Result<DataShape> {
+pub fn data_shape(datasets: &[&Dataset]) -> Result<DataShape> {
     let first = datasets.first().ok_or_else(|| LearnError::NoSamples {
         what: "datasets".into(),
     })?;
@@ -153,87 +263,95 @@ fn checked_action(
 }
 
 /// Inverse-model transitions from consecutive steps of labeled episodes (steps without an
-/// action are skipped). `true_action` is never read.
-pub fn idm_samples(
-    play: &[Dataset],
+/// action are skipped; episodes without a transition, such as one-frame episodes, are counted
+/// in [`Splits::skipped_episodes`]). `true_action` is never read.
+pub fn idm_samples<'a>(
+    play: &[&'a Dataset],
     fraction: f32,
     seed: u64,
-) -> Result<(Splits<IdmSample<'_>>, DataShape)> {
+) -> Result<(Splits<IdmSample<'a>>, DataShape)> {
     let shape = data_shape(play)?;
-    let val = validation_episodes(play, fraction, seed);
-    let mut splits = Splits {
-        train: Vec::new(),
-        val: Vec::new(),
-    };
-    for (d, ds) in play.iter().enumerate() {
-        for (e, ep) in ds.episodes.iter().enumerate() {
-            let target = if val.contains(&(d, e)) {
-                &mut splits.val
-            } else {
-                &mut splits.train
+    let (episodes, skipped) = per_episode(play, |d, e, ep| {
+        let mut samples = Vec::new();
+        for (t, pair) in ep.steps.windows(2).enumerate() {
+            let Some(action) = &pair[0].action else {
+                continue;
             };
-            for (t, pair) in ep.steps.windows(2).enumerate() {
-                let Some(action) = &pair[0].action else {
-                    continue;
-                };
-                let action = checked_action(d, e, t, action, shape.action_space)?;
-                target.push(IdmSample {
-                    first: &pair[0].observation.image,
-                    second: &pair[1].observation.image,
-                    action,
-                });
-            }
+            let action = checked_action(d, e, t, action, shape.action_space)?;
+            samples.push(IdmSample {
+                first: &pair[0].observation.image,
+                second: &pair[1].observation.image,
+                action,
+            });
         }
-    }
-    match splits.train.is_empty() {
-        true => Err(LearnError::NoSamples {
-            what: "labeled transitions for training".into(),
-        }),
-        false => Ok((splits, shape)),
-    }
+        Ok(samples)
+    })?;
+    let splits = split(
+        episodes,
+        skipped,
+        fraction,
+        seed,
+        "labeled transitions for training",
+    )?;
+    Ok((splits, shape))
 }
 
 /// BC samples from every labeled step (robot demos and labeled human demos alike); the grasp
-/// state is the one recorded in the observation. `true_action` is never read.
-pub fn bc_samples(
-    datasets: &[Dataset],
+/// state is the one recorded in the observation. Episodes without a labeled step are counted in
+/// [`Splits::skipped_episodes`]. `true_action` is never read.
+pub fn bc_samples<'a>(
+    datasets: &[&'a Dataset],
     fraction: f32,
     seed: u64,
-) -> Result<(Splits<BcSample<'_>>, DataShape)> {
+) -> Result<(Splits<BcSample<'a>>, DataShape)> {
     let shape = data_shape(datasets)?;
-    let val = validation_episodes(datasets, fraction, seed);
-    let mut splits = Splits {
-        train: Vec::new(),
-        val: Vec::new(),
-    };
-    for (d, ds) in datasets.iter().enumerate() {
+    let (episodes, skipped) = per_episode(datasets, |d, e, ep| {
+        let mut samples = Vec::new();
+        for (t, step) in ep.steps.iter().enumerate() {
+            let Some(action) = &step.action else { continue };
+            let action = checked_action(d, e, t, action, shape.action_space)?;
+            let grasp_state = step.observation.grasp_state;
+            if !grasp_state.is_finite() {
+                return Err(data_error(d, e, t, "grasp state is not finite".into()));
+            }
+            samples.push(BcSample {
+                image: &step.observation.image,
+                grasp_state,
+                action,
+            });
+        }
+        Ok(samples)
+    })?;
+    let splits = split(
+        episodes,
+        skipped,
+        fraction,
+        seed,
+        "labeled steps for training",
+    )?;
+    Ok((splits, shape))
+}
+
+/// The samples of every episode that yields any, and how many episodes yield none.
+fn per_episode<'a, S>(
+    datasets: &[&'a Dataset],
+    samples_of: impl Fn(usize, usize, &'a handoff_core::Episode) -> Result<Vec<S>>,
+) -> Result<(Vec<EpisodeSamples<S>>, usize)> {
+    let mut episodes = Vec::new();
+    let mut skipped = 0;
+    for (d, &ds) in datasets.iter().enumerate() {
         for (e, ep) in ds.episodes.iter().enumerate() {
-            let target = if val.contains(&(d, e)) {
-                &mut splits.val
-            } else {
-                &mut splits.train
-            };
-            for (t, step) in ep.steps.iter().enumerate() {
-                let Some(action) = &step.action else { continue };
-                let action = checked_action(d, e, t, action, shape.action_space)?;
-                let grasp_state = step.observation.grasp_state;
-                if !grasp_state.is_finite() {
-                    return Err(data_error(d, e, t, "grasp state is not finite".into()));
-                }
-                target.push(BcSample {
-                    image: &step.observation.image,
-                    grasp_state,
-                    action,
-                });
+            let samples = samples_of(d, e, ep)?;
+            match samples.is_empty() {
+                true => skipped += 1,
+                false => episodes.push(EpisodeSamples {
+                    id: (d, e),
+                    samples,
+                }),
             }
         }
     }
-    match splits.train.is_empty() {
-        true => Err(LearnError::NoSamples {
-            what: "labeled steps for training".into(),
-        }),
-        false => Ok((splits, shape)),
-    }
+    Ok((episodes, skipped))
 }
 
 /// Early-fused, masked, normalized (and shifted) pairs.

@@ -71,6 +71,28 @@ pub enum LearnError {
         /// The run folder.
         path: PathBuf,
     },
+    /// The same dataset folder was given twice (perhaps spelled differently).
+    #[error("dataset {second} is the same folder as {first}; give each dataset once")]
+    DuplicateDataset {
+        /// The first spelling.
+        first: PathBuf,
+        /// The repeated one.
+        second: PathBuf,
+    },
+    /// A run cannot be resumed with the data given.
+    #[error("cannot resume {run}: {reason}; train it afresh (overwrite) or give the data it was trained on")]
+    ResumeData {
+        /// The run folder.
+        run: PathBuf,
+        /// What differs.
+        reason: String,
+    },
+    /// Videos given to labeling carry robot actions or come from a robot.
+    #[error("the dataset to label is not human video: {reason}; label only human videos")]
+    NotHumanData {
+        /// What shows it is robot data.
+        reason: String,
+    },
     /// A run folder lacks a file it needs.
     #[error("run folder {run}: missing {file}")]
     MissingRunFile {

@@ -3,10 +3,11 @@ use crate::config::IdmTrainConfig;
 use crate::data::{idm_samples, pair_tensor, rows_tensor, IdmSample};
 use crate::error::Result;
 use crate::nets::idm::InverseModel;
-use crate::run::{self, ModelCard, ModelKind, Normalization, RunOptions, RunSummary};
+use crate::preprocessing::Normalization;
+use crate::run::{self, ModelCard, ModelKind, RunOptions, RunOutcome};
 use crate::train::TrainTask;
+use crate::training_data::InputDataset;
 use burn::prelude::*;
-use handoff_core::Dataset;
 use handoff_vision::{MaskSpec, Shift, ShiftSpec};
 use rand_chacha::ChaCha8Rng;
 use std::marker::PhantomData;
@@ -48,20 +49,24 @@ impl<'a> TrainTask for IdmTask<'a> {
 /// Trains an inverse model on robot play and writes the run folder `out_dir`.
 ///
 /// Transitions are consecutive steps of every episode whose first step has an action;
-/// `train.validation_fraction` of the episodes are held out.
+/// `train.validation_fraction` of the episodes are held out. Everything is checked (inputs
+/// distinct and apart from `out_dir`, layer sizes, batch size) before anything is written.
 pub fn train_idm(
     config: &IdmTrainConfig,
-    play: &[Dataset],
+    play: &[InputDataset],
     out_dir: &Path,
     opts: RunOptions,
-) -> Result<RunSummary> {
-    let mut config = config.clone();
-    if let Some(steps) = opts.steps_override {
-        config.train.steps = steps;
-    }
-    config.validate()?;
-    let (splits, shape) = idm_samples(play, config.train.validation_fraction, config.train.seed)?;
+) -> Result<RunOutcome> {
+    let config = run::resolved_config(config, &opts)?;
+    run::check_inputs(play, out_dir)?;
+    let datasets = run::datasets(play);
+    let (splits, shape) = idm_samples(
+        &datasets,
+        config.train.validation_fraction,
+        config.train.seed,
+    )?;
     let network = config.resolve(shape.image_size, shape.action_space.dim())?;
+    run::check_batch(&config.train, splits.train.len(), &network.encoder)?;
     let card = ModelCard {
         kind: ModelKind::InverseModel,
         action_space: shape.action_space,
@@ -77,9 +82,8 @@ pub fn train_idm(
     };
     let plan = run::RunPlan {
         config: &config,
-        train: &config.train,
         card,
-        steps_of: |c: &mut IdmTrainConfig| &mut c.train.steps,
+        data: play,
     };
     run::execute(
         plan,

@@ -3,18 +3,25 @@
 //!
 //! Every consecutive pair `(o_t, o_{t+1})` of an episode gets the prediction `a_t`. The last
 //! frame has no successor: it gets a copy of the last prediction, so the labeled episode keeps
-//! every frame (a one-frame episode stays unlabeled, and BC skips it). Predictions are clamped
+//! every frame. A one-frame episode has no pair: it is left out of the labeled dataset and
+//! counted ([`Labeling::skipped_one_frame_episodes`]). Predictions are clamped
 //! to [-1, 1] and kept continuous (the gripper too); the grasp state written into each
 //! observation follows the paper's rule: the previous step's predicted gripper action binarized
 //! to ±1, open at t = 0 ([`handoff_core::grasp_state_from_previous`]).
-use crate::data::{pair_tensor, tensor_rows};
+use crate::data::tensor_rows;
 use crate::error::{LearnError, Result};
+use crate::json::write_json;
 use crate::nets::idm::InverseModel;
 use crate::plot::{write_panels, Panel, Series, BLUE, RED};
-use crate::run::{load_weights, write_json, ModelCard, ModelKind};
+use crate::preprocessing::Preprocessing;
+use crate::run::{ModelCard, ModelKind};
+use crate::run_dir::RunDir;
+use crate::weights::load_weights;
 use burn::prelude::*;
-use handoff_core::{grasp_state_from_previous, Action, ActionSpace, Dataset, Episode, Frame};
-use handoff_vision::{MaskSpec, Shift};
+use handoff_core::{
+    grasp_state_from_previous, Action, ActionSpace, Dataset, Embodiment, Episode, Frame,
+};
+use handoff_vision::MaskSpec;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -27,13 +34,16 @@ pub const SIGN_THRESHOLD: f32 = 0.2;
 pub struct Labeler {
     model: InverseModel,
     card: ModelCard,
+    preprocessing: Preprocessing,
     device: Device,
 }
 
 impl Labeler {
     /// Loads the inverse model of a run folder (`model.toml` + `model.safetensors`).
     pub fn load(run_dir: &Path) -> Result<Self> {
+        let run = RunDir::new(run_dir);
         let card = ModelCard::read(run_dir, ModelKind::InverseModel)?;
+        let preprocessing = card.preprocessing(&run.model_card())?;
         let network = card
             .inverse_model
             .clone()
@@ -42,10 +52,11 @@ impl Labeler {
                 file: "model.toml: [inverse_model]".into(),
             })?;
         let device = crate::inference_device();
-        let model = load_weights(network.init(&device), &run_dir.join("model.safetensors"))?;
+        let model = load_weights(network.init(&device), &run.weights())?;
         Ok(Labeler {
             model,
             card,
+            preprocessing,
             device,
         })
     }
@@ -55,12 +66,16 @@ impl Labeler {
         self.card.mask
     }
 
+    /// The preprocessing applied to every pair.
+    pub fn preprocessing(&self) -> &Preprocessing {
+        &self.preprocessing
+    }
+
     /// Predicts the action between each pair of frames (clamped to [-1, 1]).
     pub fn predict(&self, pairs: &[(&Frame, &Frame)]) -> Result<Vec<Action>> {
         let mut actions = Vec::with_capacity(pairs.len());
         for chunk in pairs.chunks(LABEL_BATCH) {
-            let shifts = vec![Shift::NONE; chunk.len()];
-            let input = pair_tensor(chunk, &self.card.mask, &shifts, &self.device); // [batch, 6, h, w]
+            let input = self.preprocessing.pairs(chunk, &self.device); // [batch, 6, h, w]
             for row in tensor_rows(self.model.forward(input))? {
                 let clamped: Vec<f32> = row.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
                 actions.push(Action::from_slice(self.card.action_space, &clamped)?);
@@ -97,9 +112,22 @@ pub fn grasp_states(labels: &[Action]) -> Vec<f32> {
         .collect()
 }
 
+/// What [`label`] produces.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Labeling {
+    /// The labeled episodes (one-frame episodes left out).
+    pub labeled: Dataset,
+    /// Label quality, where the episodes carry true actions.
+    pub report: Option<LabelReport>,
+    /// One-frame episodes left out (they have no pair to label).
+    pub skipped_one_frame_episodes: usize,
+}
+
 /// Labels every episode of `human` with the inverse model of `run_dir`; also measures label
-/// quality when the episodes carry true actions.
-pub fn label(run_dir: &Path, human: &Dataset) -> Result<(Dataset, Option<LabelReport>)> {
+/// quality when the episodes carry true actions. Refuses robot data (a robot embodiment, or
+/// any recorded action) and data of another action space.
+pub fn label(run_dir: &Path, human: &Dataset) -> Result<Labeling> {
+    check_human(human)?;
     let labeler = Labeler::load(run_dir)?;
     if human.info.action_space != labeler.card.action_space {
         let reason = format!(
@@ -113,17 +141,45 @@ pub fn label(run_dir: &Path, human: &Dataset) -> Result<(Dataset, Option<LabelRe
             reason,
         });
     }
-    let episodes = human
-        .episodes
-        .iter()
+    let (labelable, one_frame): (Vec<&Episode>, Vec<&Episode>) =
+        human.episodes.iter().partition(|e| e.steps.len() >= 2);
+    let episodes = labelable
+        .into_iter()
         .map(|e| labeler.label_episode(e))
         .collect::<Result<Vec<_>>>()?;
     let labeled = Dataset {
         info: human.info.clone(),
         episodes,
     };
-    let report = LabelReport::measure(&labeled);
-    Ok((labeled, report))
+    let skipped = one_frame.len();
+    let report = LabelReport::measure(&labeled).map(|r| LabelReport {
+        skipped_one_frame_episodes: skipped,
+        ..r
+    });
+    Ok(Labeling {
+        labeled,
+        report,
+        skipped_one_frame_episodes: skipped,
+    })
+}
+
+/// Refuses a dataset recorded by a robot or carrying robot actions.
+fn check_human(data: &Dataset) -> Result<()> {
+    if data.info.embodiment == Embodiment::Robot {
+        return Err(LearnError::NotHumanData {
+            reason: "its metadata says a robot recorded it".into(),
+        });
+    }
+    let with_action = data.episodes.iter().enumerate().find_map(|(e, ep)| {
+        let t = ep.steps.iter().position(|s| s.action.is_some())?;
+        Some((e, t))
+    });
+    match with_action {
+        Some((e, t)) => Err(LearnError::NotHumanData {
+            reason: format!("episode {e}, step {t} has a recorded `action`"),
+        }),
+        None => Ok(()),
+    }
 }
 
 /// Sign agreement of one translation axis.
@@ -161,6 +217,9 @@ pub struct LabelReport {
     /// where both close (positive: the labels lag; none when no episode closes).
     #[serde(default)]
     pub mean_close_lag_steps: Option<f32>,
+    /// One-frame episodes of the human data, left unlabeled and out of the report.
+    #[serde(default)]
+    pub skipped_one_frame_episodes: usize,
 }
 
 /// Gripper accuracy over the episodes of one variant.
@@ -203,6 +262,7 @@ impl LabelReport {
             sign_agreement: (0..3).map(|d| axis_agreement(space, d, &pairs)).collect(),
             by_variant: by_variant(&labeled.episodes),
             mean_close_lag_steps: mean_close_lag(&labeled.episodes),
+            skipped_one_frame_episodes: 0,
         })
     }
 }

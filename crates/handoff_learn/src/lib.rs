@@ -10,16 +10,21 @@
 //! 4. [`TrainedPolicy::load`] + [`evaluate`]: roll the policy out in any [`handoff_core::Env`].
 //!
 //! Both networks are trained by the same loop ([`train::train`], one [`train::TrainTask`] impl
-//! each); every run writes a run folder (see [`run`]).
+//! each); every run writes a run folder whose layout [`run_dir::RunDir`] owns (see [`run`] for
+//! how one is started, replaced or resumed).
 //!
 //! ```no_run
-//! use handoff_learn::{label, train_bc, train_idm, BcTrainConfig, IdmTrainConfig, Preset, RunOptions, TrainedPolicy};
+//! use handoff_learn::{label, train_bc, train_idm, BcTrainConfig, IdmTrainConfig, InputDataset, Preset, RunOptions, TrainedPolicy};
+//! use handoff_core::output::OnExisting;
 //! # fn main() -> handoff_learn::Result<()> {
-//! # let (play, robot_demos, human_demos): (Vec<handoff_core::Dataset>, handoff_core::Dataset, handoff_core::Dataset) = todo!();
 //! use std::path::Path;
-//! let opts = RunOptions { progress: true, ..RunOptions::default() };
-//! train_idm(&IdmTrainConfig::preset(Preset::Cpu)?, &play, Path::new("runs/idm"), opts)?;
-//! let (labeled, _report) = label(Path::new("runs/idm"), &human_demos)?;
+//! let play = InputDataset::read("data/play")?;
+//! let robot_demos = InputDataset::read("data/robot_demos")?;
+//! let human_demos = InputDataset::read("data/human_demos")?;
+//! let opts = RunOptions { progress: true, on_existing: OnExisting::Refuse, ..RunOptions::default() };
+//! train_idm(&IdmTrainConfig::preset(Preset::Cpu)?, &[play], Path::new("runs/idm"), opts)?;
+//! let labeling = label(Path::new("runs/idm"), &human_demos.dataset)?;
+//! let labeled = InputDataset::new("data/human_demos_labeled", labeling.labeled);
 //! train_bc(&BcTrainConfig::preset(Preset::Cpu)?, &[robot_demos, labeled], Path::new("runs/bc"), opts)?;
 //! let policy = TrainedPolicy::load(Path::new("runs/bc"))?;
 //! # let _ = policy; Ok(()) }
@@ -27,27 +32,41 @@
 #![deny(missing_docs)]
 
 pub mod bc;
+pub mod checkpoint;
 pub mod config;
 pub mod data;
 mod error;
 pub mod eval;
 pub mod idm;
+mod json;
 pub mod label;
+pub mod metrics;
 pub mod nets;
 pub mod plot;
 pub mod policy;
+pub mod preprocessing;
 pub mod run;
+pub mod run_dir;
 pub mod train;
+pub mod training_data;
+pub mod weights;
 
 pub use bc::train_bc;
-pub use config::{BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, Preset, TrainConfig};
+pub use config::{
+    BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, NetworkSizes, Preset, TrainConfig,
+    TrainFileConfig,
+};
 pub use error::{LearnError, Result};
 pub use eval::{evaluate, Rollout};
+pub use handoff_core::output::OnExisting;
 pub use handoff_vision::{MaskSpec, ShiftSpec};
 pub use idm::train_idm;
-pub use label::{label, write_label_report, LabelReport, Labeler};
+pub use label::{label, write_label_report, LabelReport, Labeler, Labeling};
 pub use policy::TrainedPolicy;
-pub use run::{ModelCard, RunOptions, RunSummary};
+pub use preprocessing::{Normalization, Preprocessing};
+pub use run::{ModelCard, RunOptions, RunOutcome, RunSummary};
+pub use run_dir::{RunDir, RunState};
+pub use training_data::{InputDataset, TrainingData};
 
 use burn::prelude::Device;
 

@@ -1,36 +1,32 @@
-//! Run folders: what every training run writes, and how it is refused, overwritten or resumed.
-//!
-//! ```text
-//! <run>/config.toml         the training config as resolved (steps override applied)
-//! <run>/model.toml          the resolved network, action space, mask and normalization
-//! <run>/preprocessing.json  the mask and normalization, for other languages
-//! <run>/model.safetensors   final weights, PyTorch names and layouts (Linear weights [out, in])
-//! <run>/metrics.csv         step,train_loss,val_loss,samples_per_s
-//! <run>/loss.png            training (red) and validation (blue) loss
-//! <run>/checkpoint/         model.bpk, optimizer.bpk, state.json (step + RNG state)
-//! <run>/summary.json        the RunSummary
-//! ```
-use crate::data::Splits;
+//! Training runs: the checks made before anything is written, how a run folder is started,
+//! replaced or resumed ([`RunDir::claim`]), and what a run reports. The folder's layout is
+//! [`crate::run_dir`]'s.
+use crate::config::{NetworkSizes, TrainConfig, TrainFileConfig};
+use crate::data::{SplitKind, Splits};
 use crate::error::{LearnError, Result};
+use crate::json::{read_json, write_json};
 use crate::nets::bc::BcPolicyConfig;
+use crate::nets::encoder::EncoderConfig;
 use crate::nets::idm::InverseModelConfig;
+use crate::preprocessing::{Normalization, Preprocessing};
+use crate::run_dir::{RunDir, RunState};
+use crate::train::{LoopReport, LoopSettings, TrainTask};
+use crate::training_data::{check_distinct, InputDataset, TrainingData};
+use crate::weights::save_weights;
 use burn::module::Module;
-use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
-use handoff_core::ActionSpace;
+use handoff_core::output::{check_not_input, OnExisting};
+use handoff_core::{ActionSpace, Dataset};
 use handoff_vision::MaskSpec;
-use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// How to treat the run folder and how long to train.
+/// How to treat an existing run folder and how long to train.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RunOptions {
-    /// Replace an existing run folder.
-    pub overwrite: bool,
-    /// Continue an existing run from its checkpoint (the config must match, except `steps`);
-    /// a folder without a checkpoint is started over.
-    pub resume: bool,
+    /// What to do when the run folder exists: refuse (default), replace a run folder, or
+    /// continue its checkpoint (the config must match, except `steps`; a folder without a
+    /// checkpoint is started over; a finished run with nothing left to train is left as it is).
+    pub on_existing: OnExisting,
     /// Train for this many steps instead of the config's `train.steps`.
     pub steps_override: Option<usize>,
     /// Show a progress bar.
@@ -46,7 +42,7 @@ pub struct RunSummary {
     pub steps: usize,
     /// Mean training loss over the last metrics window.
     pub final_train_loss: f32,
-    /// Validation loss at the end (none without held-out episodes).
+    /// Validation loss at the end (none without held-out samples).
     pub final_val_loss: Option<f32>,
     /// Training samples available.
     pub train_samples: usize,
@@ -56,28 +52,58 @@ pub struct RunSummary {
     pub seconds: f64,
     /// Training throughput of the last metrics window.
     pub samples_per_s: f32,
+    /// Episodes that yield no sample (one frame, or no action), skipped.
+    #[serde(default)]
+    pub skipped_episodes: usize,
+    /// How the validation samples were held out.
+    #[serde(default)]
+    pub split: SplitKind,
+    /// What a person should know about this run's data (e.g. a split by sample).
+    #[serde(default)]
+    pub warnings: Vec<String>,
 }
 
 impl RunSummary {
-    pub(crate) fn from_metrics<S>(
-        run_dir: &Path,
-        metrics: &MetricsLog,
-        splits: &Splits<S>,
-        val: Option<f32>,
-        seconds: f64,
-    ) -> Result<Self> {
-        let rows = metrics.rows()?;
-        let last = rows.last();
-        Ok(RunSummary {
-            run_dir: run_dir.to_path_buf(),
-            steps: last.map_or(0, |r| r.step),
-            final_train_loss: last.map_or(f32::NAN, |r| r.train_loss),
-            final_val_loss: val,
+    fn new<S>(run: &RunDir, report: LoopReport, splits: &Splits<S>) -> Self {
+        RunSummary {
+            run_dir: run.root().to_path_buf(),
+            steps: report.steps,
+            final_train_loss: report.final_train_loss,
+            final_val_loss: report.final_val_loss,
             train_samples: splits.train.len(),
             val_samples: splits.val.len(),
-            seconds,
-            samples_per_s: last.map_or(0.0, |r| r.samples_per_s),
-        })
+            seconds: report.seconds,
+            samples_per_s: report.samples_per_s,
+            skipped_episodes: splits.skipped_episodes,
+            split: splits.split,
+            warnings: splits.warnings.clone(),
+        }
+    }
+}
+
+/// What a training call did.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RunOutcome {
+    /// The run was trained (from scratch or from its checkpoint).
+    Trained(RunSummary),
+    /// Asked to resume a run that had already finished: nothing was written; the summary is the
+    /// one stored in the folder.
+    AlreadyFinished(RunSummary),
+}
+
+impl RunOutcome {
+    /// The run's summary.
+    pub fn summary(&self) -> &RunSummary {
+        match self {
+            RunOutcome::Trained(s) | RunOutcome::AlreadyFinished(s) => s,
+        }
+    }
+
+    /// The run's summary, by value.
+    pub fn into_summary(self) -> RunSummary {
+        match self {
+            RunOutcome::Trained(s) | RunOutcome::AlreadyFinished(s) => s,
+        }
     }
 }
 
@@ -89,26 +115,6 @@ pub enum ModelKind {
     InverseModel,
     /// A BC policy.
     BcPolicy,
-}
-
-/// Pixel normalization: `byte * scale + offset` (handoff: `x / 255 - 0.5`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Normalization {
-    /// Multiplier of the byte value.
-    pub scale: f32,
-    /// Added after scaling.
-    pub offset: f32,
-}
-
-impl Normalization {
-    /// The normalization `handoff_vision` applies: `x / 255 - 0.5`, i.e. [-0.5, 0.5].
-    pub fn handoff() -> Self {
-        Normalization {
-            scale: 1.0 / 255.0,
-            offset: -0.5,
-        }
-    }
 }
 
 /// `model.toml`: everything needed to rebuild and feed the network of a run.
@@ -130,280 +136,229 @@ pub struct ModelCard {
 }
 
 impl ModelCard {
-    /// Reads `run_dir/model.toml` and checks that it holds a `kind` model with handoff's normalization.
+    /// Reads the `model.toml` of the run folder `run_dir` and checks that it holds a `kind`
+    /// model with handoff's preprocessing.
     pub fn read(run_dir: &Path, kind: ModelKind) -> Result<Self> {
-        let path = run_dir.join("model.toml");
+        let run = &RunDir::new(run_dir);
+        let path = run.model_card();
         if !path.exists() {
-            return Err(LearnError::MissingRunFile {
-                run: run_dir.to_path_buf(),
-                file: "model.toml".into(),
-            });
+            return Err(missing(run, "model.toml"));
         }
         let card: ModelCard = crate::config::read_toml(&path)?;
         if card.kind != kind {
             let name = |k: ModelKind| format!("{k:?}");
             return Err(LearnError::WrongModelKind {
-                run: run_dir.to_path_buf(),
+                run: run.root().to_path_buf(),
                 expected: name(kind),
                 found: name(card.kind),
             });
         }
-        if card.normalization != Normalization::handoff() {
-            return Err(LearnError::config(
-                "normalization",
-                format!(
-                    "{path:?} records {:?}, this build applies x/255 - 0.5",
-                    card.normalization
-                ),
-            ));
-        }
-        card.mask.validated()?;
+        card.preprocessing(&path)?;
         Ok(card)
     }
-}
 
-/// Creates, replaces or reuses `dir` as `opts` says; returns whether a checkpoint will be resumed.
-pub fn prepare_run_dir(dir: &Path, opts: &RunOptions) -> Result<bool> {
-    if dir.exists() {
-        if opts.resume && crate::train::checkpoint_dir(dir).exists() {
-            return Ok(true);
+    /// The preprocessing this card records, checked against this build's (`path`: where the
+    /// card was read from, for errors).
+    pub fn preprocessing(&self, path: &Path) -> Result<Preprocessing> {
+        Preprocessing {
+            normalization: self.normalization,
+            ..Preprocessing::handoff(self.mask)
         }
-        if !(opts.overwrite || opts.resume) {
-            return Err(LearnError::RunExists {
-                path: dir.to_path_buf(),
-            });
-        }
-        std::fs::remove_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
+        .validated(&format!("{path:?}"))
     }
-    std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
-    Ok(false)
 }
 
-/// On resume, refuses a config that differs from the one the run started with (steps aside).
-pub fn check_resumed_config<C>(
-    dir: &Path,
-    config: &C,
-    steps_of: impl Fn(&mut C) -> &mut usize,
-) -> Result<()>
-where
-    C: Serialize + DeserializeOwned + PartialEq + Clone,
-{
-    let mut stored: C = crate::config::read_toml(&dir.join("config.toml"))?;
-    let mut given = config.clone();
-    *steps_of(&mut stored) = 0;
-    *steps_of(&mut given) = 0;
-    match stored == given {
-        true => Ok(()),
-        false => Err(LearnError::config(
-            "config",
+fn missing(run: &RunDir, file: &str) -> LearnError {
+    LearnError::MissingRunFile {
+        run: run.root().to_path_buf(),
+        file: file.into(),
+    }
+}
+
+/// The file config with the steps override applied, validated.
+pub fn resolved_config<N: NetworkSizes>(
+    config: &TrainFileConfig<N>,
+    opts: &RunOptions,
+) -> Result<TrainFileConfig<N>> {
+    let mut config = config.clone();
+    if let Some(steps) = opts.steps_override {
+        config.train.steps = steps;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// Refuses a dataset given twice and an output folder that is, holds or lies inside an input.
+pub fn check_inputs(data: &[InputDataset], out_dir: &Path) -> Result<()> {
+    check_distinct(data)?;
+    check_not_input(out_dir, &input_paths(data))?;
+    Ok(())
+}
+
+fn input_paths(data: &[InputDataset]) -> Vec<&Path> {
+    data.iter().map(|d| d.path.as_path()).collect()
+}
+
+/// The datasets of `data`, borrowed.
+pub fn datasets(data: &[InputDataset]) -> Vec<&Dataset> {
+    data.iter().map(|d| &d.dataset).collect()
+}
+
+/// What training is estimated to hold in memory at once above this many bytes is refused when
+/// the machine's memory cannot be read.
+const DEFAULT_MEMORY_BYTES: f64 = 64.0 * (1u64 << 30) as f64;
+
+/// Refuses a batch larger than the training set, or one whose estimated training memory
+/// (activations kept for the backward pass, twice over for their gradients, plus weights,
+/// gradients and Adam's two moments) exceeds the machine's memory.
+pub fn check_batch(
+    train: &TrainConfig,
+    train_samples: usize,
+    encoder: &EncoderConfig,
+) -> Result<()> {
+    if train.batch_size > train_samples {
+        return Err(LearnError::config(
+            "train.batch_size",
             format!(
-                "differs from {:?} of the run being resumed",
-                dir.join("config.toml")
+                "{} is more than the {train_samples} training samples",
+                train.batch_size
             ),
-        )),
+        ));
     }
+    let activations = 2.0 * train.batch_size as f64 * encoder.activation_floats_per_sample() as f64;
+    let parameters = 4.0 * encoder.parameter_count() as f64;
+    let bytes = 4.0 * (activations + parameters);
+    let limit = memory_bytes().unwrap_or(DEFAULT_MEMORY_BYTES);
+    if bytes > limit {
+        return Err(LearnError::config(
+            "train.batch_size",
+            format!(
+                "{} needs an estimated {:.1} GiB for training, more than the {:.1} GiB of memory",
+                train.batch_size,
+                bytes / (1u64 << 30) as f64,
+                limit / (1u64 << 30) as f64
+            ),
+        ));
+    }
+    Ok(())
 }
 
-/// Writes `config.toml`, `model.toml` and `preprocessing.json`.
-pub fn write_run_files<C: Serialize>(dir: &Path, config: &C, card: &ModelCard) -> Result<()> {
-    crate::config::write_toml(config, &dir.join("config.toml"))?;
-    crate::config::write_toml(card, &dir.join("model.toml"))?;
-    let pre = serde_json::json!({
-        "mask": { "top_fraction": card.mask.top_fraction, "rows_zeroed_of_100": card.mask.masked_rows(100) },
-        "normalization": card.normalization,
-        "order": "mask top rows -> (training only: random shift, edge replication) -> x * scale + offset, CHW",
-    });
-    write_json(&dir.join("preprocessing.json"), &pre)
+/// The machine's memory in bytes (`MemTotal` of `/proc/meminfo`), where it can be read.
+fn memory_bytes() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024.0)
 }
 
-/// A run about to be trained: its resolved file config and model card.
-pub struct RunPlan<'a, C> {
+/// A run about to be trained.
+pub struct RunPlan<'a, N> {
     /// The file config as resolved (steps override applied), written to `config.toml`.
-    pub config: &'a C,
-    /// Its optimization part.
-    pub train: &'a crate::config::TrainConfig,
+    pub config: &'a TrainFileConfig<N>,
     /// The network, mask and normalization, written to `model.toml`.
     pub card: ModelCard,
-    /// Where `steps` lives in `C` (ignored when comparing configs on resume).
-    pub steps_of: fn(&mut C) -> &mut usize,
+    /// The datasets trained on, recorded in `training_data.json`.
+    pub data: &'a [InputDataset],
 }
 
-/// Prepares `out_dir`, trains with the one loop, writes the weights and `summary.json`.
-pub fn execute<T, C>(
-    plan: RunPlan<'_, C>,
+/// Claims `out_dir`, trains with the one loop, writes the weights and `summary.json`. A resumed
+/// run must have the same config (steps aside) and data of the same tasks and action spaces; a
+/// finished one with no more steps to train is left untouched.
+pub fn execute<T, N>(
+    plan: RunPlan<'_, N>,
     task: &T,
     init: impl FnOnce(&burn::prelude::Device) -> T::Model,
     splits: &Splits<T::Sample>,
     out_dir: &Path,
     opts: &RunOptions,
-) -> Result<RunSummary>
+) -> Result<RunOutcome>
 where
-    T: crate::train::TrainTask,
-    C: Serialize + DeserializeOwned + PartialEq + Clone,
+    T: TrainTask,
+    N: NetworkSizes,
 {
-    let resuming = prepare_run_dir(out_dir, opts)?;
-    match resuming {
-        true => check_resumed_config(out_dir, plan.config, plan.steps_of)?,
-        false => write_run_files(out_dir, plan.config, &plan.card)?,
+    let run = RunDir::new(out_dir);
+    let record = TrainingData::of(plan.data);
+    let claim = run.claim(opts.on_existing, &input_paths(plan.data))?;
+    let resume = match claim.state {
+        RunState::Fresh => {
+            write_run_files(&run, plan.config, &plan.card, &record)?;
+            false
+        }
+        RunState::Resumable | RunState::Finished => {
+            check_resumable(&run, plan.config, &record)?;
+            true
+        }
+    };
+    if claim.state == RunState::Finished {
+        let summary: RunSummary = read_json(&run.summary())?;
+        if summary.steps >= plan.config.train.steps {
+            return Ok(RunOutcome::AlreadyFinished(summary));
+        }
     }
-    crate::config::write_toml(plan.config, &out_dir.join("config.toml"))?;
+    if resume {
+        update_steps(&run, plan.config)?;
+    }
     let device = crate::training_device();
-    let model = crate::nets::seeded_init(init(&device), plan.train.seed);
-    let settings = crate::train::LoopSettings {
-        run_dir: out_dir,
-        resume: resuming,
+    let model = crate::nets::seeded_init(init(&device), plan.config.train.seed);
+    let settings = LoopSettings {
+        run: &run,
+        resume,
         progress: opts.progress,
         device,
     };
-    let (model, summary) = crate::train::train(task, model, splits, plan.train, &settings)?;
-    save_weights(&model.valid(), &out_dir.join("model.safetensors"))?;
-    write_json(&out_dir.join("summary.json"), &summary)?;
-    Ok(summary)
+    let (model, report) = crate::train::train(task, model, splits, &plan.config.train, &settings)?;
+    save_weights(&model.valid(), &run.weights())?;
+    let summary = RunSummary::new(&run, report, splits);
+    write_json(&run.summary(), &summary)?;
+    Ok(RunOutcome::Trained(summary))
 }
 
-/// Writes the final weights with PyTorch names and layouts.
-pub fn save_weights<M: Module>(model: &M, path: &Path) -> Result<()> {
-    let mut store = SafetensorsStore::from_file(path)
-        .with_to_adapter(BurnToPyTorchAdapter)
-        .overwrite(true);
-    model
-        .save_into(&mut store)
-        .map_err(|e| LearnError::weights(path, e))
+/// Writes `config.toml`, `model.toml`, `preprocessing.json` and `training_data.json` of a new run.
+fn write_run_files<N: NetworkSizes>(
+    run: &RunDir,
+    config: &TrainFileConfig<N>,
+    card: &ModelCard,
+    record: &TrainingData,
+) -> Result<()> {
+    crate::config::write_toml(config, &run.config())?;
+    crate::config::write_toml(card, &run.model_card())?;
+    write_json(
+        &run.preprocessing(),
+        &card.preprocessing(&run.model_card())?,
+    )?;
+    write_json(&run.training_data(), record)
 }
 
-/// Loads weights written by [`save_weights`] into `model` (every tensor must be present).
-pub fn load_weights<M: Module>(mut model: M, path: &Path) -> Result<M> {
-    if !path.exists() {
-        return Err(LearnError::weights(path, "file not found"));
+/// Refuses to resume with a config that differs (steps aside) or data of other tasks or
+/// action spaces than the run was started with.
+fn check_resumable<N: NetworkSizes>(
+    run: &RunDir,
+    config: &TrainFileConfig<N>,
+    record: &TrainingData,
+) -> Result<()> {
+    let mut stored: TrainFileConfig<N> = crate::config::read_toml(&run.config())?;
+    stored.train.steps = config.train.steps;
+    if stored != *config {
+        return Err(LearnError::config(
+            "config",
+            format!("differs from {:?} of the run being resumed", run.config()),
+        ));
     }
-    let mut store = SafetensorsStore::from_file(path).with_from_adapter(PyTorchToBurnAdapter);
-    let result = model
-        .load_from(&mut store)
-        .map_err(|e| LearnError::weights(path, e))?;
-    match result.missing.is_empty() && result.errors.is_empty() {
-        true => Ok(model),
-        false => Err(LearnError::weights(
-            path,
-            format!("missing {:?}, errors {:?}", result.missing, result.errors),
-        )),
+    if !run.training_data().is_file() {
+        return Err(LearnError::ResumeData {
+            run: run.root().to_path_buf(),
+            reason: "it has no training_data.json to check the data against".into(),
+        });
     }
+    let trained_on: TrainingData = read_json(&run.training_data())?;
+    trained_on.check_same_kind(record, run.root())
 }
 
-/// Writes pretty JSON.
-pub fn write_json<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| LearnError::Json {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    std::fs::write(path, text).map_err(|e| LearnError::io(path, e))
-}
-
-/// Reads JSON.
-pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| LearnError::Json {
-        path: path.to_path_buf(),
-        source: e,
-    })
-}
-
-/// One row of `metrics.csv`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MetricsRow {
-    /// Optimizer steps done.
-    pub step: usize,
-    /// Mean training loss since the previous row.
-    pub train_loss: f32,
-    /// Validation loss (empty in the file when there is no validation split).
-    pub val_loss: Option<f32>,
-    /// Training throughput since the previous row.
-    pub samples_per_s: f32,
-}
-
-/// `metrics.csv`, appended row by row.
-pub struct MetricsLog {
-    path: PathBuf,
-}
-
-const METRICS_HEADER: &str = "step,train_loss,val_loss,samples_per_s";
-
-impl MetricsLog {
-    /// Opens `run_dir/metrics.csv`, keeping only rows up to `resume_step` (0: a fresh file).
-    pub fn open(run_dir: &Path, resume_step: usize) -> Result<Self> {
-        let log = MetricsLog {
-            path: run_dir.join("metrics.csv"),
-        };
-        let kept: Vec<MetricsRow> = match resume_step {
-            0 => Vec::new(),
-            s => log.rows()?.into_iter().filter(|r| r.step <= s).collect(),
-        };
-        let mut text = format!("{METRICS_HEADER}\n");
-        kept.iter().for_each(|r| text.push_str(&r.to_line()));
-        std::fs::write(&log.path, text).map_err(|e| LearnError::io(&log.path, e))?;
-        Ok(log)
-    }
-
-    /// The metrics file of a finished run, read as it is.
-    pub fn open_existing(run_dir: &Path) -> Self {
-        MetricsLog {
-            path: run_dir.join("metrics.csv"),
-        }
-    }
-
-    /// Appends one row.
-    pub fn append(&self, row: &MetricsRow) -> Result<()> {
-        let mut file = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&self.path)
-            .map_err(|e| LearnError::io(&self.path, e))?;
-        file.write_all(row.to_line().as_bytes())
-            .map_err(|e| LearnError::io(&self.path, e))
-    }
-
-    /// All rows in the file (a missing file has none).
-    pub fn rows(&self) -> Result<Vec<MetricsRow>> {
-        let text = match std::fs::read_to_string(&self.path) {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-            Err(e) => return Err(LearnError::io(&self.path, e)),
-        };
-        text.lines()
-            .skip(1)
-            .filter(|l| !l.is_empty())
-            .map(|l| self.parse_line(l))
-            .collect()
-    }
-
-    fn parse_line(&self, line: &str) -> Result<MetricsRow> {
-        let bad = || {
-            LearnError::config(
-                "metrics.csv",
-                format!("{:?}: unreadable row `{line}`", self.path),
-            )
-        };
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 4 {
-            return Err(bad());
-        }
-        let val_loss = match f[2] {
-            "" => None,
-            v => Some(v.parse().map_err(|_| bad())?),
-        };
-        Ok(MetricsRow {
-            step: f[0].parse().map_err(|_| bad())?,
-            train_loss: f[1].parse().map_err(|_| bad())?,
-            val_loss,
-            samples_per_s: f[3].parse().map_err(|_| bad())?,
-        })
-    }
-}
-
-impl MetricsRow {
-    fn to_line(self) -> String {
-        let val = self.val_loss.map_or(String::new(), |v| v.to_string());
-        format!(
-            "{},{},{},{}\n",
-            self.step, self.train_loss, val, self.samples_per_s
-        )
+/// On resume, records a changed step count in `config.toml` (the only other write of it).
+fn update_steps<N: NetworkSizes>(run: &RunDir, config: &TrainFileConfig<N>) -> Result<()> {
+    let stored: TrainFileConfig<N> = crate::config::read_toml(&run.config())?;
+    match stored.train.steps == config.train.steps {
+        true => Ok(()),
+        false => crate::config::write_toml(config, &run.config()),
     }
 }

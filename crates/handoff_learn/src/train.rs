@@ -1,22 +1,21 @@
 //! The one training loop shared by the inverse model and the BC policy.
 //!
 //! Each network implements [`TrainTask`] (its batch loss); [`train`] does the rest: seeded batch
-//! sampling, Adam (epsilon 1e-8 as in PyTorch), a progress bar, validation on held-out episodes,
-//! `metrics.csv`, a loss-curve PNG, checkpoints (weights + optimizer state + step + RNG state)
+//! sampling, Adam (epsilon 1e-8 as in PyTorch), a progress bar, validation on held-out samples,
+//! `metrics.csv` and the loss curve ([`crate::metrics`]), checkpoints ([`crate::checkpoint`])
 //! and a clean stop on a NaN or infinite loss.
+use crate::checkpoint::{self, LoopState};
 use crate::config::TrainConfig;
 use crate::data::Splits;
 use crate::error::{LearnError, Result};
-use crate::plot::{write_panels, Panel, Series, BLUE, RED};
-use crate::run::{MetricsLog, MetricsRow, RunSummary};
+use crate::metrics::{write_loss_plot, MetricsLog, MetricsRow};
+use crate::run_dir::RunDir;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// A network the loop can train: how to compute the loss of one batch.
@@ -40,9 +39,9 @@ pub trait TrainTask {
 /// Where and how a run is trained.
 #[derive(Clone, Debug)]
 pub struct LoopSettings<'a> {
-    /// The run folder (already prepared).
-    pub run_dir: &'a Path,
-    /// Continue from `run_dir/checkpoint` when one exists.
+    /// The run folder (already claimed).
+    pub run: &'a RunDir,
+    /// Continue from the run's checkpoint (which must exist) instead of starting afresh.
     pub resume: bool,
     /// Show a progress bar.
     pub progress: bool,
@@ -50,46 +49,19 @@ pub struct LoopSettings<'a> {
     pub device: Device,
 }
 
-/// Optimizer step, RNG state and last checkpoint, as stored in `checkpoint/state.json`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct LoopState {
-    step: usize,
-    rng_seed: Vec<u8>,
-    rng_stream: u64,
-    rng_word_pos: String,
-    /// Loss sum and steps of the metrics window open at the checkpoint.
-    window_loss_sum: f64,
-    window_steps: usize,
-}
-
-impl LoopState {
-    fn capture(step: usize, rng: &ChaCha8Rng, window: &Window) -> Self {
-        LoopState {
-            step,
-            rng_seed: rng.get_seed().to_vec(),
-            rng_stream: rng.get_stream(),
-            rng_word_pos: rng.get_word_pos().to_string(),
-            window_loss_sum: window.loss_sum,
-            window_steps: window.steps,
-        }
-    }
-
-    fn rng(&self, path: &Path) -> Result<ChaCha8Rng> {
-        let seed: [u8; 32] = self
-            .rng_seed
-            .as_slice()
-            .try_into()
-            .map_err(|_| LearnError::weights(path, "rng_seed must be 32 bytes"))?;
-        let pos: u128 = self
-            .rng_word_pos
-            .parse()
-            .map_err(|_| LearnError::weights(path, "rng_word_pos is not an integer"))?;
-        let mut rng = ChaCha8Rng::from_seed(seed);
-        rng.set_stream(self.rng_stream);
-        rng.set_word_pos(pos);
-        Ok(rng)
-    }
+/// What the loop reports at the end.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopReport {
+    /// Steps trained in total (including those before a resume).
+    pub steps: usize,
+    /// Mean training loss over the last metrics window.
+    pub final_train_loss: f32,
+    /// Validation loss at the last step (none without validation samples).
+    pub final_val_loss: Option<f32>,
+    /// Training throughput of the last metrics window.
+    pub samples_per_s: f32,
+    /// Wall-clock seconds of this call.
+    pub seconds: f64,
 }
 
 /// Adam with PyTorch's defaults (betas 0.9/0.999, epsilon 1e-8; burn's default epsilon is 1e-5).
@@ -97,21 +69,18 @@ pub fn adam() -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(1e-8).init()
 }
 
-/// Trains `model` on `splits` and returns the trained model and a summary.
+/// Trains `model` on `splits` and returns the trained model and what the loop reports.
 pub fn train<T: TrainTask>(
     task: &T,
     model: T::Model,
     splits: &Splits<T::Sample>,
     config: &TrainConfig,
     settings: &LoopSettings<'_>,
-) -> Result<(T::Model, RunSummary)> {
+) -> Result<(T::Model, LoopReport)> {
     let started = Instant::now();
     let (mut model, mut optim, state) = start(model, config, settings)?;
-    let (mut step, mut rng) = (
-        state.step,
-        state.rng(&checkpoint_dir(settings.run_dir).join(STATE_FILE))?,
-    );
-    let metrics = MetricsLog::open(settings.run_dir, step)?;
+    let (mut step, mut rng) = (state.step, state.rng(&settings.run.checkpoint().state())?);
+    let metrics = MetricsLog::open(settings.run, step)?;
     let bar = progress_bar(settings.progress, config.steps, step);
     let mut window = Window {
         loss_sum: state.window_loss_sum,
@@ -155,25 +124,35 @@ pub fn train<T: TrainTask>(
             window = Window::new();
         }
         if step % config.checkpoint_every == 0 || step == config.steps {
-            save_checkpoint(
-                settings.run_dir,
-                &model,
-                &optim,
-                &LoopState::capture(step, &rng, &window),
-            )?;
-            write_loss_plot(settings.run_dir, &metrics)?;
+            let state = LoopState::capture(step, &rng, window.loss_sum, window.steps);
+            checkpoint::save(settings.run, &model, &optim, &state)?;
+            write_loss_plot(settings.run, &metrics)?;
             last_checkpoint = Some(step);
         }
     }
     bar.finish_and_clear();
-    let summary = RunSummary::from_metrics(
-        settings.run_dir,
-        &metrics,
-        splits,
-        last_val,
-        started.elapsed().as_secs_f64(),
-    )?;
-    Ok((model, summary))
+    let report = report(&metrics, step, last_val, started)?;
+    Ok((model, report))
+}
+
+/// The report from the last metrics row (the validation loss of a loop that ran no step is the
+/// one recorded at the step it resumed from).
+fn report(
+    metrics: &MetricsLog,
+    step: usize,
+    last_val: Option<f32>,
+    started: Instant,
+) -> Result<LoopReport> {
+    let rows = metrics.rows()?;
+    let last = rows.last();
+    let recorded_val = last.filter(|r| r.step == step).and_then(|r| r.val_loss);
+    Ok(LoopReport {
+        steps: last.map_or(0, |r| r.step),
+        final_train_loss: last.map_or(f32::NAN, |r| r.train_loss),
+        final_val_loss: last_val.or(recorded_val),
+        samples_per_s: last.map_or(0.0, |r| r.samples_per_s),
+        seconds: started.elapsed().as_secs_f64(),
+    })
 }
 
 /// Loss and throughput since the last metrics row.
@@ -206,17 +185,16 @@ impl Window {
     }
 }
 
-/// A fresh start (seeded RNG, new Adam) or the state of `run_dir/checkpoint`.
+/// A fresh start (seeded RNG, new Adam) or the state of the run's checkpoint.
 fn start<M: Module>(
     model: M,
     config: &TrainConfig,
     settings: &LoopSettings<'_>,
 ) -> Result<(M, ModuleOptimizer, LoopState)> {
-    let dir = checkpoint_dir(settings.run_dir);
-    if settings.resume && dir.join(STATE_FILE).exists() {
-        return load_checkpoint(&dir, model);
+    if settings.resume {
+        return checkpoint::load(settings.run, model, adam());
     }
-    let fresh = LoopState::capture(0, &ChaCha8Rng::seed_from_u64(config.seed), &Window::new());
+    let fresh = LoopState::capture(0, &ChaCha8Rng::seed_from_u64(config.seed), 0.0, 0);
     Ok((model, adam(), fresh))
 }
 
@@ -293,88 +271,4 @@ fn progress_bar(show: bool, steps: usize, start: usize) -> ProgressBar {
         bar.set_style(style);
     }
     bar
-}
-
-const STATE_FILE: &str = "state.json";
-const MODEL_FILE: &str = "model.bpk";
-const OPTIM_FILE: &str = "optimizer.bpk";
-
-/// `run_dir/checkpoint`.
-pub fn checkpoint_dir(run_dir: &Path) -> PathBuf {
-    run_dir.join("checkpoint")
-}
-
-/// Writes the checkpoint into `checkpoint.tmp`, then swaps it in (a kill leaves the old one).
-fn save_checkpoint<M: Module>(
-    run_dir: &Path,
-    model: &M,
-    optim: &ModuleOptimizer,
-    state: &LoopState,
-) -> Result<()> {
-    let tmp = run_dir.join("checkpoint.tmp");
-    let old = run_dir.join("checkpoint.old");
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| LearnError::io(&tmp, e))?;
-    let model_path = tmp.join(MODEL_FILE);
-    // `valid()` first: burn's `RunningState` (batch-norm statistics) is one update stale until
-    // synced, and saving the raw module would checkpoint stale statistics (resume would differ).
-    model
-        .valid()
-        .save_file(&model_path)
-        .map_err(|e| LearnError::weights(&model_path, e))?;
-    let optim_path = tmp.join(OPTIM_FILE);
-    optim
-        .save(&optim_path)
-        .map_err(|e| LearnError::weights(&optim_path, e))?;
-    crate::run::write_json(&tmp.join(STATE_FILE), state)?;
-    let dir = checkpoint_dir(run_dir);
-    let _ = std::fs::remove_dir_all(&old);
-    if dir.exists() {
-        std::fs::rename(&dir, &old).map_err(|e| LearnError::io(&dir, e))?;
-    }
-    std::fs::rename(&tmp, &dir).map_err(|e| LearnError::io(&dir, e))?;
-    let _ = std::fs::remove_dir_all(&old);
-    Ok(())
-}
-
-fn load_checkpoint<M: Module>(dir: &Path, model: M) -> Result<(M, ModuleOptimizer, LoopState)> {
-    let state_path = dir.join(STATE_FILE);
-    let state: LoopState = crate::run::read_json(&state_path)?;
-    let model_path = dir.join(MODEL_FILE);
-    let model = model
-        .try_load_file(&model_path)
-        .map_err(|e| LearnError::weights(&model_path, e))?;
-    let optim_path = dir.join(OPTIM_FILE);
-    let optim = adam()
-        .load(&optim_path)
-        .map_err(|e| LearnError::weights(&optim_path, e))?;
-    Ok((model, optim, state))
-}
-
-/// `loss.png`: training loss (red) and validation loss (blue) against the step.
-fn write_loss_plot(run_dir: &Path, metrics: &MetricsLog) -> Result<()> {
-    let rows = metrics.rows()?;
-    let train = rows.iter().map(|r| (r.step as f32, r.train_loss)).collect();
-    let val = rows
-        .iter()
-        .filter_map(|r| r.val_loss.map(|v| (r.step as f32, v)))
-        .collect();
-    let series = vec![
-        Series {
-            label: "train".into(),
-            points: train,
-            color: RED,
-        },
-        Series {
-            label: "validation".into(),
-            points: val,
-            color: BLUE,
-        },
-    ];
-    let panel = Panel {
-        title: "loss".into(),
-        x_label: "step".into(),
-        series,
-    };
-    write_panels(&run_dir.join("loss.png"), &[panel])
 }

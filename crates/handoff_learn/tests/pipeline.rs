@@ -7,8 +7,9 @@ use common::*;
 use handoff_core::{Action, ActionSpace, Embodiment, Env, EpisodeKind, Observation, StepOutcome};
 use handoff_learn::data::idm_samples;
 use handoff_learn::idm::IdmTask;
+use handoff_learn::metrics::MetricsLog;
 use handoff_learn::nets::bc::BcPolicyNet;
-use handoff_learn::run::{MetricsLog, ModelCard, ModelKind};
+use handoff_learn::run::{ModelCard, ModelKind};
 use handoff_learn::train::{train, LoopSettings, TrainTask};
 use handoff_learn::*;
 use rand_chacha::ChaCha8Rng;
@@ -16,8 +17,15 @@ use std::cell::Cell;
 use std::marker::PhantomData;
 use std::path::Path;
 
-fn play() -> Vec<handoff_core::Dataset> {
-    vec![dataset(10, 30, 1, Embodiment::Robot, EpisodeKind::Play)]
+fn play() -> Vec<InputDataset> {
+    vec![InputDataset::new(
+        "memory/play",
+        dataset(10, 30, 1, Embodiment::Robot, EpisodeKind::Play),
+    )]
+}
+
+fn rows(run: &Path) -> Vec<handoff_learn::metrics::MetricsRow> {
+    MetricsLog::open_existing(&RunDir::new(run)).rows().unwrap()
 }
 
 fn quiet() -> RunOptions {
@@ -28,8 +36,10 @@ fn quiet() -> RunOptions {
 fn idm_loss_falls_and_run_folder_is_complete() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("idm");
-    let summary = train_idm(&idm_config(60), &play(), &run, quiet()).unwrap();
-    let rows = MetricsLog::open_existing(&run).rows().unwrap();
+    let summary = train_idm(&idm_config(60), &play(), &run, quiet())
+        .unwrap()
+        .into_summary();
+    let rows = rows(&run);
     assert_eq!(rows.len(), 6);
     let (first, last) = (rows[0].train_loss, rows[5].train_loss);
     assert!(last < 0.8 * first, "loss did not fall: {first} -> {last}");
@@ -55,7 +65,7 @@ fn idm_loss_falls_and_run_folder_is_complete() {
         &play(),
         &run,
         RunOptions {
-            overwrite: true,
+            on_existing: OnExisting::Overwrite,
             ..quiet()
         },
     )
@@ -85,14 +95,14 @@ fn resume_continues_identically_to_an_uninterrupted_run() {
         &play(),
         &split,
         RunOptions {
-            resume: true,
+            on_existing: OnExisting::Resume,
             ..quiet()
         },
     )
-    .unwrap();
+    .unwrap()
+    .into_summary();
     assert_eq!(resumed.steps, 20);
-    let a = MetricsLog::open_existing(&whole).rows().unwrap();
-    let b = MetricsLog::open_existing(&split).rows().unwrap();
+    let (a, b) = (rows(&whole), rows(&split));
     assert_eq!(
         a.iter()
             .map(|r| (r.step, r.train_loss, r.val_loss))
@@ -101,9 +111,11 @@ fn resume_continues_identically_to_an_uninterrupted_run() {
             .map(|r| (r.step, r.train_loss, r.val_loss))
             .collect::<Vec<_>>()
     );
-    let (la, _) = label(&whole, &human).unwrap();
-    let (lb, _) = label(&split, &human).unwrap();
-    assert_eq!(la, lb);
+    let weights = |run: &Path| std::fs::read(RunDir::new(run).weights()).unwrap();
+    assert!(weights(&whole) == weights(&split), "resumed weights differ");
+    let la = label(&whole, &human).unwrap();
+    let lb = label(&split, &human).unwrap();
+    assert_eq!(la.labeled, lb.labeled);
 }
 
 #[test]
@@ -118,7 +130,7 @@ fn resume_refuses_a_changed_config() {
         &play(),
         &run,
         RunOptions {
-            resume: true,
+            on_existing: OnExisting::Resume,
             ..quiet()
         },
     )
@@ -162,7 +174,7 @@ fn a_run_killed_mid_window_resumes_to_the_same_metrics_and_weights() {
     let data = play();
     let mut config = idm_config(20);
     config.train.validate_every = 4; // rows at 4, 8, 12, ...; checkpoints at 10, 20
-    let (splits, shape) = idm_samples(&data, 0.2, 3).unwrap();
+    let (splits, shape) = idm_samples(&[&data[0].dataset], 0.2, 3).unwrap();
     let network = config.resolve(shape.image_size, 4).unwrap();
     let fresh =
         || handoff_learn::nets::seeded_init(network.init(&training_device()), config.train.seed);
@@ -175,16 +187,17 @@ fn a_run_killed_mid_window_resumes_to_the_same_metrics_and_weights() {
         calls: Cell::new(0),
         nan_from,
     };
-    fn settings(run: &Path, resume: bool) -> LoopSettings<'_> {
+    fn settings(run: &RunDir, resume: bool) -> LoopSettings<'_> {
         LoopSettings {
-            run_dir: run,
+            run,
             resume,
             progress: false,
             device: training_device(),
         }
     }
+    let (whole, killed) = (RunDir::new(whole), RunDir::new(killed));
     for run in [&whole, &killed] {
-        std::fs::create_dir_all(run).unwrap();
+        std::fs::create_dir_all(run.root()).unwrap();
     }
     let (a, _) = train(
         &task(usize::MAX),
@@ -211,10 +224,8 @@ fn a_run_killed_mid_window_resumes_to_the_same_metrics_and_weights() {
         &settings(&killed, true),
     )
     .unwrap();
-    let rows = |run: &Path| {
-        MetricsLog::open_existing(run)
-            .rows()
-            .unwrap()
+    let rows = |run: &RunDir| {
+        rows(run.root())
             .iter()
             .map(|r| (r.step, r.train_loss, r.val_loss))
             .collect::<Vec<_>>()
@@ -243,7 +254,7 @@ fn nan_loss_stops_the_run_with_a_clear_error_and_keeps_the_checkpoint() {
     std::fs::create_dir_all(&run).unwrap();
     let data = play();
     let config = idm_config(30);
-    let (splits, shape) = idm_samples(&data, 0.2, 3).unwrap();
+    let (splits, shape) = idm_samples(&[&data[0].dataset], 0.2, 3).unwrap();
     let device = training_device();
     let model = config.resolve(shape.image_size, 4).unwrap().init(&device);
     let task = NanAfter {
@@ -255,8 +266,9 @@ fn nan_loss_stops_the_run_with_a_clear_error_and_keeps_the_checkpoint() {
         calls: Cell::new(0),
         nan_from: 15,
     };
+    let run = RunDir::new(run);
     let settings = LoopSettings {
-        run_dir: &run,
+        run: &run,
         resume: false,
         progress: false,
         device,
@@ -272,7 +284,7 @@ fn nan_loss_stops_the_run_with_a_clear_error_and_keeps_the_checkpoint() {
         other => panic!("unexpected error {other}"),
     }
     assert!(err.to_string().contains("NaN"), "{err}");
-    assert!(run.join("checkpoint/state.json").exists());
+    assert_eq!(run.state(), RunState::Resumable);
 }
 
 #[test]
@@ -281,7 +293,9 @@ fn labeling_sets_grasp_state_from_previous_prediction_and_reports_quality() {
     let run = dir.path().join("idm");
     train_idm(&idm_config(30), &play(), &run, quiet()).unwrap();
     let human = dataset(3, 12, 5, Embodiment::Human, EpisodeKind::Demo);
-    let (labeled, report) = label(&run, &human).unwrap();
+    let Labeling {
+        labeled, report, ..
+    } = label(&run, &human).unwrap();
     for episode in &labeled.episodes {
         assert_eq!(episode.steps.len(), 12);
         let actions: Vec<Action> = episode.steps.iter().map(|s| s.action.unwrap()).collect();
@@ -321,11 +335,24 @@ fn labeling_sets_grasp_state_from_previous_prediction_and_reports_quality() {
     assert!(written.iter().all(|p| p.exists()));
 }
 
-/// A one-dimensional toy environment: success after `goal` steps of positive x commands.
+/// A one-dimensional toy environment: progress on every step whose x command is positive,
+/// success at `goal`. It records what it was sent, so a test can replay the rollout by hand.
 struct CountingEnv {
     progress: usize,
     goal: usize,
     previous: Option<Action>,
+    received: Vec<Action>,
+}
+
+impl CountingEnv {
+    fn new(goal: usize) -> Self {
+        CountingEnv {
+            progress: 0,
+            goal,
+            previous: None,
+            received: Vec::new(),
+        }
+    }
 }
 
 impl Env for CountingEnv {
@@ -339,8 +366,9 @@ impl Env for CountingEnv {
         Ok(self.observation())
     }
     fn step(&mut self, action: &Action) -> std::result::Result<StepOutcome, Self::Error> {
-        self.progress += usize::from(action.delta_position[0] > -2.0);
+        self.progress += usize::from(action.delta_position[0] > 0.0);
         self.previous = Some(*action);
+        self.received.push(*action);
         Ok(StepOutcome {
             observation: self.observation(),
             success: self.success(),
@@ -372,20 +400,41 @@ impl CountingEnv {
     }
 }
 
+/// The rollout `evaluate` should produce, stepped by hand: (success, steps, actions).
+fn replay(policy: &mut TrainedPolicy, goal: usize, horizon: usize) -> (bool, usize, Vec<Action>) {
+    let mut env = CountingEnv::new(goal);
+    let mut observation = env.reset(0).unwrap();
+    let mut actions = Vec::new();
+    for step in 1..=horizon {
+        let action = handoff_core::Policy::act(policy, &observation).unwrap();
+        actions.push(action);
+        let outcome = env.step(&action).unwrap();
+        if outcome.success {
+            return (true, step, actions);
+        }
+        observation = outcome.observation;
+    }
+    (false, horizon, actions)
+}
+
 #[test]
 fn bc_weights_load_back_identically_and_the_policy_runs_in_an_env() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("bc");
     let demos = dataset(6, 20, 2, Embodiment::Robot, EpisodeKind::Demo);
-    let summary = train_bc(&bc_config(30), &[demos.clone()], &run, quiet()).unwrap();
+    let data = [InputDataset::new("memory/demos", demos.clone())];
+    let summary = train_bc(&bc_config(30), &data, &run, quiet())
+        .unwrap()
+        .into_summary();
     assert!(summary.final_train_loss.is_finite());
     let mut policy = TrainedPolicy::load(&run).unwrap();
+    assert_eq!(policy.trained_tasks(), Some(vec!["square"]));
     // The final checkpoint holds the same weights in burn's own format.
     let config = policy.card().policy.clone().unwrap();
     let device = inference_device();
     let reference: BcPolicyNet = config
         .init(&device)
-        .try_load_file(run.join("checkpoint/model.bpk"))
+        .try_load_file(RunDir::new(&run).checkpoint().model())
         .unwrap()
         .valid();
     let observations: Vec<&Observation> = demos.episodes[0]
@@ -403,18 +452,21 @@ fn bc_weights_load_back_identically_and_the_policy_runs_in_an_env() {
     let grasp = handoff_learn::data::rows_tensor(&rows, 1, &device);
     let expected = handoff_learn::data::tensor_rows(reference.forward(images, grasp).mean).unwrap();
     assert_eq!(loaded, expected);
-    let mut env = CountingEnv {
-        progress: 0,
-        goal: 3,
-        previous: None,
-    };
-    let rollouts = evaluate(&mut env, &mut policy, &[0, 1], 10, true).unwrap();
+    // `evaluate` must do exactly what stepping the env by hand with the policy does.
+    let (goal, horizon) = (3, 10);
+    let (success, steps, actions) = replay(&mut policy, goal, horizon);
+    let mut env = CountingEnv::new(goal);
+    let rollouts = evaluate(&mut env, &mut policy, &[0, 1], horizon, true).unwrap();
     assert_eq!(rollouts.len(), 2);
-    assert!(rollouts
+    for r in &rollouts {
+        assert_eq!((r.success, r.steps), (success, steps));
+        assert_eq!(r.frames.as_ref().unwrap().len(), steps + 1);
+    }
+    assert_eq!(env.received, [actions.clone(), actions].concat());
+    assert!(env
+        .received
         .iter()
-        .all(|r| r.success && r.steps == 3 && r.frames.as_ref().unwrap().len() == 4));
-    let action = handoff_core::Policy::act(&mut policy, observations[0]).unwrap();
-    assert!(action.gripper == 1.0 || action.gripper == -1.0);
+        .all(|a| a.gripper == 1.0 || a.gripper == -1.0));
 }
 
 #[test]
@@ -423,8 +475,8 @@ fn no_grasp_state_ablation_trains() {
     let mut config = bc_config(5);
     config.network.grasp_state = false;
     let demos = dataset(3, 10, 4, Embodiment::Robot, EpisodeKind::Demo);
-    train_bc(&config, &[demos], &dir.path().join("ng"), quiet()).unwrap();
+    let data = [InputDataset::new("memory/demos", demos)];
+    train_bc(&config, &data, &dir.path().join("ng"), quiet()).unwrap();
     let card = ModelCard::read(&dir.path().join("ng"), ModelKind::BcPolicy).unwrap();
     assert!(!card.policy.unwrap().grasp_state);
-    let _ = Path::new("");
 }

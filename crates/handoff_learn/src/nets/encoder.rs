@@ -5,6 +5,10 @@ use burn::nn::{Linear, LinearConfig, PaddingConfig2d, Relu};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// Kernel size of every conv layer (no padding: each layer shrinks its input by `KERNEL - 1`
+/// before the stride).
+pub const KERNEL: usize = 3;
+
 /// Sizes of an [`Encoder`]: conv layers (kernel 3, padding 0) then two feed-forward layers,
 /// each followed by batch normalization and ReLU.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -27,7 +31,7 @@ pub struct EncoderConfig {
 impl EncoderConfig {
     /// Spatial size `[h, w]` after the conv stack.
     pub fn conv_output_size(&self) -> [usize; 2] {
-        let shrink = |n: usize, s: usize| (n.saturating_sub(3)) / s + 1;
+        let shrink = |n: usize, s: usize| (n.saturating_sub(KERNEL)) / s + 1;
         let fold = |n: usize| self.strides.iter().fold(n, |n, &s| shrink(n, s));
         [fold(self.image_size[0]), fold(self.image_size[1])]
     }
@@ -38,13 +42,49 @@ impl EncoderConfig {
         self.filters * h * w
     }
 
+    /// Spatial size `[h, w]` after each conv layer, in order.
+    pub fn conv_layer_sizes(&self) -> Vec<[usize; 2]> {
+        let shrink = |n: usize, s: usize| (n.saturating_sub(KERNEL)) / s + 1;
+        let mut size = self.image_size;
+        self.strides
+            .iter()
+            .map(|&s| {
+                size = size.map(|n| shrink(n, s));
+                size
+            })
+            .collect()
+    }
+
+    /// Activations one training sample keeps for the backward pass (in floats): the input, and
+    /// the conv / batch-norm / ReLU outputs of every layer.
+    pub fn activation_floats_per_sample(&self) -> usize {
+        let [h, w] = self.image_size;
+        let convs: usize = self
+            .conv_layer_sizes()
+            .iter()
+            .map(|[h, w]| 3 * self.filters * h * w)
+            .sum();
+        self.in_channels * h * w + convs + 3 * (self.hidden + self.latent)
+    }
+
+    /// Number of trainable parameters (weights and biases of conv, linear and batch-norm layers).
+    pub fn parameter_count(&self) -> usize {
+        let kernel = KERNEL * KERNEL;
+        let first = self.in_channels * self.filters * kernel;
+        let rest = (self.strides.len().saturating_sub(1)) * self.filters * self.filters * kernel;
+        let conv_biases_and_norms = self.strides.len() * 3 * self.filters;
+        let fc1 = self.flat_features() * self.hidden + 3 * self.hidden;
+        let fc2 = self.hidden * self.latent + 3 * self.latent;
+        first + rest + conv_biases_and_norms + fc1 + fc2
+    }
+
     /// Builds the encoder.
     pub fn init(&self, device: &Device) -> Encoder {
         let mut convs = Vec::new();
         let mut conv_norms = Vec::new();
         let mut channels = self.in_channels;
         for &stride in &self.strides {
-            let conv = Conv2dConfig::new([channels, self.filters], [3, 3])
+            let conv = Conv2dConfig::new([channels, self.filters], [KERNEL, KERNEL])
                 .with_stride([stride, stride])
                 .with_padding(PaddingConfig2d::Valid);
             convs.push(conv.init(device));

@@ -1,0 +1,134 @@
+//! The datasets a run is trained on: each with the folder it came from, checked to be distinct,
+//! and recorded in the run folder (`training_data.json`) so evaluation can tell which tasks a
+//! policy knows and a resume can refuse data of another task or action space.
+use crate::error::{LearnError, Result};
+use handoff_core::{ActionSpace, Dataset};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A dataset given to training, with the folder it was read from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InputDataset {
+    /// The dataset folder as given.
+    pub path: PathBuf,
+    /// Its contents.
+    pub dataset: Dataset,
+}
+
+impl InputDataset {
+    /// Reads the dataset folder `path`.
+    pub fn read(path: impl Into<PathBuf>) -> Result<Self> {
+        let path = path.into();
+        let dataset = Dataset::read(&path)?;
+        Ok(InputDataset { path, dataset })
+    }
+
+    /// A dataset already in memory, named by the folder it was read from (or would be written to).
+    pub fn new(path: impl Into<PathBuf>, dataset: Dataset) -> Self {
+        InputDataset {
+            path: path.into(),
+            dataset,
+        }
+    }
+}
+
+/// Refuses the same dataset folder twice, however its path is spelled.
+pub fn check_distinct(inputs: &[InputDataset]) -> Result<()> {
+    let canonical: Vec<PathBuf> = inputs.iter().map(|i| canonical(&i.path)).collect();
+    for (i, a) in canonical.iter().enumerate() {
+        if let Some(j) = canonical[..i].iter().position(|b| b == a) {
+            return Err(LearnError::DuplicateDataset {
+                first: inputs[j].path.clone(),
+                second: inputs[i].path.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// `path` with links and `.`/`..` resolved where it exists, otherwise made absolute.
+fn canonical(path: &Path) -> PathBuf {
+    path.canonicalize()
+        .or_else(|_| std::path::absolute(path))
+        .unwrap_or_else(|_| path.to_path_buf())
+}
+
+/// One dataset a run was trained on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainedOn {
+    /// The dataset folder as given to training.
+    pub path: PathBuf,
+    /// The dataset's task (`info.task`).
+    pub task: String,
+    /// Its action space.
+    pub action_space: ActionSpace,
+    /// Its number of episodes.
+    pub episodes: usize,
+}
+
+/// `training_data.json`: every dataset of a run, in the order given.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingData {
+    /// The datasets.
+    pub datasets: Vec<TrainedOn>,
+}
+
+impl TrainingData {
+    /// The record of `inputs`.
+    pub fn of(inputs: &[InputDataset]) -> Self {
+        let datasets = inputs
+            .iter()
+            .map(|i| TrainedOn {
+                path: i.path.clone(),
+                task: i.dataset.info.task.clone(),
+                action_space: i.dataset.info.action_space,
+                episodes: i.dataset.episodes.len(),
+            })
+            .collect();
+        TrainingData { datasets }
+    }
+
+    /// The tasks trained on, each once, in order of first appearance.
+    pub fn tasks(&self) -> Vec<&str> {
+        let mut tasks: Vec<&str> = Vec::new();
+        for d in &self.datasets {
+            if !tasks.contains(&d.task.as_str()) {
+                tasks.push(&d.task);
+            }
+        }
+        tasks
+    }
+
+    fn action_spaces(&self) -> Vec<ActionSpace> {
+        let mut spaces = Vec::new();
+        for d in &self.datasets {
+            if !spaces.contains(&d.action_space) {
+                spaces.push(d.action_space);
+            }
+        }
+        spaces
+    }
+
+    /// Refuses to continue the run of `run` (trained on `self`) with `given`: the tasks and
+    /// action spaces must be the same.
+    pub fn check_same_kind(&self, given: &TrainingData, run: &Path) -> Result<()> {
+        let (mut tasks, mut given_tasks) = (self.tasks(), given.tasks());
+        tasks.sort_unstable();
+        given_tasks.sort_unstable();
+        let (spaces, given_spaces) = (self.action_spaces(), given.action_spaces());
+        let same_spaces =
+            spaces.len() == given_spaces.len() && spaces.iter().all(|s| given_spaces.contains(s));
+        if tasks == given_tasks && same_spaces {
+            return Ok(());
+        }
+        Err(LearnError::ResumeData {
+            run: run.to_path_buf(),
+            reason: format!(
+                "it was trained on tasks {tasks:?} with action spaces {spaces:?}, the data given \
+                 has tasks {given_tasks:?} with {given_spaces:?}"
+            ),
+        })
+    }
+}
