@@ -58,7 +58,7 @@ pub fn run(args: Args) -> Result<()> {
         args.idm.display()
     );
     if skipped_one_frame_episodes > 0 {
-        println!("skipped {skipped_one_frame_episodes} one-frame episodes (no pair to label)");
+        println!("skipped {skipped_one_frame_episodes} one-frame episode(s) (no pair to label)");
     }
     if let Some(report) = report {
         let dir = args

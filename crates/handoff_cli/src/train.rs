@@ -94,7 +94,7 @@ fn print_outcome(outcome: &RunOutcome) {
     }
     if s.skipped_episodes > 0 {
         println!(
-            "skipped {} episodes without a usable sample (e.g. one frame)",
+            "skipped {} episode(s) without a usable sample (e.g. one frame)",
             s.skipped_episodes
         );
     }

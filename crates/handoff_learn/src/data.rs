@@ -169,7 +169,7 @@ fn split_by_sample<S>(
     }
     splits.split = SplitKind::Samples;
     splits.warnings.push(format!(
-        "validation split by sample, not by episode: {episode_count} episodes with {n} samples are \
+        "validation split by sample, not by episode: {episode_count} episode(s) with {n} samples are \
          too few to hold out whole episodes and keep at least {} samples for training; held-out \
          samples neighbour training samples, so the validation loss is optimistic",
         train_floor(n, fraction)
