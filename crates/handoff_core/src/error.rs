@@ -108,6 +108,20 @@ pub enum CoreError {
         /// The process holding the lock.
         pid: u32,
     },
+    /// A killed writer left the previous contents of an output aside, and the output is gone.
+    #[error("{old} holds the previous contents of {path}, left by a writer that was killed while replacing it; move it back to {path} (or delete it) and try again")]
+    Orphaned {
+        /// The output path.
+        path: PathBuf,
+        /// The folder (or file) holding its previous contents.
+        old: PathBuf,
+    },
+    /// A file was given where a dataset folder is expected.
+    #[error("{path} is a file, not a dataset folder")]
+    NotAFolder {
+        /// The path given.
+        path: PathBuf,
+    },
     /// A value given to a constructor is invalid (wrong length, non-finite, out of range).
     #[error("invalid {what}: {reason}")]
     Invalid {

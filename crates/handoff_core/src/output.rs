@@ -159,36 +159,43 @@ fn absolute(path: &Path) -> PathBuf {
 }
 
 /// An exclusive claim on an output path while it is written; released on drop.
+///
+/// On Unix the claim is an advisory `flock` on `.NAME.lock`, so the operating system releases
+/// it when the holder exits, however it exits (a killed writer never blocks the next one, and a
+/// recycled PID in a leftover lock file does not matter). The file holds the holder's PID for
+/// the error message of a second writer.
 #[derive(Debug)]
 pub struct OutputLock {
     path: PathBuf,
+    /// The open, locked lock file; closing it releases the lock.
+    _file: std::fs::File,
 }
 
 impl OutputLock {
-    /// Claims `out` by creating `.NAME.lock` beside it exclusively. A lock left by a process
-    /// that no longer runs is taken over; one held by a live process is an error naming it.
+    /// Claims `out` through the lock file `.NAME.lock` beside it. A claim held by a running
+    /// writer (another process, or another thread of this one) is an error naming its PID.
     pub fn acquire(out: &Path) -> Result<OutputLock> {
         let path = sibling(out, "lock")?;
-        for _ in 0..2 {
-            match create_exclusive(&path) {
-                Ok(()) => return Ok(OutputLock { path }),
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    match lock_holder(&path) {
-                        Some(pid) if pid_alive(pid) => {
-                            return Err(CoreError::BeingWritten {
-                                path: out.into(),
-                                pid,
-                            })
-                        }
-                        _ => remove_stale(&path)?,
-                    }
+        // Retried only when the holder removed the file between our open and our lock.
+        for _ in 0..16 {
+            let file = open_lock_file(&path)?;
+            match try_lock(&file).map_err(|e| CoreError::io(&path, e))? {
+                false => {
+                    return Err(CoreError::BeingWritten {
+                        path: out.into(),
+                        pid: wait_for_holder(&path),
+                    })
                 }
-                Err(e) => return Err(CoreError::io(&path, e)),
+                true if same_file(&file, &path) => {
+                    write_pid(&file).map_err(|e| CoreError::io(&path, e))?;
+                    return Ok(OutputLock { path, _file: file });
+                }
+                true => continue,
             }
         }
         Err(CoreError::BeingWritten {
             path: out.into(),
-            pid: lock_holder(&path).unwrap_or(0),
+            pid: wait_for_holder(&path),
         })
     }
 
@@ -200,29 +207,79 @@ impl OutputLock {
 
 impl Drop for OutputLock {
     fn drop(&mut self) {
-        // Best effort: a lock left behind is recognised as stale by the next writer.
+        // Removed while still locked, then unlocked when the file closes: a writer that opened
+        // the old file meanwhile sees that it is no longer at the path and opens the new one.
+        // Best effort: a file left behind is unlocked, and the next writer takes it.
         let _ = std::fs::remove_file(&self.path);
     }
 }
 
-fn create_exclusive(path: &Path) -> std::io::Result<()> {
-    let mut file = std::fs::OpenOptions::new()
+fn open_lock_file(path: &Path) -> Result<std::fs::File> {
+    std::fs::OpenOptions::new()
+        .read(true)
         .write(true)
-        .create_new(true)
-        .open(path)?;
-    write!(file, "{}", std::process::id())
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(|e| CoreError::io(path, e))
+}
+
+/// Takes an exclusive lock without waiting; `false` when someone else holds it.
+#[cfg(unix)]
+fn try_lock(file: &std::fs::File) -> std::io::Result<bool> {
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: `flock` on a file descriptor this function borrows for the whole call.
+    let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if rc == 0 {
+        return Ok(true);
+    }
+    let err = std::io::Error::last_os_error();
+    match err.raw_os_error() {
+        Some(libc::EWOULDBLOCK) => Ok(false),
+        _ => Err(err),
+    }
+}
+
+/// Without `flock`, an empty lock file counts as free and one holding a PID as taken.
+#[cfg(not(unix))]
+fn try_lock(file: &std::fs::File) -> std::io::Result<bool> {
+    Ok(file.metadata()?.len() == 0)
+}
+
+/// Whether the open `file` is still the one at `path` (the holder may have removed it).
+#[cfg(unix)]
+fn same_file(file: &std::fs::File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (file.metadata(), std::fs::metadata(path)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+#[cfg(not(unix))]
+fn same_file(_file: &std::fs::File, path: &Path) -> bool {
+    path.exists()
+}
+
+fn write_pid(mut file: &std::fs::File) -> std::io::Result<()> {
+    file.set_len(0)?;
+    write!(file, "{}", std::process::id())?;
+    file.flush()
+}
+
+/// The PID in a lock file whose holder has just taken it (it writes its PID right after).
+fn wait_for_holder(path: &Path) -> u32 {
+    for _ in 0..100 {
+        if let Some(pid) = lock_holder(path) {
+            return pid;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    0
 }
 
 fn lock_holder(path: &Path) -> Option<u32> {
     std::fs::read_to_string(path).ok()?.trim().parse().ok()
-}
-
-fn remove_stale(path: &Path) -> Result<()> {
-    match std::fs::remove_file(path) {
-        Ok(()) => Ok(()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-        Err(e) => Err(CoreError::io(path, e)),
-    }
 }
 
 /// Whether a process with this PID runs on this machine.
@@ -254,44 +311,111 @@ pub fn sibling(out: &Path, kind: &str) -> Result<PathBuf> {
 }
 
 /// Removes temporary siblings `.NAME.tmp-PID` / `.NAME.old-PID` (of files or folders) left in
-/// `parent` by processes that no longer run; returns what was removed.
+/// `parent` by processes that no longer run; returns what was removed. An `.NAME.old-PID`
+/// whose `NAME` is missing is kept: its writer was killed between moving the old `NAME` aside
+/// and moving the new one in, so it is the only copy of `NAME` ([`clean_stale_siblings`]
+/// reports it).
 pub fn clean_stale_temporaries(parent: &Path) -> Result<Vec<PathBuf>> {
-    let entries = match std::fs::read_dir(parent) {
-        Ok(entries) => entries,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(CoreError::io(parent, e)),
-    };
     let mut removed = Vec::new();
-    for entry in entries {
-        let entry = entry.map_err(|e| CoreError::io(parent, e))?;
-        let name = entry.file_name().to_string_lossy().to_string();
-        let Some(pid) = temporary_pid(&name) else {
-            continue;
-        };
-        if pid_alive(pid) {
+    for temp in temporaries(parent)? {
+        if pid_alive(temp.pid) || temp.is_only_copy(parent) {
             continue;
         }
-        let path = entry.path();
-        let result = match path.is_dir() {
-            true => std::fs::remove_dir_all(&path),
-            false => std::fs::remove_file(&path),
-        };
-        result.map_err(|e| CoreError::io(&path, e))?;
-        removed.push(path);
+        temp.remove()?;
+        removed.push(temp.path);
     }
     removed.sort();
     Ok(removed)
 }
 
-/// The PID of a temporary name `.NAME.tmp-PID` or `.NAME.old-PID`.
-fn temporary_pid(name: &str) -> Option<u32> {
-    if !name.starts_with('.') {
-        return None;
+/// Removes the temporary siblings of `out` (`.NAME.tmp-PID`, `.NAME.old-PID`) left by writers
+/// that no longer run, or by an earlier process with this one's PID; call it while holding
+/// `out`'s [`OutputLock`]. Fails when an `.NAME.old-PID` is the only copy of a missing `out`,
+/// so that nothing is written over the way to get it back.
+pub fn clean_stale_siblings(out: &Path) -> Result<Vec<PathBuf>> {
+    let name = out
+        .file_name()
+        .ok_or_else(|| CoreError::field(out, "path", "output path has no folder name"))?
+        .to_string_lossy()
+        .to_string();
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let mut stale: Vec<Temporary> = temporaries(parent)?
+        .into_iter()
+        .filter(|t| t.base == name && (t.pid == std::process::id() || !pid_alive(t.pid)))
+        .collect();
+    if let Some(only_copy) = stale.iter().find(|t| t.is_only_copy(parent)) {
+        return Err(CoreError::Orphaned {
+            path: out.into(),
+            old: only_copy.path.clone(),
+        });
     }
-    let (head, pid) = name.rsplit_once('-')?;
-    (head.ends_with(".tmp") || head.ends_with(".old"))
-        .then(|| pid.parse().ok())
-        .flatten()
+    stale.sort_by(|a, b| a.path.cmp(&b.path));
+    for temp in &stale {
+        temp.remove()?;
+    }
+    Ok(stale.into_iter().map(|t| t.path).collect())
+}
+
+/// A temporary sibling: `.BASE.tmp-PID` (a write in progress) or `.BASE.old-PID` (the previous
+/// `BASE`, moved aside while it is replaced).
+#[derive(Debug)]
+struct Temporary {
+    path: PathBuf,
+    base: String,
+    old: bool,
+    pid: u32,
+}
+
+impl Temporary {
+    /// Parses a file name `.BASE.tmp-PID` or `.BASE.old-PID`.
+    fn parse(parent: &Path, name: &str) -> Option<Temporary> {
+        let (head, pid) = name.strip_prefix('.')?.rsplit_once('-')?;
+        let pid = pid.parse().ok()?;
+        let (base, old) = match (head.strip_suffix(".tmp"), head.strip_suffix(".old")) {
+            (Some(base), _) => (base, false),
+            (None, Some(base)) => (base, true),
+            (None, None) => return None,
+        };
+        Some(Temporary {
+            path: parent.join(name),
+            base: base.to_string(),
+            old,
+            pid,
+        })
+    }
+
+    /// Whether this is the previous contents of a `BASE` that no longer exists.
+    fn is_only_copy(&self, parent: &Path) -> bool {
+        self.old && std::fs::symlink_metadata(parent.join(&self.base)).is_err()
+    }
+
+    fn remove(&self) -> Result<()> {
+        let result = match self.path.is_dir() {
+            true => std::fs::remove_dir_all(&self.path),
+            false => std::fs::remove_file(&self.path),
+        };
+        result.map_err(|e| CoreError::io(&self.path, e))
+    }
+}
+
+/// The temporary siblings in `parent` (none when `parent` does not exist).
+fn temporaries(parent: &Path) -> Result<Vec<Temporary>> {
+    let entries = match std::fs::read_dir(parent) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(CoreError::io(parent, e)),
+    };
+    let mut out = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| CoreError::io(parent, e))?;
+        if let Some(temp) = Temporary::parse(parent, &entry.file_name().to_string_lossy()) {
+            out.push(temp);
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -346,9 +470,57 @@ mod tests {
         for dir in [&dead, &live, &other] {
             std::fs::create_dir(dir).unwrap();
         }
+        std::fs::write(tmp.path().join("x.json"), "new").unwrap();
         std::fs::write(tmp.path().join(".x.json.old-4000000001"), "").unwrap();
+        let only_copy = tmp.path().join(".y.json.old-4000000001");
+        std::fs::write(&only_copy, "the only copy of y.json").unwrap();
         let removed = clean_stale_temporaries(tmp.path()).unwrap();
         assert_eq!(removed.len(), 2, "{removed:?}");
         assert!(!dead.exists() && live.exists() && other.exists());
+        assert!(
+            only_copy.exists(),
+            "the only copy of a missing output is kept"
+        );
+    }
+
+    #[test]
+    fn a_lock_left_by_a_killed_writer_is_free_and_a_held_one_is_not() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("ds");
+        // A killed writer leaves its file behind, unlocked, maybe naming a PID now reused.
+        std::fs::write(tmp.path().join(".ds.lock"), "1").unwrap();
+        let lock = OutputLock::acquire(&out).unwrap();
+        let thread_err = std::thread::scope(|s| s.spawn(|| OutputLock::acquire(&out)).join())
+            .unwrap()
+            .unwrap_err();
+        assert!(
+            matches!(thread_err, CoreError::BeingWritten { pid, .. } if pid == std::process::id()),
+            "{thread_err}"
+        );
+        drop(lock);
+        assert!(!tmp.path().join(".ds.lock").exists(), "lock file removed");
+        drop(OutputLock::acquire(&out).unwrap());
+    }
+
+    #[test]
+    fn stale_siblings_of_one_output_are_removed_under_its_lock() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("ds");
+        let own = tmp.path().join(format!(".ds.tmp-{}", std::process::id()));
+        let dead = tmp.path().join(".ds.tmp-4000000000");
+        let neighbour = tmp.path().join(".dsx.tmp-4000000000");
+        let old = tmp.path().join(".ds.old-4000000000");
+        for dir in [&own, &dead, &neighbour, &old] {
+            std::fs::create_dir(dir).unwrap();
+        }
+        let _lock = OutputLock::acquire(&out).unwrap();
+        let err = clean_stale_siblings(&out).unwrap_err();
+        assert!(matches!(err, CoreError::Orphaned { .. }), "{err}");
+        assert!(err.to_string().contains("move it back"), "{err}");
+        assert!(old.exists(), "the only copy of a missing output is kept");
+        std::fs::create_dir(&out).unwrap();
+        let removed = clean_stale_siblings(&out).unwrap();
+        assert_eq!(removed.len(), 3, "{removed:?}");
+        assert!(!own.exists() && !dead.exists() && !old.exists() && neighbour.exists());
     }
 }
