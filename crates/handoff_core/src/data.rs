@@ -357,6 +357,43 @@ mod tests {
         assert_eq!(grasp_state_from_previous(Some(&open)), GRIPPER_OPEN);
     }
 
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        proptest! {
+            #[test]
+            fn an_action_round_trips_through_its_components(
+                values in proptest::collection::vec(-1.0f32..=1.0, 7),
+                rotation in any::<bool>(),
+            ) {
+                let space = match rotation {
+                    true => ActionSpace::PositionRotation,
+                    false => ActionSpace::Position,
+                };
+                let values = &values[7 - space.dim()..];
+                let action = Action::from_slice(space, values).unwrap();
+                prop_assert_eq!(action.space(), space);
+                prop_assert_eq!(action.to_vec(), values.to_vec());
+                prop_assert_eq!(Action::from_slice(space, &action.to_vec()).unwrap(), action);
+                prop_assert_eq!(action.clamped(), action);
+            }
+
+            #[test]
+            fn a_wrong_length_or_a_non_finite_component_is_refused(
+                len in 0usize..10,
+                bad in prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(f32::NEG_INFINITY)],
+                at in 0usize..4,
+            ) {
+                let values = vec![0.5f32; len];
+                prop_assert_eq!(Action::from_slice(ActionSpace::Position, &values).is_ok(), len == 4);
+                let mut values = vec![0.5f32; 4];
+                values[at] = bad;
+                prop_assert!(Action::from_slice(ActionSpace::Position, &values).is_err());
+            }
+        }
+    }
+
     #[test]
     fn frame_png_round_trip() {
         let mut f = Frame::black(7, 5);

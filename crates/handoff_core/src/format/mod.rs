@@ -18,7 +18,9 @@ mod info;
 mod read;
 mod write;
 
-use crate::data::{ActionSpace, CameraInfo, Embodiment, Episode, EpisodeKind};
+use crate::data::{
+    ActionSpace, CameraInfo, Embodiment, Episode, EpisodeKind, GRIPPER_CLOSE, GRIPPER_OPEN,
+};
 use serde::{Deserialize, Serialize};
 
 /// LeRobot codebase version written and accepted.
@@ -37,8 +39,41 @@ pub const TRUE_ACTION_KEY: &str = "ground_truth.action";
 pub enum WriteMode {
     /// Refuse when the folder exists.
     CreateNew,
-    /// Replace the folder (the old one is removed only after the new one is complete).
+    /// Replace the folder, if it is a dataset handoff wrote (the old one is removed only after
+    /// the new one is complete).
     Overwrite,
+}
+
+/// Checks the values of one action read from or written to the column `key`.
+///
+/// Every component lies in [-1, 1] (finite). The gripper of a commanded action, the `action`
+/// of robot data and every [`TRUE_ACTION_KEY`], is exactly -1 (close) or +1 (open); the
+/// `action` of human video was predicted by the inverse model, and its gripper may be any value
+/// in [-1, 1] (the sign decides).
+pub(crate) fn check_action_values(
+    info: &DatasetInfo,
+    key: &str,
+    action: &crate::data::Action,
+) -> std::result::Result<(), String> {
+    let names = info.action_space.names();
+    for (value, name) in action.to_vec().into_iter().zip(names) {
+        if !value.is_finite() {
+            return Err(format!(
+                "component `{name}` is {value}, not a finite number"
+            ));
+        }
+        if !(-1.0..=1.0).contains(&value) {
+            return Err(format!("component `{name}` is {value}, outside [-1, 1]"));
+        }
+    }
+    let commanded = key == TRUE_ACTION_KEY || info.embodiment == Embodiment::Robot;
+    if commanded && action.gripper != GRIPPER_CLOSE && action.gripper != GRIPPER_OPEN {
+        return Err(format!(
+            "gripper is {}, but a commanded gripper is {GRIPPER_CLOSE} (close) or {GRIPPER_OPEN} (open)",
+            action.gripper
+        ));
+    }
+    Ok(())
 }
 
 /// handoff's metadata of a dataset (stored under the `handoff` key of `meta/info.json`).
@@ -95,9 +130,42 @@ impl Dataset {
         read::read_dataset(root)
     }
 
-    /// Writes the dataset to `root` atomically (temporary folder, then rename).
+    /// Writes the dataset to `root` atomically (temporary folder, then rename), with its
+    /// [`OutputKind::Dataset`](crate::output::OutputKind) marker; see
+    /// [`Dataset::write_with_inputs`].
     pub fn write(&self, root: &std::path::Path, mode: WriteMode) -> crate::Result<()> {
-        write::write_dataset(self, root, mode)
+        self.write_with_inputs(root, mode, &[])
+    }
+
+    /// The checks [`Dataset::write_with_inputs`] makes on `root` before writing, for a command
+    /// to fail before a long computation; the write repeats them under the output lock.
+    pub fn check_target(
+        root: &std::path::Path,
+        mode: WriteMode,
+        inputs: &[&std::path::Path],
+    ) -> crate::Result<()> {
+        write::check_target(root, mode, inputs)
+    }
+
+    /// Writes the dataset to `root` atomically, refusing a `root` that is, holds or lies inside
+    /// one of `inputs` (the command's own input files and folders).
+    ///
+    /// The write holds `root`'s [`OutputLock`](crate::output::OutputLock) throughout, so a
+    /// concurrent writer of the same folder fails with [`CoreError::BeingWritten`] (or, once
+    /// this write is done, [`CoreError::Exists`]). Temporaries left beside `root` by killed
+    /// writers are removed first. [`WriteMode::Overwrite`] replaces only a dataset handoff
+    /// wrote: one with the dataset marker, or, from versions before markers, one whose
+    /// `meta/info.json` holds the `handoff` metadata key.
+    ///
+    /// [`CoreError::BeingWritten`]: crate::CoreError::BeingWritten
+    /// [`CoreError::Exists`]: crate::CoreError::Exists
+    pub fn write_with_inputs(
+        &self,
+        root: &std::path::Path,
+        mode: WriteMode,
+        inputs: &[&std::path::Path],
+    ) -> crate::Result<()> {
+        write::write_dataset(self, root, mode, inputs)
     }
 }
 

@@ -2,7 +2,8 @@
 use super::columns::{read_parquet, Columns};
 use super::info::{features, read_info, Info};
 use super::{
-    Dataset, DatasetInfo, ACTION_KEY, FORMAT_VERSION, IMAGE_KEY, STATE_KEY, TRUE_ACTION_KEY,
+    check_action_values, Dataset, DatasetInfo, ACTION_KEY, FORMAT_VERSION, IMAGE_KEY, STATE_KEY,
+    TRUE_ACTION_KEY,
 };
 use crate::data::{Action, Episode, Frame, Observation, Step};
 use crate::error::{CoreError, Result};
@@ -25,6 +26,7 @@ struct Rows {
     index: Vec<i64>,
     episode: Vec<i64>,
     frame: Vec<i64>,
+    timestamp: Vec<f32>,
     state: Vec<f32>,
     actions: Vec<f32>,
     truths: Vec<f32>,
@@ -33,8 +35,10 @@ struct Rows {
 }
 
 pub fn read_dataset(root: &Path) -> Result<Dataset> {
-    if !root.is_dir() {
-        return Err(CoreError::MissingFile { path: root.into() });
+    match std::fs::metadata(root) {
+        Ok(m) if m.is_dir() => {}
+        Ok(_) => return Err(CoreError::NotAFolder { path: root.into() }),
+        Err(e) => return Err(CoreError::io(root, e)),
     }
     let info_path = root.join("meta/info.json");
     let info = read_info(&info_path)?;
@@ -60,6 +64,9 @@ fn check_info(info: &Info, path: &Path) -> Result<DatasetInfo> {
         .handoff
         .clone()
         .ok_or_else(|| CoreError::field(path, "handoff", "handoff metadata is missing"))?;
+    if info.fps == 0 {
+        return Err(CoreError::field(path, "fps", "must be at least 1"));
+    }
     if meta.fps != info.fps {
         return Err(CoreError::field(
             path,
@@ -178,7 +185,7 @@ fn read_episode_batch(c: &Columns, tasks: &[String], out: &mut Vec<EpisodeMeta>)
         None
     };
     let names = c.first_strings("tasks")?;
-    for i in 0..c.len() {
+    for (i, name) in names.iter().enumerate() {
         let e = out.len();
         if idx.value(i) != e as i64
             || len.value(i) <= 0
@@ -196,7 +203,7 @@ fn read_episode_batch(c: &Columns, tasks: &[String], out: &mut Vec<EpisodeMeta>)
         out.push(EpisodeMeta {
             length: len.value(i) as usize,
             from: from.value(i) as usize,
-            task: known_task(c, tasks, &names[i])?,
+            task: known_task(c, tasks, name)?,
             variant: variants.map(|v| v.value(i).to_string()).unwrap_or_default(),
             success: success.and_then(|s| s.is_valid(i).then(|| s.value(i))),
             data_file: (chunk.value(i), file.value(i)),
@@ -264,6 +271,7 @@ fn read_row_batch(
     rows.episode
         .extend(c.i64s("episode_index")?.values().iter());
     rows.frame.extend(c.i64s("frame_index")?.values().iter());
+    rows.timestamp.extend(c.f32s("timestamp")?.values().iter());
     rows.state.extend(c.f32s(STATE_KEY)?.values().iter());
     if actions {
         rows.actions
@@ -323,18 +331,16 @@ fn assemble(
                 );
                 return Err(bad("index", reason));
             }
-            let action = actions.then(|| {
-                Action::from_slice(meta.action_space, &rows.actions[row * dim..(row + 1) * dim])
-            });
-            let action = action
+            check_timestamp(rows.timestamp[row], t, meta.fps).map_err(|r| bad("timestamp", r))?;
+            let values = |all: &[f32]| all[row * dim..(row + 1) * dim].to_vec();
+            let action = actions
+                .then(|| read_action(meta, ACTION_KEY, &values(&rows.actions)))
                 .transpose()
-                .map_err(|err| bad(ACTION_KEY, err.to_string()))?;
-            let truth = truths.then(|| {
-                Action::from_slice(meta.action_space, &rows.truths[row * dim..(row + 1) * dim])
-            });
-            let true_action = truth
+                .map_err(|r| bad(ACTION_KEY, r))?;
+            let true_action = truths
+                .then(|| read_action(meta, TRUE_ACTION_KEY, &values(&rows.truths)))
                 .transpose()
-                .map_err(|err| bad(TRUE_ACTION_KEY, err.to_string()))?;
+                .map_err(|r| bad(TRUE_ACTION_KEY, r))?;
             let grasp_state = rows.state[row];
             if !grasp_state.is_finite() {
                 return Err(bad(STATE_KEY, "grasp state is not finite".into()));
@@ -356,6 +362,36 @@ fn assemble(
         });
     }
     Ok(out)
+}
+
+/// Largest disagreement, in seconds, between a frame's timestamp and `frame_index / fps`
+/// (LeRobot's tolerance), plus the rounding of an `f32` timestamp that large.
+fn timestamp_tolerance_s(expected_s: f32) -> f32 {
+    1e-4 + 4.0 * f32::EPSILON * expected_s
+}
+
+/// The frame's timestamp must be `frame_index / fps`: a wrong `fps` in `meta/info.json`
+/// would replay and label the data at the wrong rate.
+fn check_timestamp(timestamp_s: f32, frame: usize, fps: u32) -> std::result::Result<(), String> {
+    let expected_s = frame as f32 / fps as f32;
+    if (timestamp_s - expected_s).abs() <= timestamp_tolerance_s(expected_s) {
+        return Ok(());
+    }
+    Err(format!(
+        "timestamp {timestamp_s} s disagrees with fps {fps} of meta/info.json, \
+         which puts frame {frame} at {expected_s} s"
+    ))
+}
+
+/// An action read from `key`, checked against [`check_action_values`].
+fn read_action(
+    meta: &DatasetInfo,
+    key: &str,
+    values: &[f32],
+) -> std::result::Result<Action, String> {
+    let action = Action::from_slice(meta.action_space, values).map_err(|e| e.to_string())?;
+    check_action_values(meta, key, &action)?;
+    Ok(action)
 }
 
 /// Decodes every PNG on all cores, checking each against the camera's size.

@@ -3,9 +3,14 @@ use super::columns::*;
 use super::info::{
     build_info, write_json, Accumulator, FeatureStats, CHUNKS_SIZE, DATA_FILE_SIZE_MB,
 };
-use super::{Dataset, WriteMode, ACTION_KEY, IMAGE_KEY, STATE_KEY, TRUE_ACTION_KEY};
+use super::{
+    check_action_values, Dataset, WriteMode, ACTION_KEY, IMAGE_KEY, STATE_KEY, TRUE_ACTION_KEY,
+};
 use crate::data::{Action, Episode};
 use crate::error::{CoreError, Result};
+use crate::output::{
+    check_not_input, check_replaceable, clean_stale_siblings, sibling, OutputKind, OutputLock,
+};
 use arrow::array::ArrayRef;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -17,16 +22,18 @@ struct FileSlot {
     episodes: std::ops::Range<usize>,
 }
 
-pub fn write_dataset(ds: &Dataset, root: &Path, mode: WriteMode) -> Result<()> {
-    if mode == WriteMode::CreateNew && root.exists() {
-        return Err(CoreError::Exists { path: root.into() });
-    }
+/// Writes `ds` to `root` while holding `root`'s [`OutputLock`], so a second writer of the same
+/// folder fails instead of replacing what the first one wrote.
+pub fn write_dataset(ds: &Dataset, root: &Path, mode: WriteMode, inputs: &[&Path]) -> Result<()> {
     validate(ds)?;
-    let tmp = sibling(root, "tmp")?;
+    let _lock = OutputLock::acquire(root)?;
+    clean_stale_siblings(root)?;
+    check_target(root, mode, inputs)?;
+    let tmp = temporary(root, "tmp")?;
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| CoreError::io(&tmp, e))?;
     }
-    let result = write_into(ds, &tmp);
+    let result = write_into(ds, &tmp).and_then(|()| OutputKind::Dataset.mark(&tmp));
     if let Err(e) = result {
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(e);
@@ -34,37 +41,68 @@ pub fn write_dataset(ds: &Dataset, root: &Path, mode: WriteMode) -> Result<()> {
     replace(&tmp, root)
 }
 
-/// `parent/.name.KIND-pid`: a sibling on the same file system, so rename is atomic.
-fn sibling(root: &Path, kind: &str) -> Result<PathBuf> {
-    let name = root
-        .file_name()
-        .ok_or_else(|| CoreError::field(root, "path", "dataset path has no folder name"))?;
-    let parent = root
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(|e| CoreError::io(parent, e))?;
-    Ok(parent.join(format!(
-        ".{}.{kind}-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    )))
+/// Refuses an output that is one of the inputs, an existing one under [`WriteMode::CreateNew`],
+/// and under [`WriteMode::Overwrite`] anything but a dataset handoff wrote.
+pub fn check_target(root: &Path, mode: WriteMode, inputs: &[&Path]) -> Result<()> {
+    check_not_input(root, inputs)?;
+    if std::fs::symlink_metadata(root).is_err() {
+        return Ok(());
+    }
+    if mode == WriteMode::CreateNew {
+        return Err(CoreError::Exists { path: root.into() });
+    }
+    if is_unmarked_handoff_dataset(root)? {
+        return Ok(());
+    }
+    check_replaceable(root, OutputKind::Dataset, inputs)
 }
 
+/// A dataset written before marker files existed: no marker, but a `meta/info.json` that
+/// holds handoff's `handoff` metadata key.
+fn is_unmarked_handoff_dataset(root: &Path) -> Result<bool> {
+    if !root.is_dir() || OutputKind::of(root)?.is_some() {
+        return Ok(false);
+    }
+    let path = root.join("meta/info.json");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(false);
+    };
+    let value: serde_json::Value = match serde_json::from_str(&text) {
+        Ok(value) => value,
+        Err(_) => return Ok(false),
+    };
+    Ok(value
+        .get("handoff")
+        .is_some_and(serde_json::Value::is_object))
+}
+
+/// `parent/.name.KIND-pid`: a sibling on the same file system, so rename is atomic.
+fn temporary(root: &Path, kind: &str) -> Result<PathBuf> {
+    sibling(root, &format!("{kind}-{}", std::process::id()))
+}
+
+/// Moves the finished `tmp` to `root`; an existing `root` is moved aside first and removed
+/// only once the new one is in place (and moved back if that fails).
 fn replace(tmp: &Path, root: &Path) -> Result<()> {
-    if !root.exists() {
+    if std::fs::symlink_metadata(root).is_err() {
         return std::fs::rename(tmp, root).map_err(|e| CoreError::io(root, e));
     }
-    let old = sibling(root, "old")?;
+    let old = temporary(root, "old")?;
     std::fs::rename(root, &old).map_err(|e| CoreError::io(root, e))?;
-    std::fs::rename(tmp, root).map_err(|e| CoreError::io(root, e))?;
+    if let Err(e) = std::fs::rename(tmp, root) {
+        let _ = std::fs::rename(&old, root);
+        let _ = std::fs::remove_dir_all(tmp);
+        return Err(CoreError::io(root, e));
+    }
     std::fs::remove_dir_all(&old).map_err(|e| CoreError::io(&old, e))
 }
 
 fn validate(ds: &Dataset) -> Result<()> {
     let here = Path::new("<dataset being written>");
     let (actions, truths) = (ds.has_actions(), ds.has_true_actions());
-    let dim = ds.info.action_space.dim();
+    if ds.info.fps == 0 {
+        return Err(CoreError::field(here, "fps", "must be at least 1"));
+    }
     for (e, ep) in ds.episodes.iter().enumerate() {
         let bad = |frame: usize, field: &str, reason: String| CoreError::Episode {
             path: here.into(),
@@ -88,8 +126,9 @@ fn validate(ds: &Dataset) -> Result<()> {
                 );
                 return Err(bad(t, IMAGE_KEY, reason));
             }
-            check_action(step.action.as_ref(), actions, dim).map_err(|r| bad(t, ACTION_KEY, r))?;
-            check_action(step.true_action.as_ref(), truths, dim)
+            check_action(ds, ACTION_KEY, step.action.as_ref(), actions)
+                .map_err(|r| bad(t, ACTION_KEY, r))?;
+            check_action(ds, TRUE_ACTION_KEY, step.true_action.as_ref(), truths)
                 .map_err(|r| bad(t, TRUE_ACTION_KEY, r))?;
             if !step.observation.grasp_state.is_finite() {
                 return Err(bad(t, STATE_KEY, "grasp state is not finite".into()));
@@ -100,27 +139,21 @@ fn validate(ds: &Dataset) -> Result<()> {
 }
 
 fn check_action(
+    ds: &Dataset,
+    key: &str,
     action: Option<&Action>,
     required: bool,
-    dim: usize,
 ) -> std::result::Result<(), String> {
+    let dim = ds.info.action_space.dim();
     match action {
         None if required => Err("some steps have an action and this one has none".into()),
         None => Ok(()),
         Some(_) if !required => Err("some steps have no action and this one has one".into()),
-        Some(a) => {
-            let v = a.to_vec();
-            if v.len() != dim {
-                return Err(format!(
-                    "action has {} values, the action space needs {dim}",
-                    v.len()
-                ));
-            }
-            match v.iter().find(|x| !x.is_finite()) {
-                Some(x) => Err(format!("action component {x} is not finite")),
-                None => Ok(()),
-            }
-        }
+        Some(a) if a.to_vec().len() != dim => Err(format!(
+            "action has {} values, the action space needs {dim}",
+            a.to_vec().len()
+        )),
+        Some(a) => check_action_values(&ds.info, key, a),
     }
 }
 
