@@ -330,9 +330,26 @@ pub fn clean_stale_temporaries(parent: &Path) -> Result<Vec<PathBuf>> {
 
 /// Removes the temporary siblings of `out` (`.NAME.tmp-PID`, `.NAME.old-PID`) left by writers
 /// that no longer run, or by an earlier process with this one's PID; call it while holding
-/// `out`'s [`OutputLock`]. Fails when an `.NAME.old-PID` is the only copy of a missing `out`,
-/// so that nothing is written over the way to get it back.
+/// `out`'s [`OutputLock`]. Fails, removing nothing, when an `.NAME.old-PID` is the only copy of
+/// a missing `out` ([`check_no_orphan`]).
 pub fn clean_stale_siblings(out: &Path) -> Result<Vec<PathBuf>> {
+    let mut stale = stale_siblings(out)?;
+    stale.sort_by(|a, b| a.path.cmp(&b.path));
+    for temp in &stale {
+        temp.remove()?;
+    }
+    Ok(stale.into_iter().map(|t| t.path).collect())
+}
+
+/// Fails when `out` is missing and a dead writer's `.NAME.old-PID` holds its previous contents,
+/// so nothing is written over the way to get it back. Changes nothing.
+pub fn check_no_orphan(out: &Path) -> Result<()> {
+    stale_siblings(out).map(|_| ())
+}
+
+/// The temporary siblings of `out` whose writers no longer run (or had this one's PID); an
+/// error when one of them is the only copy of a missing `out`.
+fn stale_siblings(out: &Path) -> Result<Vec<Temporary>> {
     let name = out
         .file_name()
         .ok_or_else(|| CoreError::field(out, "path", "output path has no folder name"))?
@@ -342,21 +359,17 @@ pub fn clean_stale_siblings(out: &Path) -> Result<Vec<PathBuf>> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let mut stale: Vec<Temporary> = temporaries(parent)?
+    let stale: Vec<Temporary> = temporaries(parent)?
         .into_iter()
         .filter(|t| t.base == name && (t.pid == std::process::id() || !pid_alive(t.pid)))
         .collect();
-    if let Some(only_copy) = stale.iter().find(|t| t.is_only_copy(parent)) {
-        return Err(CoreError::Orphaned {
+    match stale.iter().find(|t| t.is_only_copy(parent)) {
+        Some(only_copy) => Err(CoreError::Orphaned {
             path: out.into(),
             old: only_copy.path.clone(),
-        });
+        }),
+        None => Ok(stale),
     }
-    stale.sort_by(|a, b| a.path.cmp(&b.path));
-    for temp in &stale {
-        temp.remove()?;
-    }
-    Ok(stale.into_iter().map(|t| t.path).collect())
 }
 
 /// A temporary sibling: `.BASE.tmp-PID` (a write in progress) or `.BASE.old-PID` (the previous

@@ -9,10 +9,17 @@
 //!   data/chunk-000/file-000.parquet         one row per frame: wrist PNG, state, action, indices
 //! ```
 //!
+//! Every action component lies in [-1, 1]; the gripper of robot `action`s and of every
+//! [`TRUE_ACTION_KEY`] is exactly -1 or +1 (commanded), while labeled human video may hold any
+//! gripper value in [-1, 1] (predicted). Each frame's `timestamp` is `frame_index / fps`.
+//! Reading checks all of this and names the file, episode, frame and field of what is wrong.
+//!
 //! Human videos have no `action` column. Simulated human demos keep the simulator's true action
 //! under [`TRUE_ACTION_KEY`], which training never reads: it exists to measure label quality.
 //! Writes go to a temporary sibling folder that is renamed into place, so a failed or
-//! interrupted write never destroys what is already on disk.
+//! interrupted write never destroys what is already on disk; the folder carries the
+//! [`OutputKind::Dataset`](crate::output::OutputKind) marker and is written under an
+//! [`OutputLock`](crate::output::OutputLock) (see [`Dataset::write_with_inputs`]).
 mod columns;
 mod info;
 mod read;

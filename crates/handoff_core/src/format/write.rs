@@ -9,7 +9,8 @@ use super::{
 use crate::data::{Action, Episode};
 use crate::error::{CoreError, Result};
 use crate::output::{
-    check_not_input, check_replaceable, clean_stale_siblings, sibling, OutputKind, OutputLock,
+    check_no_orphan, check_not_input, check_replaceable, clean_stale_siblings, sibling, OutputKind,
+    OutputLock,
 };
 use arrow::array::ArrayRef;
 use std::collections::{BTreeMap, HashMap};
@@ -41,10 +42,12 @@ pub fn write_dataset(ds: &Dataset, root: &Path, mode: WriteMode, inputs: &[&Path
     replace(&tmp, root)
 }
 
-/// Refuses an output that is one of the inputs, an existing one under [`WriteMode::CreateNew`],
-/// and under [`WriteMode::Overwrite`] anything but a dataset handoff wrote.
+/// Refuses an output that is one of the inputs, a missing one whose only copy a killed writer
+/// left aside, an existing one under [`WriteMode::CreateNew`], and under
+/// [`WriteMode::Overwrite`] anything but a dataset handoff wrote.
 pub fn check_target(root: &Path, mode: WriteMode, inputs: &[&Path]) -> Result<()> {
     check_not_input(root, inputs)?;
+    check_no_orphan(root)?;
     if std::fs::symlink_metadata(root).is_err() {
         return Ok(());
     }
