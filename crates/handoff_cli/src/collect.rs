@@ -4,7 +4,7 @@ use handoff_core::{Dataset, DatasetInfo, Embodiment, Episode, EpisodeKind, Write
 use handoff_sim::{Amount, Catalog, CollectRequest};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Arguments of `handoff collect`.
@@ -25,7 +25,9 @@ pub struct Args {
     /// Number of episodes.
     #[arg(long, conflicts_with = "steps")]
     episodes: Option<usize>,
-    /// Number of steps (frames) in all; the last episode is cut to fit.
+    /// Number of steps (frames) in all. Play is cut into episodes of 200 steps and the last
+    /// one is cut to fit, so play has exactly this many; demos are never cut: episodes are
+    /// collected until the total reaches it, so demos usually hold a few more.
     #[arg(long)]
     steps: Option<usize>,
     /// Base seed; the same seed gives the same bytes.
@@ -34,7 +36,7 @@ pub struct Args {
     /// Output dataset folder.
     #[arg(long)]
     out: PathBuf,
-    /// Replace an existing dataset at `--out`.
+    /// Replace an existing dataset at `--out` (only a dataset handoff wrote).
     #[arg(long)]
     overwrite: bool,
     /// Extra task TOML files to load besides the built-in ones.
@@ -62,12 +64,14 @@ pub enum KindArg {
 
 /// Collects, writes and summarizes.
 pub fn run(args: Args) -> Result<()> {
-    if args.out.exists() && !args.overwrite {
-        bail!(
-            "{} already exists; pass --overwrite to replace it",
-            args.out.display()
-        );
-    }
+    let mode = if args.overwrite {
+        WriteMode::Overwrite
+    } else {
+        WriteMode::CreateNew
+    };
+    let inputs: Vec<&Path> = args.task_files.iter().map(PathBuf::as_path).collect();
+    // Checked again under the output lock when writing; here to fail before simulating.
+    Dataset::check_target(&args.out, mode, &inputs)?;
     let mut catalog = Catalog::builtin()?;
     for file in &args.task_files {
         catalog.load_file(file)?;
@@ -111,13 +115,8 @@ pub fn run(args: Args) -> Result<()> {
         camera: handoff_sim::camera_info(embodiment),
     };
     let dataset = Dataset { info, episodes };
-    let mode = if args.overwrite {
-        WriteMode::Overwrite
-    } else {
-        WriteMode::CreateNew
-    };
     dataset
-        .write(&args.out, mode)
+        .write_with_inputs(&args.out, mode, &inputs)
         .with_context(|| format!("writing {}", args.out.display()))?;
     summarize(
         &dataset,

@@ -26,8 +26,6 @@ pub struct Args {
 
 /// Writes `sheet.png` (an unmasked and a masked row per episode) and one GIF per episode.
 pub fn run(args: Args) -> Result<()> {
-    let ds = Dataset::read(&args.dataset)
-        .with_context(|| format!("reading dataset {}", args.dataset.display()))?;
     let mask = MaskSpec {
         top_fraction: args.mask_fraction,
     }
@@ -39,6 +37,9 @@ pub fn run(args: Args) -> Result<()> {
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_else(|| "dataset".into());
     let out = args.out.unwrap_or_else(|| PathBuf::from("show").join(name));
+    handoff_core::output::check_not_input(&out, &[&args.dataset])?;
+    let ds = Dataset::read(&args.dataset)
+        .with_context(|| format!("reading dataset {}", args.dataset.display()))?;
     let mut rows = Vec::new();
     for &e in &args.episodes {
         let Some(ep) = ds.episodes.get(e) else {
