@@ -163,7 +163,8 @@ fn absolute(path: &Path) -> PathBuf {
 /// On Unix the claim is an advisory `flock` on `.NAME.lock`, so the operating system releases
 /// it when the holder exits, however it exits (a killed writer never blocks the next one, and a
 /// recycled PID in a leftover lock file does not matter). The file holds the holder's PID for
-/// the error message of a second writer.
+/// the error message of a second writer. Elsewhere the file itself is the claim, and one left
+/// by a killed writer must be removed by hand.
 #[derive(Debug)]
 pub struct OutputLock {
     path: PathBuf,
@@ -176,26 +177,30 @@ impl OutputLock {
     /// writer (another process, or another thread of this one) is an error naming its PID.
     pub fn acquire(out: &Path) -> Result<OutputLock> {
         let path = sibling(out, "lock")?;
-        // Retried only when the holder removed the file between our open and our lock.
-        for _ in 0..16 {
+        for _ in 0..100 {
             let file = open_lock_file(&path)?;
             match try_lock(&file).map_err(|e| CoreError::io(&path, e))? {
-                false => {
-                    return Err(CoreError::BeingWritten {
-                        path: out.into(),
-                        pid: wait_for_holder(&path),
-                    })
-                }
                 true if same_file(&file, &path) => {
                     write_pid(&file).map_err(|e| CoreError::io(&path, e))?;
                     return Ok(OutputLock { path, _file: file });
                 }
+                // The holder removed the file between our open and our lock: open the new one.
                 true => continue,
+                false => {
+                    if let Some(pid) = lock_holder(&path) {
+                        return Err(CoreError::BeingWritten {
+                            path: out.into(),
+                            pid,
+                        });
+                    }
+                    // Taken an instant ago (no PID written yet) or being released: look again.
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                }
             }
         }
         Err(CoreError::BeingWritten {
             path: out.into(),
-            pid: wait_for_holder(&path),
+            pid: lock_holder(&path).unwrap_or(0),
         })
     }
 
@@ -265,17 +270,6 @@ fn write_pid(mut file: &std::fs::File) -> std::io::Result<()> {
     file.set_len(0)?;
     write!(file, "{}", std::process::id())?;
     file.flush()
-}
-
-/// The PID in a lock file whose holder has just taken it (it writes its PID right after).
-fn wait_for_holder(path: &Path) -> u32 {
-    for _ in 0..100 {
-        if let Some(pid) = lock_holder(path) {
-            return pid;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
-    0
 }
 
 fn lock_holder(path: &Path) -> Option<u32> {
