@@ -1,17 +1,35 @@
-//! Minimal line plots drawn with the `image` crate: stacked panels, each with a title, a legend,
-//! its y range, its x range and a zero line. Text uses a built-in 3×5 pixel font (upper case,
-//! digits and a few signs), so there is no font dependency.
-use crate::error::{LearnError, Result};
-use image::{Rgb, RgbImage};
+//! Plots as data: a [`Chart`] is a title, axes, a legend and its marks (lines or grouped bars).
+//! One model feeds two backends: [`write_png`] rasterizes charts with the `image` crate (text in a
+//! built-in 3×5 pixel font, so there is no font dependency; stacked charts make one PNG), and the
+//! experiment report writes the same charts as SVG (text drawn by the browser).
+//!
+//! [`loss_chart`] and [`label_trace_charts`] build the charts of `loss.png` and
+//! `label_traces_<episode>.png`, so a report can draw them again from the run's data.
+//! [`write_panels`] and [`Panel`] are the older line-panel interface, kept as a thin layer over
+//! [`Chart`].
+mod raster;
+
+use crate::error::Result;
+use crate::run::MetricsRow;
+use handoff_core::Episode;
 use std::path::Path;
 
 /// Red: predictions / training loss.
 pub const RED: [u8; 3] = [214, 39, 40];
 /// Blue: ground truth / validation loss.
 pub const BLUE: [u8; 3] = [31, 119, 180];
+/// Colours of bar series, in order (cycled).
+pub const PALETTE: [[u8; 3]; 6] = [
+    [0x88, 0x88, 0x88],
+    [0xc9, 0xa2, 0x27],
+    [0x2a, 0x7d, 0xe1],
+    [0xd9, 0x53, 0x4f],
+    [0x5c, 0xb8, 0x5c],
+    [0x9b, 0x59, 0xb6],
+];
 
-/// One line of a panel: `(x, y)` points, a colour and a legend label.
-#[derive(Clone, Debug)]
+/// One line: `(x, y)` points, a colour and a legend label.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Series {
     /// Legend text.
     pub label: String,
@@ -21,121 +39,123 @@ pub struct Series {
     pub color: [u8; 3],
 }
 
-/// One panel: a title, an x-axis label and its lines.
-#[derive(Clone, Debug)]
-pub struct Panel {
-    /// Drawn above the panel on the left.
+/// One series of a grouped bar chart: a value per group.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BarSeries {
+    /// Legend text.
+    pub label: String,
+    /// RGB colour.
+    pub color: [u8; 3],
+    /// One value per group, in the order of [`Bars::groups`].
+    pub values: Vec<f32>,
+    /// One note per group (a tooltip in SVG; may be empty).
+    pub notes: Vec<String>,
+}
+
+/// Grouped bars: one group per category, one bar per series in each group.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bars {
+    /// Group names, drawn under the x axis.
+    pub groups: Vec<String>,
+    /// The series, drawn left to right within each group.
+    pub series: Vec<BarSeries>,
+}
+
+/// What a chart draws inside its axes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Marks {
+    /// Lines, drawn in order.
+    Lines(Vec<Series>),
+    /// Grouped bars.
+    Bars(Bars),
+}
+
+/// One chart: a title, axes, a legend (the marks' labels) and the marks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Chart {
+    /// Drawn above the chart on the left.
     pub title: String,
-    /// Drawn under the panel, between the x range's ends.
+    /// Drawn under the x axis.
     pub x_label: String,
-    /// The lines, drawn in order; their labels form the legend above the panel on the right.
-    pub series: Vec<Series>,
+    /// The y range; `None`: the data's range, padded so flat lines are visible.
+    pub y_range: Option<(f32, f32)>,
+    /// Values of horizontal grid lines with labels; empty: only the range's ends are labelled.
+    pub y_grid: Vec<f32>,
+    /// Lines or bars.
+    pub marks: Marks,
 }
 
-const PANEL_W: u32 = 600;
-const PANEL_H: u32 = 160;
-const LEFT: u32 = 56;
-const RIGHT: u32 = 12;
-const TITLE_H: u32 = 16;
-const AXIS_H: u32 = 16;
-const GAP: u32 = 8;
-/// Font scale: each font pixel is drawn as a SCALE × SCALE square.
-const SCALE: u32 = 2;
-const GLYPH_ADVANCE: u32 = 4 * SCALE;
-const BLACK: [u8; 3] = [0, 0, 0];
-const GREY: [u8; 3] = [200, 200, 200];
-
-/// Draws `panels` stacked vertically (each with its own y range) and writes a PNG.
-pub fn write_panels(path: &Path, panels: &[Panel]) -> Result<()> {
-    let block = TITLE_H + PANEL_H + AXIS_H + GAP;
-    let height = block * panels.len().max(1) as u32 + GAP;
-    let mut img = RgbImage::from_pixel(LEFT + PANEL_W + RIGHT, height, Rgb([255, 255, 255]));
-    for (i, panel) in panels.iter().enumerate() {
-        let top = GAP + i as u32 * block + TITLE_H;
-        draw_panel(&mut img, top, panel);
-    }
-    img.save(path).map_err(|source| LearnError::Image {
-        path: path.to_path_buf(),
-        source,
-    })
+/// A chart's data ranges: the x range maps to the plot's width, the y range to its height.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bounds {
+    /// Left end of the x range.
+    pub x0: f32,
+    /// Right end of the x range.
+    pub x1: f32,
+    /// Bottom of the y range.
+    pub y0: f32,
+    /// Top of the y range.
+    pub y1: f32,
 }
 
-fn draw_panel(img: &mut RgbImage, top: u32, panel: &Panel) {
-    let (x0, x1, y0, y1) = bounds(&panel.series);
-    let to_px = |x: f32, y: f32| {
-        let px = LEFT as f32 + (x - x0) / (x1 - x0) * (PANEL_W - 1) as f32;
-        let py = top as f32 + (1.0 - (y - y0) / (y1 - y0)) * (PANEL_H - 1) as f32;
-        (px, py)
-    };
-    if y0 < 0.0 && y1 > 0.0 {
-        let (_, zy) = to_px(x0, 0.0);
-        line(
-            img,
-            (LEFT as f32, zy),
-            ((LEFT + PANEL_W - 1) as f32, zy),
-            GREY,
-        );
-        text_right(img, LEFT - 4, zy as u32 - 2 * SCALE, "0", BLACK);
+impl Bounds {
+    /// Where `x` lies across the range: 0 at `x0`, 1 at `x1`.
+    pub fn x_fraction(&self, x: f32) -> f32 {
+        (x - self.x0) / (self.x1 - self.x0)
     }
-    draw_box(img, top);
-    for series in &panel.series {
-        for w in series.points.windows(2) {
-            line(
-                img,
-                to_px(w[0].0, w[0].1),
-                to_px(w[1].0, w[1].1),
-                series.color,
-            );
+
+    /// Where `y` lies up the range: 0 at `y0`, 1 at `y1`.
+    pub fn y_fraction(&self, y: f32) -> f32 {
+        (y - self.y0) / (self.y1 - self.y0)
+    }
+
+    /// Whether the y range spans zero (a zero line is drawn).
+    pub fn spans_zero(&self) -> bool {
+        self.y0 < 0.0 && self.y1 > 0.0
+    }
+}
+
+impl Chart {
+    /// A line chart with the data's y range.
+    pub fn lines(
+        title: impl Into<String>,
+        x_label: impl Into<String>,
+        series: Vec<Series>,
+    ) -> Chart {
+        Chart {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_range: None,
+            y_grid: vec![],
+            marks: Marks::Lines(series),
         }
     }
-    draw_labels(img, top, panel, (x0, x1, y0, y1));
-}
 
-fn draw_labels(
-    img: &mut RgbImage,
-    top: u32,
-    panel: &Panel,
-    (x0, x1, y0, y1): (f32, f32, f32, f32),
-) {
-    let title_y = top - TITLE_H + 2;
-    text(img, LEFT, title_y, &panel.title, BLACK);
-    let mut right = LEFT + PANEL_W;
-    for series in panel.series.iter().rev() {
-        right = text_right(img, right, title_y, &series.label, series.color)
-            .saturating_sub(3 * GLYPH_ADVANCE);
+    /// The legend entries: label and colour of every line or bar series, in drawing order.
+    pub fn legend(&self) -> Vec<(&str, [u8; 3])> {
+        match &self.marks {
+            Marks::Lines(series) => series.iter().map(|s| (s.label.as_str(), s.color)).collect(),
+            Marks::Bars(bars) => bars
+                .series
+                .iter()
+                .map(|s| (s.label.as_str(), s.color))
+                .collect(),
+        }
     }
-    text_right(img, LEFT - 4, top, &format_number(y1), BLACK);
-    text_right(
-        img,
-        LEFT - 4,
-        top + PANEL_H - 5 * SCALE,
-        &format_number(y0),
-        BLACK,
-    );
-    let axis_y = top + PANEL_H + 4;
-    text(img, LEFT, axis_y, &format_number(x0), BLACK);
-    text_right(img, LEFT + PANEL_W, axis_y, &format_number(x1), BLACK);
-    let label_w = text_width(&panel.x_label);
-    text(
-        img,
-        LEFT + (PANEL_W.saturating_sub(label_w)) / 2,
-        axis_y,
-        &panel.x_label,
-        BLACK,
-    );
-}
 
-fn draw_box(img: &mut RgbImage, top: u32) {
-    let (l, r) = (LEFT as f32, (LEFT + PANEL_W - 1) as f32);
-    let (t, b) = (top as f32, (top + PANEL_H - 1) as f32);
-    line(img, (l, t), (r, t), BLACK);
-    line(img, (l, b), (r, b), BLACK);
-    line(img, (l, t), (l, b), BLACK);
-    line(img, (r, t), (r, b), BLACK);
+    /// The data ranges: bars span one unit per group; lines their finite points.
+    pub fn bounds(&self) -> Bounds {
+        let (x0, x1, y0, y1) = match &self.marks {
+            Marks::Lines(series) => line_bounds(series),
+            Marks::Bars(bars) => bar_bounds(bars),
+        };
+        let (y0, y1) = self.y_range.unwrap_or((y0, y1));
+        Bounds { x0, x1, y0, y1 }
+    }
 }
 
 /// Data bounds over all finite points, padded so that flat lines are visible.
-fn bounds(series: &[Series]) -> (f32, f32, f32, f32) {
+fn line_bounds(series: &[Series]) -> (f32, f32, f32, f32) {
     let pts = series
         .iter()
         .flat_map(|s| s.points.iter())
@@ -151,12 +171,60 @@ fn bounds(series: &[Series]) -> (f32, f32, f32, f32) {
     (x0, x1.max(x0 + 1e-3), y0 - pad, y1 + pad)
 }
 
-/// A short label for an axis end: integers as integers, otherwise three significant digits.
-fn format_number(v: f32) -> String {
+fn bar_bounds(bars: &Bars) -> (f32, f32, f32, f32) {
+    let top = bars
+        .series
+        .iter()
+        .flat_map(|s| s.values.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0f32, f32::max);
+    (0.0, bars.groups.len().max(1) as f32, 0.0, top.max(1e-3))
+}
+
+/// One bar: its series, its group and its span in data coordinates (x from `x0` to `x1`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BarPlace {
+    /// Index of the series.
+    pub series: usize,
+    /// Index of the group.
+    pub group: usize,
+    /// Left edge (data units: group `g` spans `g..g + 1`).
+    pub x0: f32,
+    /// Right edge.
+    pub x1: f32,
+    /// The value (bar height).
+    pub value: f32,
+}
+
+impl Bars {
+    /// Every bar's place: the bars of a group fill its middle 80 %, a small gap between bars.
+    pub fn places(&self) -> Vec<BarPlace> {
+        let n = self.series.len().max(1) as f32;
+        let width = 0.8 / n;
+        let mut out = vec![];
+        for (group, _) in self.groups.iter().enumerate() {
+            for (series, s) in self.series.iter().enumerate() {
+                let Some(&value) = s.values.get(group) else {
+                    continue;
+                };
+                let x0 = group as f32 + 0.1 + width * series as f32;
+                out.push(BarPlace {
+                    series,
+                    group,
+                    x0,
+                    x1: x0 + width * 0.9,
+                    value,
+                });
+            }
+        }
+        out
+    }
+}
+
+/// A short label for an axis value: integers as integers, otherwise three significant digits.
+pub fn format_number(v: f32) -> String {
     let a = v.abs();
-    if v == v.round() && a < 1e6 {
-        format!("{v:.0}")
-    } else if a >= 100.0 {
+    if (v == v.round() && a < 1e6) || a >= 100.0 {
         format!("{v:.0}")
     } else if a >= 10.0 {
         format!("{v:.1}")
@@ -167,151 +235,139 @@ fn format_number(v: f32) -> String {
     }
 }
 
-/// Draws a line by sampling it densely (clipped to the image).
-fn line(img: &mut RgbImage, a: (f32, f32), b: (f32, f32), color: [u8; 3]) {
-    if ![a.0, a.1, b.0, b.1].iter().all(|v| v.is_finite()) {
-        return;
-    }
-    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-    for i in 0..=n {
-        let t = i as f32 / n as f32;
-        put(
-            img,
-            (a.0 + t * (b.0 - a.0)) as i64,
-            (a.1 + t * (b.1 - a.1)) as i64,
-            color,
-        );
-    }
+/// Draws `charts` stacked vertically (each with its own ranges) and writes a PNG.
+pub fn write_png(path: &Path, charts: &[Chart]) -> Result<()> {
+    raster::write(path, charts)
 }
 
-fn put(img: &mut RgbImage, x: i64, y: i64, color: [u8; 3]) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, Rgb(color));
-    }
+/// One line panel of the older interface: a title, an x-axis label and its lines.
+#[derive(Clone, Debug)]
+pub struct Panel {
+    /// Drawn above the panel on the left.
+    pub title: String,
+    /// Drawn under the panel, between the x range's ends.
+    pub x_label: String,
+    /// The lines, drawn in order; their labels form the legend above the panel on the right.
+    pub series: Vec<Series>,
 }
 
-fn text_width(s: &str) -> u32 {
-    (s.chars().count() as u32 * GLYPH_ADVANCE).saturating_sub(SCALE)
-}
-
-/// Draws `s` with its top-left corner at `(x, y)`.
-fn text(img: &mut RgbImage, x: u32, y: u32, s: &str, color: [u8; 3]) {
-    for (i, c) in s.chars().enumerate() {
-        let rows = glyph(c);
-        let left = x + i as u32 * GLYPH_ADVANCE;
-        for (r, bits) in rows.iter().enumerate() {
-            for col in 0..3u32 {
-                if bits >> (2 - col) & 1 == 1 {
-                    for (dx, dy) in (0..SCALE).flat_map(|dx| (0..SCALE).map(move |dy| (dx, dy))) {
-                        let px = left + col * SCALE + dx;
-                        put(img, px as i64, (y + r as u32 * SCALE + dy) as i64, color);
-                    }
-                }
-            }
-        }
+impl From<&Panel> for Chart {
+    fn from(panel: &Panel) -> Chart {
+        Chart::lines(&panel.title, &panel.x_label, panel.series.clone())
     }
 }
 
-/// Draws `s` ending at `right`; returns the x where it starts.
-fn text_right(img: &mut RgbImage, right: u32, y: u32, s: &str, color: [u8; 3]) -> u32 {
-    let x = right.saturating_sub(text_width(s));
-    text(img, x, y, s, color);
-    x
+/// Draws `panels` stacked vertically (each with its own y range) and writes a PNG.
+pub fn write_panels(path: &Path, panels: &[Panel]) -> Result<()> {
+    let charts: Vec<Chart> = panels.iter().map(Chart::from).collect();
+    write_png(path, &charts)
 }
 
-/// The 3×5 bitmap of a character (rows top to bottom, bit 2 = left column); lower case draws as
-/// upper case and anything unknown as a blank.
-fn glyph(c: char) -> [u8; 5] {
-    match c.to_ascii_uppercase() {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 2, 2],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        'A' => [2, 5, 7, 5, 5],
-        'B' => [6, 5, 6, 5, 6],
-        'C' => [3, 4, 4, 4, 3],
-        'D' => [6, 5, 5, 5, 6],
-        'E' => [7, 4, 6, 4, 7],
-        'F' => [7, 4, 6, 4, 4],
-        'G' => [3, 4, 5, 5, 3],
-        'H' => [5, 5, 7, 5, 5],
-        'I' => [7, 2, 2, 2, 7],
-        'J' => [1, 1, 1, 5, 2],
-        'K' => [5, 5, 6, 5, 5],
-        'L' => [4, 4, 4, 4, 7],
-        'M' => [5, 7, 7, 5, 5],
-        'N' => [6, 5, 5, 5, 5],
-        'O' => [2, 5, 5, 5, 2],
-        'P' => [6, 5, 6, 4, 4],
-        'Q' => [2, 5, 5, 6, 3],
-        'R' => [6, 5, 6, 5, 5],
-        'S' => [3, 4, 2, 1, 6],
-        'T' => [7, 2, 2, 2, 2],
-        'U' => [5, 5, 5, 5, 7],
-        'V' => [5, 5, 5, 5, 2],
-        'W' => [5, 5, 7, 7, 5],
-        'X' => [5, 5, 2, 5, 5],
-        'Y' => [5, 5, 2, 2, 2],
-        'Z' => [7, 1, 2, 4, 7],
-        '.' => [0, 0, 0, 0, 2],
-        ',' => [0, 0, 0, 2, 4],
-        '-' => [0, 0, 7, 0, 0],
-        '+' => [0, 2, 7, 2, 0],
-        ':' => [0, 2, 0, 2, 0],
-        '/' => [1, 1, 2, 4, 4],
-        '_' => [0, 0, 0, 0, 7],
-        '(' => [2, 4, 4, 4, 2],
-        ')' => [2, 1, 1, 1, 2],
-        '%' => [5, 1, 2, 4, 5],
-        '=' => [0, 7, 0, 7, 0],
-        '|' => [2, 2, 2, 2, 2],
-        _ => [0; 5],
-    }
+/// The chart of `loss.png`: training loss (red) and validation loss (blue) against the step.
+pub fn loss_chart(rows: &[MetricsRow]) -> Chart {
+    let train = rows.iter().map(|r| (r.step as f32, r.train_loss)).collect();
+    let val = rows
+        .iter()
+        .filter_map(|r| r.val_loss.map(|v| (r.step as f32, v)))
+        .collect();
+    let series = vec![
+        Series {
+            label: "train".into(),
+            points: train,
+            color: RED,
+        },
+        Series {
+            label: "validation".into(),
+            points: val,
+            color: BLUE,
+        },
+    ];
+    Chart::lines("loss", "step", series)
+}
+
+/// The charts of `label_traces_<index>.png`: one per action component (`names`), the true
+/// action in blue and the label in red, against the step.
+pub fn label_trace_charts(index: usize, episode: &Episode, names: &[&str]) -> Vec<Chart> {
+    let series = |d: usize, truth: bool, color| Series {
+        label: if truth { "true" } else { "predicted" }.into(),
+        points: episode
+            .steps
+            .iter()
+            .enumerate()
+            .filter_map(|(t, s)| {
+                let action = if truth { s.true_action? } else { s.action? };
+                Some((t as f32, action.to_vec()[d]))
+            })
+            .collect(),
+        color,
+    };
+    let chart = |(d, name): (usize, &&str)| {
+        Chart::lines(
+            format!("episode {index}: {name}"),
+            "step",
+            vec![series(d, true, BLUE), series(d, false, RED)],
+        )
+    };
+    names.iter().enumerate().map(chart).collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn panel(series: Vec<Series>) -> Panel {
-        Panel {
-            title: "delta_x".into(),
-            x_label: "step".into(),
-            series,
-        }
+    #[test]
+    fn line_bounds_pad_the_data_and_ignore_non_finite_points() {
+        let chart = Chart::lines(
+            "t",
+            "step",
+            vec![Series {
+                label: "a".into(),
+                points: vec![(0.0, 1.0), (10.0, 3.0), (5.0, f32::NAN)],
+                color: RED,
+            }],
+        );
+        let b = chart.bounds();
+        assert_eq!((b.x0, b.x1), (0.0, 10.0));
+        assert!(
+            (b.y0 - 0.9).abs() < 1e-6 && (b.y1 - 3.1).abs() < 1e-6,
+            "{b:?}"
+        );
+        assert!(!b.spans_zero());
+        assert_eq!(b.x_fraction(5.0), 0.5);
     }
 
     #[test]
-    fn plot_draws_coloured_lines_and_labels() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("p.png");
-        let s = Series {
-            label: "predicted".into(),
-            points: vec![(0.0, 0.0), (1.0, 1.0)],
-            color: RED,
+    fn bars_of_a_group_stay_inside_it_in_series_order() {
+        let bars = Bars {
+            groups: vec!["a".into(), "b".into()],
+            series: (0..3)
+                .map(|i| BarSeries {
+                    label: format!("s{i}"),
+                    color: PALETTE[i],
+                    values: vec![10.0 * i as f32, 50.0],
+                    notes: vec![],
+                })
+                .collect(),
         };
-        write_panels(&path, &[panel(vec![s])]).unwrap();
-        let img = image::open(&path).unwrap().into_rgb8();
-        assert!(img.pixels().any(|p| p.0 == RED));
-        // The title is drawn in black above the panel box.
-        let title_band = (GAP..GAP + TITLE_H).flat_map(|y| (LEFT..LEFT + 60).map(move |x| (x, y)));
-        assert!(title_band
-            .into_iter()
-            .any(|(x, y)| img.get_pixel(x, y).0 == BLACK));
-    }
-
-    #[test]
-    fn every_character_of_the_labels_has_a_glyph() {
-        for c in "0123456789abcdefghijklmnopqrstuvwxyz.,-+:/_()%=|".chars() {
-            assert_ne!(glyph(c), [0; 5], "{c}");
+        let places = bars.places();
+        assert_eq!(places.len(), 6);
+        for p in &places {
+            assert!(
+                p.x0 >= p.group as f32 && p.x1 <= p.group as f32 + 1.0,
+                "{p:?}"
+            );
         }
-        assert_eq!(glyph(' '), [0; 5]);
+        assert!(places[0].x1 < places[1].x0 && places[1].x1 < places[2].x0);
+        assert_eq!(places[2].value, 20.0);
+        let chart = Chart {
+            title: "t".into(),
+            x_label: String::new(),
+            y_range: Some((0.0, 100.0)),
+            y_grid: vec![0.0, 50.0, 100.0],
+            marks: Marks::Bars(bars),
+        };
+        assert_eq!(chart.bounds().y1, 100.0);
+        assert_eq!(chart.legend()[1], ("s1", PALETTE[1]));
     }
 
     #[test]
@@ -321,5 +377,23 @@ mod tests {
         assert_eq!(format_number(-1.05), "-1.05");
         assert_eq!(format_number(12.34), "12.3");
         assert_eq!(format_number(0.00123), "1.2e-3");
+    }
+
+    #[test]
+    fn a_panel_is_the_line_chart_of_its_series() {
+        let s = Series {
+            label: "predicted".into(),
+            points: vec![(0.0, 0.0), (1.0, 1.0)],
+            color: RED,
+        };
+        let panel = Panel {
+            title: "delta_x".into(),
+            x_label: "step".into(),
+            series: vec![s.clone()],
+        };
+        assert_eq!(
+            Chart::from(&panel),
+            Chart::lines("delta_x", "step", vec![s])
+        );
     }
 }
