@@ -1,7 +1,6 @@
 //! `handoff eval`: closed-loop rollouts of a trained policy in simulated task variants.
-use anyhow::{Context, Result};
-use handoff_experiment::report::{task_table, terminal_text, Report};
-use handoff_experiment::{Method, TaskSpec};
+use anyhow::Result;
+use handoff_experiment::eval::{run_eval, EvalSpec};
 use handoff_sim::Catalog;
 use std::path::PathBuf;
 
@@ -17,7 +16,7 @@ pub struct Args {
     /// Variants to evaluate in (comma-separated; default: all of the task's).
     #[arg(long, value_delimiter = ',')]
     variants: Vec<String>,
-    /// Trials per variant.
+    /// Trials per variant (at least 1).
     #[arg(long, default_value_t = 10)]
     trials: usize,
     /// Seed of the evaluation episodes.
@@ -26,58 +25,33 @@ pub struct Args {
     /// Output folder for `rollouts.json` and GIFs (default: `<policy>/eval`).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Replace an earlier evaluation in the output folder.
+    #[arg(long)]
+    overwrite: bool,
 }
 
 /// Rolls out, writes records and GIFs, prints success rate ± standard error per variant.
 pub fn run(args: Args) -> Result<()> {
     let catalog = Catalog::builtin()?;
-    let task = catalog.task(&args.task)?;
     let variants = if args.variants.is_empty() {
+        let task = catalog.task(&args.task)?;
         task.variant_names().into_iter().map(String::from).collect()
     } else {
-        args.variants.clone()
+        args.variants
     };
-    let spec = TaskSpec {
-        task: args.task.clone(),
-        robot_variant: variants[0].clone(),
-        robot_demos: 1,
-        human_variants: vec![],
-        human_demos_per_variant: 0,
-        play_variants: vec![],
-        play_steps: 0,
-        eval_variants: variants.clone(),
+    let spec = EvalSpec {
+        task: args.task,
+        variants,
         trials: args.trials,
+        seed: args.seed,
     };
     let out = args.out.unwrap_or_else(|| args.policy.join("eval"));
-    let root = out.parent().map(PathBuf::from).unwrap_or_default();
-    let records = handoff_experiment::rollouts(
-        &catalog,
-        &spec,
-        Method::Ours,
-        &args.policy,
-        &out,
-        &root,
-        args.seed,
-    )?;
-    let path = out.join("rollouts.json");
-    handoff_experiment::write_json(&path, &records)
-        .with_context(|| format!("writing {}", path.display()))?;
-    let table = task_table(
-        &args.task,
-        &variants[0],
-        &variants,
-        &[Method::Ours],
-        &records,
+    let outcome = run_eval(&catalog, &spec, &args.policy, &out, args.overwrite)?;
+    println!("\n{}: {}", args.policy.display(), outcome.summary.text());
+    println!(
+        "rollouts: {}; GIFs in {}",
+        outcome.rollouts_path.display(),
+        out.display()
     );
-    let report = Report {
-        name: args.policy.display().to_string(),
-        tables: vec![table],
-        labels: vec![],
-        loss_curves: vec![],
-        gifs: vec![],
-        seconds: 0.0,
-    };
-    println!("{}", terminal_text(&report).replace("ours", "policy"));
-    println!("rollouts: {}; GIFs in {}", path.display(), out.display());
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! `handoff experiment`: the paper's comparison, from one spec file, cached stage by stage.
-use anyhow::{Context, Result};
-use handoff_experiment::{report::terminal_text, run_experiment, ExperimentSpec};
+use anyhow::Result;
+use handoff_experiment::{report::terminal_text, run_experiment, ExperimentDir, ExperimentSpec};
 use handoff_sim::Catalog;
 use std::path::PathBuf;
 
@@ -22,16 +22,16 @@ pub fn run(args: Args) -> Result<()> {
         .out
         .unwrap_or_else(|| PathBuf::from("experiments").join(&spec.name));
     let plan = spec.plan(&args.spec, &catalog)?;
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let outcome = run_experiment(&plan, &catalog, &out)?;
+    let dir = ExperimentDir::new(&out);
     println!("{}", terminal_text(&outcome.report));
     println!(
         "\n{} stages ran, {} came from the cache, in {:.0} s. Report: {}, {}",
         outcome.ran.len(),
         outcome.cached.len(),
         outcome.report.seconds,
-        out.join("report.md").display(),
-        out.join("report.html").display()
+        dir.file("report.md").display(),
+        dir.file("report.html").display()
     );
     Ok(())
 }

@@ -2,10 +2,12 @@
 //!
 //! An [`ExperimentSpec`] (TOML, `configs/experiments/*.toml`) declares the datasets to collect
 //! (robot demos in one variant, human demos in others, robot play across variants), the inverse
-//! model, labeling, and the BC [`Method`]s to compare. [`run_experiment`] runs every stage,
-//! caching each in the experiment folder keyed by its inputs, so an interrupted or extended
-//! experiment resumes instead of starting over, and writes the report (tables computed from the
-//! rollout records).
+//! model, labeling, and the BC [`Method`]s to compare. [`ExperimentSpec::plan`] resolves it into
+//! a typed [`Plan`] (every name and config checked before any work); [`run_experiment`] runs
+//! every stage phase by phase ([`jobs::Phase`]), caching each in the experiment folder keyed by
+//! its typed inputs, so an interrupted or extended experiment resumes instead of starting over,
+//! and writes the report (tables computed from the rollout records). [`eval`] is the
+//! evaluation with GIFs that the experiment and `handoff eval` share.
 //!
 //! ```no_run
 //! use handoff_experiment::{run_experiment, ExperimentSpec};
@@ -20,6 +22,10 @@
 #![deny(missing_docs)]
 
 mod error;
+pub mod eval;
+pub mod jobs;
+pub mod layout;
+mod method;
 mod pipeline;
 mod progress;
 pub mod report;
@@ -27,5 +33,9 @@ mod spec;
 pub mod stage;
 
 pub use error::{ExperimentError, Result};
-pub use pipeline::{rollouts, run_experiment, write_json, Outcome};
-pub use spec::{ExperimentSpec, Method, NetworkSpec, Plan, TaskSpec};
+pub use layout::ExperimentDir;
+pub use method::{Images, Method, Recipe, Source};
+pub use pipeline::{run_experiment, Outcome};
+pub use spec::{
+    CollectAmount, Collection, DataKind, ExperimentSpec, NetworkSpec, Plan, TaskPlan, TaskSpec,
+};

@@ -1,78 +1,13 @@
-//! The experiment spec file (TOML) and its validation against the task catalog.
+//! The experiment spec file (TOML) and the [`Plan`] it resolves to: every name checked against
+//! the task catalog, every training config read, overridden and validated, before any work.
 use crate::error::{ExperimentError, Result};
+use crate::eval::EvalSpec;
+use crate::method::{Images, Method, Source};
+use handoff_core::{Embodiment, EpisodeKind};
+use handoff_learn::{BcTrainConfig, IdmTrainConfig, LearnError, MaskSpec};
 use handoff_sim::Catalog;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-/// A BC method compared in the experiment (the paper's §5 and ablations of §5.3).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Method {
-    /// Robot demos only.
-    Robot,
-    /// Robot demos and robot play data.
-    RobotPlay,
-    /// Robot demos and masked human demos labeled by the inverse model (the paper's method).
-    Ours,
-    /// Ablation: inverse model and policy trained and run on unmasked images.
-    NoMask,
-    /// Ablation: masked images, but the policy is not conditioned on grasp state.
-    NoGraspState,
-    // The CycleGAN baseline (robot + human w/ CycleGAN) takes its place here: one more variant,
-    // one more arm in `Method::datasets` and `Method::policy_overrides`.
-}
-
-impl Method {
-    /// Every method, in the report's column order.
-    pub const ALL: [Method; 5] = [
-        Method::Robot,
-        Method::RobotPlay,
-        Method::Ours,
-        Method::NoMask,
-        Method::NoGraspState,
-    ];
-
-    /// The spec-file name of the method.
-    pub fn key(self) -> &'static str {
-        match self {
-            Method::Robot => "robot",
-            Method::RobotPlay => "robot_play",
-            Method::Ours => "ours",
-            Method::NoMask => "no_mask",
-            Method::NoGraspState => "no_grasp_state",
-        }
-    }
-
-    /// The column heading used in the report (the paper's names).
-    pub fn label(self) -> &'static str {
-        match self {
-            Method::Robot => "robot",
-            Method::RobotPlay => "robot + play",
-            Method::Ours => "robot + human w/ mask (ours)",
-            Method::NoMask => "robot + human, no mask",
-            Method::NoGraspState => "robot + human w/ mask, no grasp state",
-        }
-    }
-
-    /// Whether the method needs labeled human data, and from which inverse model (masked or not).
-    pub fn human_labels(self) -> Option<bool> {
-        match self {
-            Method::Robot | Method::RobotPlay => None,
-            Method::Ours | Method::NoGraspState => Some(true),
-            Method::NoMask => Some(false),
-        }
-    }
-
-    /// Whether the policy sees masked images.
-    pub fn masked(self) -> bool {
-        self != Method::NoMask
-    }
-
-    /// Whether the policy is conditioned on grasp state.
-    pub fn grasp_state(self) -> bool {
-        self != Method::NoGraspState
-    }
-}
 
 /// Which network config to use and how long to train it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -144,15 +79,146 @@ pub struct ExperimentSpec {
     pub tasks: Vec<TaskSpec>,
 }
 
+/// How much one collection gathers (the stage-key form of `handoff_sim::Amount`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CollectAmount {
+    /// This many episodes.
+    Episodes(usize),
+    /// At least this many steps.
+    Steps(usize),
+}
+
+impl CollectAmount {
+    /// The simulator's form.
+    pub fn to_sim(self) -> handoff_sim::Amount {
+        match self {
+            CollectAmount::Episodes(n) => handoff_sim::Amount::Episodes(n),
+            CollectAmount::Steps(n) => handoff_sim::Amount::Steps(n),
+        }
+    }
+
+    /// Episodes or steps: the length of a progress bar.
+    pub fn count(self) -> usize {
+        match self {
+            CollectAmount::Episodes(n) | CollectAmount::Steps(n) => n,
+        }
+    }
+}
+
+/// The three datasets a task collects.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DataKind {
+    /// Robot demos in the robot variant.
+    RobotDemos,
+    /// Human demos in the human variants.
+    HumanDemos,
+    /// Robot play across the play variants.
+    Play,
+}
+
+impl DataKind {
+    /// Every kind, in planning order.
+    pub const ALL: [DataKind; 3] = [DataKind::RobotDemos, DataKind::HumanDemos, DataKind::Play];
+
+    /// The folder name.
+    pub fn name(self) -> &'static str {
+        match self {
+            DataKind::RobotDemos => "robot_demos",
+            DataKind::HumanDemos => "human_demos",
+            DataKind::Play => "play",
+        }
+    }
+}
+
+/// One dataset to collect: the simulator request, resolved.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct Collection {
+    /// Task name.
+    pub task: String,
+    /// Which of the task's datasets.
+    pub data: DataKind,
+    /// Who holds the camera.
+    pub embodiment: Embodiment,
+    /// Demos or play.
+    pub kind: EpisodeKind,
+    /// Variants cycled through.
+    pub variants: Vec<String>,
+    /// How much.
+    pub amount: CollectAmount,
+    /// Base seed.
+    pub seed: u64,
+}
+
+/// One task, resolved: its three collections and its evaluation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaskPlan {
+    /// Task name.
+    pub task: String,
+    /// The variant of the robot demos.
+    pub robot_variant: String,
+    /// Robot demos, human demos and play, in [`DataKind::ALL`] order.
+    pub collections: [Collection; 3],
+    /// Where and how often every policy is evaluated.
+    pub eval: EvalSpec,
+}
+
+impl TaskPlan {
+    /// The collection of one kind.
+    pub fn collection(&self, data: DataKind) -> &Collection {
+        &self.collections[data as usize]
+    }
+}
+
 /// A spec resolved against its file's folder and checked against the catalog.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Plan {
-    /// The validated spec.
-    pub spec: ExperimentSpec,
-    /// The inverse-model config file, absolute.
-    pub idm_config: PathBuf,
-    /// The BC config file, absolute.
-    pub bc_config: PathBuf,
+    /// The experiment's name.
+    pub name: String,
+    /// Base seed of every stage.
+    pub seed: u64,
+    /// The methods, in report column order, each once.
+    pub methods: Vec<Method>,
+    /// The inverse-model config as read, steps override applied, validated.
+    pub idm: IdmTrainConfig,
+    /// The BC config as read, steps override applied, validated.
+    pub bc: BcTrainConfig,
+    /// The tasks, in spec order.
+    pub tasks: Vec<TaskPlan>,
+}
+
+impl Plan {
+    /// The inverse models the methods need (masked first), each trained once per task.
+    pub fn idm_images(&self) -> Vec<Images> {
+        Images::ALL
+            .into_iter()
+            .filter(|&i| self.methods.iter().any(|m| m.uses(Source::LabeledHuman(i))))
+            .collect()
+    }
+
+    /// The inverse-model config for `images`.
+    pub fn idm_config(&self, images: Images) -> IdmTrainConfig {
+        let mut config = self.idm.clone();
+        config.mask = mask(config.mask, images);
+        config
+    }
+
+    /// The BC config of `method`: its images and grasp-state override applied.
+    pub fn bc_config(&self, method: Method) -> BcTrainConfig {
+        let recipe = method.recipe();
+        let mut config = self.bc.clone();
+        config.mask = mask(config.mask, recipe.images);
+        config.network.grasp_state = recipe.grasp_state;
+        config
+    }
+}
+
+fn mask(configured: MaskSpec, images: Images) -> MaskSpec {
+    match images {
+        Images::Masked => configured,
+        Images::Unmasked => MaskSpec::none(),
+    }
 }
 
 impl ExperimentSpec {
@@ -168,66 +234,203 @@ impl ExperimentSpec {
         })
     }
 
-    /// Checks every name against the catalog and resolves config paths, before any work is done.
+    /// Checks every name against the catalog, reads and validates both training configs (with
+    /// the steps overrides) against every task's images and actions, before any work is done.
     pub fn plan(self, path: &Path, catalog: &Catalog) -> Result<Plan> {
         let bad = |reason: String| ExperimentError::Spec {
             path: path.into(),
             reason,
         };
-        if self.methods.is_empty() || self.tasks.is_empty() {
-            return Err(bad("`methods` and `tasks` must not be empty".into()));
-        }
-        for t in &self.tasks {
-            let task = catalog
-                .task(&t.task)
-                .map_err(|e| bad(format!("tasks: {e}")))?;
-            let known = task.variant_names();
-            let all = std::iter::once(&t.robot_variant)
-                .chain(&t.human_variants)
-                .chain(&t.play_variants)
-                .chain(&t.eval_variants);
-            for v in all {
-                if !known.contains(&v.as_str()) {
-                    return Err(bad(format!(
-                        "task {}: unknown variant {v:?}; known: {}",
-                        t.task,
-                        known.join(", ")
-                    )));
-                }
-            }
-            if t.robot_demos == 0
-                || t.trials == 0
-                || t.human_variants.is_empty()
-                || t.human_demos_per_variant == 0
-            {
-                return Err(bad(format!("task {}: robot_demos, trials, human_variants and human_demos_per_variant must be non-zero", t.task)));
-            }
-            if self.methods.contains(&Method::RobotPlay)
-                && (t.play_steps == 0 || t.play_variants.is_empty())
-            {
-                return Err(bad(format!(
-                    "task {}: robot_play needs play_steps and play_variants",
-                    t.task
-                )));
-            }
-        }
+        let methods = self.methods().map_err(bad)?;
         let base = path.parent().unwrap_or(Path::new("."));
-        let resolve = |p: &Path, field: &str| -> Result<PathBuf> {
-            let full = base.join(p);
-            if !full.is_file() {
-                return Err(bad(format!(
-                    "{field}.config: no such file {}",
-                    full.display()
-                )));
-            }
-            Ok(full)
+        let idm = read_network(
+            base,
+            "idm",
+            &self.idm,
+            IdmTrainConfig::from_toml_file,
+            |c, s| {
+                c.train.steps = s;
+                c.validate()
+            },
+        )
+        .map_err(bad)?;
+        let bc = read_network(
+            base,
+            "bc",
+            &self.bc,
+            BcTrainConfig::from_toml_file,
+            |c, s| {
+                c.train.steps = s;
+                c.validate()
+            },
+        )
+        .map_err(bad)?;
+        let mut plan = Plan {
+            name: self.name.clone(),
+            seed: self.seed,
+            methods,
+            idm,
+            bc,
+            tasks: vec![],
         };
-        let idm_config = resolve(&self.idm.config, "idm")?;
-        let bc_config = resolve(&self.bc.config, "bc")?;
-        Ok(Plan {
-            spec: self,
-            idm_config,
-            bc_config,
+        for t in &self.tasks {
+            let task = self.task_plan(t, &plan, catalog).map_err(bad)?;
+            plan.tasks.push(task);
+        }
+        if plan.tasks.is_empty() {
+            return Err(bad("`tasks` must not be empty".into()));
+        }
+        Ok(plan)
+    }
+
+    /// The methods in report order; an empty list or a repeated method is an error.
+    fn methods(&self) -> std::result::Result<Vec<Method>, String> {
+        if self.methods.is_empty() {
+            return Err("`methods` must not be empty".into());
+        }
+        let mut sorted = self.methods.clone();
+        sorted.sort();
+        if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+            return Err(format!("method {:?} is listed twice", w[0].key()));
+        }
+        Ok(Method::ALL
+            .into_iter()
+            .filter(|m| self.methods.contains(m))
+            .collect())
+    }
+
+    fn task_plan(
+        &self,
+        t: &TaskSpec,
+        plan: &Plan,
+        catalog: &Catalog,
+    ) -> std::result::Result<TaskPlan, String> {
+        let task = catalog.task(&t.task).map_err(|e| format!("tasks: {e}"))?;
+        let known = task.variant_names();
+        let all = std::iter::once(&t.robot_variant)
+            .chain(&t.human_variants)
+            .chain(&t.play_variants)
+            .chain(&t.eval_variants);
+        for v in all {
+            if !known.contains(&v.as_str()) {
+                return Err(format!(
+                    "task {}: unknown variant {v:?}; known: {}",
+                    t.task,
+                    known.join(", ")
+                ));
+            }
+        }
+        if t.robot_demos == 0
+            || t.trials == 0
+            || t.human_variants.is_empty()
+            || t.human_demos_per_variant == 0
+        {
+            return Err(format!("task {}: robot_demos, trials, human_variants and human_demos_per_variant must be non-zero", t.task));
+        }
+        let needs_play = plan.methods.iter().any(|m| {
+            m.uses(Source::Play)
+                || m.recipe()
+                    .sources
+                    .iter()
+                    .any(|s| matches!(s, Source::LabeledHuman(_)))
+        });
+        if needs_play && (t.play_steps == 0 || t.play_variants.is_empty()) {
+            return Err(format!(
+                "task {}: robot_play and the inverse model need play_steps and play_variants",
+                t.task
+            ));
+        }
+        check_networks(plan, &t.task, task.action_space.dim())?;
+        Ok(TaskPlan {
+            task: t.task.clone(),
+            robot_variant: t.robot_variant.clone(),
+            collections: DataKind::ALL.map(|data| collection(t, data, self.seed)),
+            eval: EvalSpec {
+                task: t.task.clone(),
+                variants: t.eval_variants(),
+                trials: t.trials,
+                seed: self.seed,
+            },
         })
     }
+}
+
+/// The request of one of a task's datasets (seeds: base, base + 1, base + 2).
+fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
+    let (embodiment, kind, variants, amount) = match data {
+        DataKind::RobotDemos => (
+            Embodiment::Robot,
+            EpisodeKind::Demo,
+            vec![t.robot_variant.clone()],
+            CollectAmount::Episodes(t.robot_demos),
+        ),
+        DataKind::HumanDemos => (
+            Embodiment::Human,
+            EpisodeKind::Demo,
+            t.human_variants.clone(),
+            CollectAmount::Episodes(t.human_demos_per_variant * t.human_variants.len()),
+        ),
+        DataKind::Play => (
+            Embodiment::Robot,
+            EpisodeKind::Play,
+            t.play_variants.clone(),
+            CollectAmount::Steps(t.play_steps),
+        ),
+    };
+    Collection {
+        task: t.task.clone(),
+        data,
+        embodiment,
+        kind,
+        variants,
+        amount,
+        seed: seed + data as u64,
+    }
+}
+
+/// Reads a training config relative to the spec, applies the steps override and validates it.
+fn read_network<C>(
+    base: &Path,
+    field: &str,
+    spec: &NetworkSpec,
+    read: fn(&Path) -> handoff_learn::Result<C>,
+    set_steps: fn(&mut C, usize) -> handoff_learn::Result<()>,
+) -> std::result::Result<C, String> {
+    let full = base.join(&spec.config);
+    if !full.is_file() {
+        return Err(format!("{field}.config: no such file {}", full.display()));
+    }
+    let mut config = read(&full).map_err(|e| format!("{field}.config: {e}"))?;
+    if let Some(steps) = spec.steps {
+        set_steps(&mut config, steps).map_err(|e| format!("{field}.steps = {steps}: {e}"))?;
+    }
+    Ok(config)
+}
+
+/// Both networks resolve for the robot camera's images and the task's action dimension, and a
+/// policy trained on labeled human data masks its images as the inverse model that labeled them.
+fn check_networks(plan: &Plan, task: &str, action_dim: usize) -> std::result::Result<(), String> {
+    let camera = handoff_sim::camera_info(Embodiment::Robot);
+    let image_size = [camera.height as usize, camera.width as usize];
+    let fail = |what: &str, e: LearnError| format!("task {task}: {what}: {e}");
+    plan.idm
+        .resolve(image_size, action_dim)
+        .map_err(|e| fail("idm", e))?;
+    plan.bc
+        .resolve(image_size, action_dim)
+        .map_err(|e| fail("bc", e))?;
+    for &m in &plan.methods {
+        for &s in m.recipe().sources {
+            if let Source::LabeledHuman(images) = s {
+                let (idm, bc) = (plan.idm_config(images).mask, plan.bc_config(m).mask);
+                if idm != bc {
+                    return Err(format!(
+                        "method {}: the policy's mask {bc:?} differs from the mask {idm:?} of the inverse model that labels its human data",
+                        m.key()
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
 }

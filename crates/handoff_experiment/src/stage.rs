@@ -1,18 +1,24 @@
 //! Stage caching: each stage's folder holds `stage.json` with a key computed from the stage's
-//! inputs (its config and its upstream stages' keys). A stage whose record matches is skipped;
-//! one whose inputs changed, or whose folder was deleted, is run again, and so is everything
-//! downstream of it, because downstream keys include its key.
+//! typed inputs (its resolved config and its upstream stages' keys). A stage whose record
+//! matches, and whose folder still holds every file later stages read, is skipped; one whose
+//! inputs changed, or whose output was deleted, is run again, and so is everything downstream
+//! of it, because downstream keys include its key.
 use crate::error::{ExperimentError, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// A stage's identity: where it writes and what its inputs hash to.
+/// The record file of a finished stage, in its folder.
+pub const RECORD_FILE: &str = "stage.json";
+
+/// A stage's identity: where it writes, what its inputs hash to, and what it must leave there.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Stage {
     /// The stage's output folder.
     pub dir: PathBuf,
     /// Hex digest of the stage's inputs.
     pub key: String,
+    /// Files (relative to `dir`) that later stages or the report read.
+    outputs: &'static [&'static str],
 }
 
 /// The record a finished stage leaves in its folder.
@@ -24,75 +30,98 @@ struct Record {
     seconds: f64,
 }
 
+/// The key of serializable stage inputs: FNV-1a of their compact JSON, as 16 hex digits.
+pub fn key_of(inputs: &impl Serialize) -> std::result::Result<String, serde_json::Error> {
+    let text = serde_json::to_string(inputs)?;
+    Ok(format!("{:016x}", fnv1a(text.as_bytes())))
+}
+
 impl Stage {
-    /// A stage in `dir` whose inputs are `inputs` (any serializable description, upstream keys included).
-    pub fn new(dir: PathBuf, inputs: &impl Serialize) -> Result<(Stage, serde_json::Value)> {
-        let value = serde_json::to_value(inputs).map_err(|e| ExperimentError::Record {
-            path: dir.clone(),
-            reason: e.to_string(),
-        })?;
-        let key = format!("{:016x}", fnv1a(value.to_string().as_bytes()));
-        Ok((Stage { dir, key }, value))
+    /// A stage in `dir` whose inputs are `inputs` (typed, upstream keys included) and that
+    /// leaves `outputs`; also returns the inputs as JSON for its record.
+    pub fn new(
+        dir: PathBuf,
+        inputs: &impl Serialize,
+        outputs: &'static [&'static str],
+    ) -> Result<(Stage, serde_json::Value)> {
+        let record = |e: serde_json::Error| ExperimentError::Record {
+            path: dir.join(RECORD_FILE),
+            reason: format!("stage inputs: {e}"),
+        };
+        let value = serde_json::to_value(inputs).map_err(record)?;
+        let key = key_of(inputs).map_err(record)?;
+        let stage = Stage { dir, key, outputs };
+        Ok((stage, value))
     }
 
     fn record_path(&self) -> PathBuf {
-        self.dir.join("stage.json")
+        self.dir.join(RECORD_FILE)
     }
 
-    /// Whether the stage already finished with these inputs.
+    /// Whether the stage already finished with these inputs and its outputs are all there.
     pub fn is_done(&self) -> bool {
         let Ok(text) = std::fs::read_to_string(self.record_path()) else {
             return false;
         };
         serde_json::from_str::<Record>(&text).is_ok_and(|r| r.key == self.key)
+            && self.missing_outputs().is_empty()
     }
 
-    /// Records the stage as finished (atomically).
+    /// The outputs the folder lacks.
+    pub fn missing_outputs(&self) -> Vec<&'static str> {
+        self.outputs
+            .iter()
+            .copied()
+            .filter(|f| !self.dir.join(f).exists())
+            .collect()
+    }
+
+    /// Records the stage as finished (atomically) and clears its started note; every output
+    /// must be there.
     pub fn mark_done(&self, inputs: serde_json::Value, seconds: f64) -> Result<()> {
+        let path = self.record_path();
+        let missing = self.missing_outputs();
+        if !missing.is_empty() {
+            return Err(ExperimentError::Record {
+                path,
+                reason: format!("the stage finished without writing {}", missing.join(", ")),
+            });
+        }
         let record = Record {
             key: self.key.clone(),
             inputs,
             seconds,
         };
-        let path = self.record_path();
         let text = serde_json::to_string_pretty(&record).map_err(|e| ExperimentError::Record {
             path: path.clone(),
             reason: e.to_string(),
         })?;
         handoff_core::media::write_atomic(&path, text.as_bytes())?;
-        Ok(())
+        let pending = self.pending_path()?;
+        match std::fs::remove_file(&pending) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+            Err(source) => Err(ExperimentError::Io {
+                path: pending,
+                source,
+            }),
+        }
     }
 
-    fn pending_path(&self) -> PathBuf {
-        let name = self
-            .dir
-            .file_name()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_default();
-        self.dir.with_file_name(format!(".{name}.pending"))
+    fn pending_path(&self) -> Result<PathBuf> {
+        Ok(handoff_core::output::sibling(&self.dir, "pending")?)
     }
 
     /// Notes that the stage has started with these inputs, so an interrupted run can resume it.
     pub fn mark_started(&self) -> Result<()> {
-        handoff_core::media::write_atomic(&self.pending_path(), self.key.as_bytes())?;
+        handoff_core::media::write_atomic(&self.pending_path()?, self.key.as_bytes())?;
         Ok(())
     }
 
     /// Whether an earlier, unfinished run of this stage started with the same inputs.
-    pub fn was_started(&self) -> bool {
-        std::fs::read_to_string(self.pending_path()).is_ok_and(|k| k == self.key)
-            && self.dir.exists()
-    }
-
-    /// Clears a stale output folder before the stage runs again.
-    pub fn clear(&self) -> Result<()> {
-        if self.dir.exists() {
-            std::fs::remove_dir_all(&self.dir).map_err(|source| ExperimentError::Io {
-                path: self.dir.clone(),
-                source,
-            })?;
-        }
-        Ok(())
+    pub fn was_started(&self) -> Result<bool> {
+        let pending = self.pending_path()?;
+        Ok(std::fs::read_to_string(pending).is_ok_and(|k| k == self.key) && self.dir.exists())
     }
 
     /// A path inside the stage folder.
@@ -108,40 +137,101 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     })
 }
 
-/// A short hash of a file's bytes, so editing a config file invalidates the stages that used it.
-pub fn file_digest(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|source| ExperimentError::Io {
+/// Reads a JSON record written by an earlier stage.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Io {
         path: path.into(),
         source,
     })?;
-    Ok(format!("{:016x}", fnv1a(&bytes)))
+    serde_json::from_str(&text).map_err(|e| ExperimentError::Record {
+        path: path.into(),
+        reason: e.to_string(),
+    })
+}
+
+/// Writes a JSON record atomically.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| ExperimentError::Record {
+        path: path.into(),
+        reason: e.to_string(),
+    })?;
+    handoff_core::media::write_atomic(path, text.as_bytes())?;
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn stage_is_done_only_with_the_same_inputs() {
-        let dir = tempfile::tempdir().unwrap();
-        let (a, inputs) = Stage::new(dir.path().join("s"), &("collect", 1)).unwrap();
-        assert!(!a.is_done());
-        a.mark_done(inputs, 0.5).unwrap();
-        assert!(a.is_done());
-        let (b, _) = Stage::new(dir.path().join("s"), &("collect", 2)).unwrap();
-        assert!(!b.is_done());
-        a.clear().unwrap();
-        assert!(!a.is_done());
-        assert!(!a.was_started());
-        a.mark_started().unwrap();
-        std::fs::create_dir_all(&a.dir).unwrap();
-        assert!(a.was_started());
-        assert!(!b.was_started());
+    #[derive(Serialize)]
+    struct Inputs {
+        stage: &'static str,
+        seed: u64,
+    }
+
+    const OUTPUTS: &[&str] = &["out.txt"];
+
+    fn stage(dir: &Path, seed: u64) -> (Stage, serde_json::Value) {
+        Stage::new(
+            dir.join("s"),
+            &Inputs {
+                stage: "collect",
+                seed,
+            },
+            OUTPUTS,
+        )
+        .unwrap()
     }
 
     #[test]
-    fn fnv_is_stable() {
-        assert_eq!(fnv1a(b"handoff"), fnv1a(b"handoff"));
+    fn stage_is_done_only_with_the_same_inputs_and_its_outputs() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, inputs) = stage(dir.path(), 1);
+        assert!(!a.is_done());
+        std::fs::create_dir_all(&a.dir).unwrap();
+        let err = a.mark_done(inputs.clone(), 0.5).unwrap_err().to_string();
+        assert!(err.contains("out.txt"), "{err}");
+        std::fs::write(a.path("out.txt"), "x").unwrap();
+        a.mark_done(inputs, 0.5).unwrap();
+        assert!(a.is_done());
+        let (b, _) = stage(dir.path(), 2);
+        assert!(!b.is_done());
+        std::fs::remove_file(a.path("out.txt")).unwrap();
+        assert!(
+            !a.is_done(),
+            "a deleted output is not reported from the cache"
+        );
+        assert!(!a.was_started().unwrap());
+        a.mark_started().unwrap();
+        assert!(a.was_started().unwrap());
+        assert!(!b.was_started().unwrap());
+        std::fs::write(a.path("out.txt"), "x").unwrap();
+        a.mark_done(serde_json::Value::Null, 0.5).unwrap();
+        assert!(!a.was_started().unwrap(), "a finished stage is not resumed");
+    }
+
+    #[test]
+    fn fnv1a_matches_the_published_test_vectors() {
         assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a(b"foobar"), 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn stage_keys_hash_the_compact_json_of_the_inputs() {
+        let inputs = Inputs {
+            stage: "collect",
+            seed: 1,
+        };
+        let json = r#"{"stage":"collect","seed":1}"#;
+        assert_eq!(serde_json::to_string(&inputs).unwrap(), json);
+        assert_eq!(
+            key_of(&inputs).unwrap(),
+            format!("{:016x}", fnv1a(json.as_bytes()))
+        );
+        assert_ne!(
+            key_of(&inputs).unwrap(),
+            key_of(&Inputs { seed: 2, ..inputs }).unwrap()
+        );
     }
 }

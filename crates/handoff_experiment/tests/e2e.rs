@@ -1,6 +1,7 @@
 //! The whole pipeline at toy size: collect → train inverse model → label → train every BC
-//! method → evaluate → report; then a re-run that does no work, and a re-run after one
-//! method's output is deleted that redoes only that method.
+//! method → evaluate → report; then a re-run that does no work, a re-run after one method's
+//! output is deleted that redoes only that method, and one after a policy's weights are deleted
+//! that trains and evaluates that policy again.
 use handoff_experiment::{run_experiment, ExperimentSpec, Method};
 use std::path::Path;
 
@@ -35,6 +36,16 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     assert_eq!(records.len(), 5 * 3);
     let md = std::fs::read_to_string(out.path().join("report.md")).unwrap();
     assert!(md.contains("robot + human w/ mask (ours)"));
+    let html = std::fs::read_to_string(out.path().join("report.html")).unwrap();
+    let charts = 1 + 7 + 2 * 4; // bar chart, 7 loss curves, 2 × 4 label-trace components
+    assert_eq!(
+        html.matches("<svg").count(),
+        charts,
+        "one inline SVG per chart"
+    );
+    assert!(html.contains("data:image/gif;base64,"));
+    let kind = handoff_core::output::OutputKind::of(out.path()).unwrap();
+    assert_eq!(kind, Some(handoff_core::output::OutputKind::Experiment));
 
     let again = run_experiment(&plan, &catalog, out.path()).unwrap();
     assert!(again.ran.is_empty(), "re-run did work: {:?}", again.ran);
@@ -52,6 +63,20 @@ fn toy_experiment_runs_end_to_end_and_caches() {
         "{:?}",
         third.ran
     );
+
+    let ours = out.path().join("bc/cube_grasping").join(Method::Ours.key());
+    std::fs::remove_file(ours.join("model.safetensors")).unwrap();
+    let fourth = run_experiment(&plan, &catalog, out.path()).unwrap();
+    // Training afresh replaces the run folder, the evaluation inside it included.
+    assert_eq!(
+        fourth.ran,
+        [
+            "train BC cube_grasping robot + human w/ mask (ours)",
+            "evaluate cube_grasping robot + human w/ mask (ours)"
+        ]
+    );
+    assert!(ours.join("model.safetensors").is_file());
+    assert_eq!(fourth.report.tables[0].rows, first.report.tables[0].rows);
 }
 
 fn write_spec(dir: &Path, text: &str) -> std::path::PathBuf {
@@ -98,4 +123,42 @@ fn bad_specs_fail_before_any_work() {
     assert!(e.contains("trials"), "{e}");
     let e = plan_error(&good.replace("task = \"cube_grasping\"", "task = \"juggling\""));
     assert!(e.contains("juggling"), "{e}");
+}
+
+#[test]
+fn zero_training_steps_fail_before_any_work() {
+    let good = std::fs::read_to_string(spec_path()).unwrap();
+    let e = plan_error(&good.replace(
+        "config = \"toy_idm.toml\"",
+        "config = \"toy_idm.toml\"\nsteps = 0",
+    ));
+    assert!(
+        e.contains("idm.steps = 0") && e.contains("train.steps"),
+        "{e}"
+    );
+    let e = plan_error(&good.replace(
+        "config = \"toy_bc.toml\"",
+        "config = \"toy_bc.toml\"\nsteps = 0",
+    ));
+    assert!(e.contains("bc.steps = 0"), "{e}");
+    let e = plan_error(&good.replace("\"no_mask\", ", "\"no_mask\", \"ours\", "));
+    assert!(e.contains("twice"), "{e}");
+    let e = plan_error(&good.replace("play_steps = 60", "play_steps = 0"));
+    assert!(e.contains("play_steps"), "{e}");
+}
+
+#[test]
+fn a_folder_that_is_no_experiment_is_refused_before_any_work() {
+    let catalog = handoff_sim::Catalog::builtin().unwrap();
+    let path = spec_path();
+    let plan = ExperimentSpec::from_file(&path)
+        .unwrap()
+        .plan(&path, &catalog)
+        .unwrap();
+    let out = tempfile::tempdir().unwrap();
+    std::fs::write(out.path().join("thesis.tex"), "mine").unwrap();
+    let e = run_experiment(&plan, &catalog, out.path()).err().unwrap();
+    assert!(e.to_string().contains("thesis.tex"), "{e}");
+    let entries = std::fs::read_dir(out.path()).unwrap().count();
+    assert_eq!(entries, 1, "nothing was written");
 }

@@ -13,7 +13,7 @@ fn shipped_experiment_presets_plan() {
             .unwrap()
             .plan(&path, &catalog)
             .unwrap_or_else(|e| panic!("{e}"));
-        seen.push(plan.spec.name);
+        seen.push(plan.name);
     }
     seen.sort();
     assert_eq!(seen, ["paper", "quick"]);

@@ -1,10 +1,18 @@
 //! The report: tables computed from the rollout records, written as `report.md`, a
-//! self-contained `report.html` (images inlined), and printed on the terminal.
-use crate::error::Result;
-use crate::spec::Method;
+//! self-contained `report.html` (charts inlined as SVG, GIFs as data URIs), `report.json`,
+//! `bar_plot.svg`, and printed on the terminal.
+mod html;
+pub mod svg;
+
+use crate::error::{ExperimentError, Result};
+use crate::eval::PolicyRollout;
+use crate::layout::ExperimentDir;
+use crate::method::{Images, Method};
+use handoff_learn::plot::{BarSeries, Bars, Chart, Marks, PALETTE};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+
+pub use html::{html, Page};
 
 /// One closed-loop rollout, as recorded by the evaluation stage.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -25,13 +33,28 @@ pub struct RolloutRecord {
     pub gif: Option<String>,
 }
 
+impl RolloutRecord {
+    /// The record of a rollout of `method`'s policy.
+    pub fn new(method: Method, r: PolicyRollout) -> Self {
+        RolloutRecord {
+            task: r.task,
+            method,
+            variant: r.variant,
+            seed: r.seed,
+            success: r.success,
+            steps: r.steps,
+            gif: r.gif,
+        }
+    }
+}
+
 /// Success rate and standard error over a set of trials, in percent.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Rate {
     /// Mean success, %.
-    pub mean: f64,
+    pub mean_pct: f64,
     /// Standard error of the mean, %.
-    pub stderr: f64,
+    pub stderr_pct: f64,
     /// Trials.
     pub n: usize,
 }
@@ -51,19 +74,20 @@ impl Rate {
             (p * (1.0 - p) / n as f64).sqrt()
         };
         Rate {
-            mean: 100.0 * p,
-            stderr: 100.0 * stderr,
+            mean_pct: 100.0 * p,
+            stderr_pct: 100.0 * stderr,
             n,
         }
     }
 
-    fn text(&self) -> String {
-        format!("{:.1} ± {:.1}", self.mean, self.stderr)
+    /// `mean ± s.e.` with one decimal.
+    pub fn text(&self) -> String {
+        format!("{:.1} ± {:.1}", self.mean_pct, self.stderr_pct)
     }
 }
 
 /// One task's table: variants as rows, methods as columns.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TaskTable {
     /// Task name.
     pub task: String,
@@ -120,26 +144,81 @@ pub fn task_table(
 }
 
 /// Label quality of one inverse model, as the labeling stage measured it.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LabelQuality {
     /// Task name.
     pub task: String,
-    /// Whether the inverse model saw masked images.
-    pub masked: bool,
+    /// The images the inverse model saw.
+    pub images: Images,
     /// Mean L1 error per action dimension.
     pub l1: Vec<f64>,
     /// Gripper accuracy, %.
-    pub gripper_accuracy: f64,
-    /// Sign agreement per translation axis on moving steps, %.
-    pub sign_agreement: Vec<f64>,
+    pub gripper_accuracy_pct: f64,
+    /// Sign agreement per translation axis on moving steps, %; none for an axis without any.
+    pub sign_agreement_pct: Vec<Option<f64>>,
     /// Mean steps from the true first close to the first labeled close (positive: labels lag).
     pub close_lag_steps: Option<f64>,
     /// The traces plot, relative to the experiment folder.
     pub traces_png: Option<String>,
 }
 
+impl LabelQuality {
+    /// The quality of `images`' labels of `task`, from the labeling stage's report (fractions
+    /// there, percentages here).
+    pub fn new(
+        task: &str,
+        images: Images,
+        r: &handoff_learn::LabelReport,
+        traces_png: Option<String>,
+    ) -> Self {
+        LabelQuality {
+            task: task.into(),
+            images,
+            l1: r.l1_per_dim.iter().map(|&v| v as f64).collect(),
+            gripper_accuracy_pct: 100.0 * r.gripper_accuracy as f64,
+            sign_agreement_pct: r
+                .sign_agreement
+                .iter()
+                .map(|a| a.agreement.map(|f| 100.0 * f as f64))
+                .collect(),
+            close_lag_steps: r.mean_close_lag_steps.map(f64::from),
+            traces_png,
+        }
+    }
+
+    /// Sign agreement rounded for the tables (`NaN` for an axis without moving steps).
+    fn sign_agreement_text(&self) -> String {
+        let pct: Vec<f64> = self
+            .sign_agreement_pct
+            .iter()
+            .map(|a| a.unwrap_or(f64::NAN))
+            .collect();
+        format!("{:?}", round(&pct))
+    }
+}
+
+/// A figure of the report: a title and a file relative to the experiment folder.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Figure {
+    /// Caption.
+    pub title: String,
+    /// The file (PNG or GIF), relative to the experiment folder.
+    pub path: String,
+}
+
+/// The loss curve of one training run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LossCurve {
+    /// Caption.
+    pub title: String,
+    /// The run folder, relative to the experiment folder.
+    pub run: String,
+    /// Its `loss.png`, relative to the experiment folder.
+    pub png: String,
+}
+
 /// Everything the report shows.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Report {
     /// Experiment name.
     pub name: String,
@@ -147,10 +226,10 @@ pub struct Report {
     pub tables: Vec<TaskTable>,
     /// Label quality per task and inverse model.
     pub labels: Vec<LabelQuality>,
-    /// Loss-curve PNGs (title, path relative to the experiment folder).
-    pub loss_curves: Vec<(String, String)>,
-    /// Rollout GIFs (title, path relative to the experiment folder).
-    pub gifs: Vec<(String, String)>,
+    /// Loss curves of every training run.
+    pub loss_curves: Vec<LossCurve>,
+    /// Rollout GIFs.
+    pub gifs: Vec<Figure>,
     /// Wall-clock seconds the run took (stages skipped from cache take ~0).
     pub seconds: f64,
 }
@@ -159,7 +238,7 @@ pub struct Report {
 fn best(rates: &[Rate]) -> f64 {
     let top = rates
         .iter()
-        .map(|r| r.mean)
+        .map(|r| r.mean_pct)
         .fold(f64::NEG_INFINITY, f64::max);
     if top > 0.0 {
         top
@@ -173,7 +252,7 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
     let Some(ours) = table.methods.iter().position(|m| *m == Method::Ours) else {
         return vec![];
     };
-    let o = table.out_of_distribution[ours].mean;
+    let o = table.out_of_distribution[ours].mean_pct;
     table
         .methods
         .iter()
@@ -183,9 +262,9 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
             format!(
                 "ours − {}: {:+.1} points ({:.1} vs {:.1})",
                 m.label(),
-                o - r.mean,
+                o - r.mean_pct,
                 o,
-                r.mean
+                r.mean_pct
             )
         })
         .collect()
@@ -225,8 +304,8 @@ pub fn terminal_text(report: &Report) -> String {
         }
     }
     for l in &report.labels {
-        let _ = writeln!(s, "\ninverse model ({}, {}): gripper accuracy {:.1}%, first close {} steps late, sign agreement {:?}%, L1 {:?}",
-            l.task, if l.masked { "masked" } else { "unmasked" }, l.gripper_accuracy, lag_text(l), round(&l.sign_agreement), round(&l.l1));
+        let _ = writeln!(s, "\ninverse model ({}, {}): gripper accuracy {:.1}%, first close {} steps late, sign agreement {}%, L1 {:?}",
+            l.task, l.images.name(), l.gripper_accuracy_pct, lag_text(l), l.sign_agreement_text(), round(&l.l1));
     }
     s
 }
@@ -265,7 +344,7 @@ fn md_table(t: &TaskTable) -> String {
         let cells: Vec<String> = rates
             .iter()
             .map(|r| {
-                if r.mean == top {
+                if r.mean_pct == top {
                     format!("**{}**", r.text())
                 } else {
                     r.text()
@@ -292,12 +371,12 @@ pub fn markdown(report: &Report) -> String {
     for l in &report.labels {
         let _ = writeln!(
             s,
-            "| {} | {} | {:.1} | {} | {:?} | {:?} |",
+            "| {} | {} | {:.1} | {} | {} | {:?} |",
             l.task,
-            if l.masked { "masked" } else { "unmasked" },
-            l.gripper_accuracy,
+            l.images.name(),
+            l.gripper_accuracy_pct,
             lag_text(l),
-            round(&l.sign_agreement),
+            l.sign_agreement_text(),
             round(&l.l1)
         );
     }
@@ -306,198 +385,79 @@ pub fn markdown(report: &Report) -> String {
         .iter()
         .filter_map(|l| l.traces_png.as_ref().map(|p| (l, p)))
     {
-        let _ = writeln!(s, "\n![label traces {} {}]({})", l.0.task, l.0.masked, l.1);
+        let masked = l.0.images == Images::Masked;
+        let _ = writeln!(s, "\n![label traces {} {}]({})", l.0.task, masked, l.1);
     }
     let _ = writeln!(s, "\n## Loss curves\n");
-    for (title, path) in &report.loss_curves {
-        let _ = writeln!(s, "![{title}]({path})");
+    for c in &report.loss_curves {
+        let _ = writeln!(s, "![{}]({})", c.title, c.png);
     }
     let _ = writeln!(s, "\n## Rollouts\n");
-    for (title, path) in &report.gifs {
-        let _ = writeln!(s, "- {title}: ![{title}]({path})");
+    for g in &report.gifs {
+        let _ = writeln!(s, "- {0}: ![{0}]({1})", g.title, g.path);
     }
     let _ = writeln!(s, "\nRun time of this invocation: {:.0} s.", report.seconds);
     s
 }
 
-/// A grouped bar plot of out-of-distribution success per method and task, as SVG.
-pub fn bar_plot_svg(report: &Report) -> String {
-    let colors = [
-        "#888888", "#c9a227", "#2a7de1", "#d9534f", "#5cb85c", "#9b59b6",
-    ];
-    let groups = report.tables.len().max(1);
+/// The bar chart of out-of-distribution success per task (groups) and method (bars).
+pub fn bar_chart(report: &Report) -> Chart {
     let methods = report
         .tables
         .first()
-        .map(|t| t.methods.len())
-        .unwrap_or(1)
-        .max(1);
-    let (w, h, left, bottom) = (160.0 * groups as f64 + 80.0, 300.0, 50.0, 40.0);
-    let bar = 120.0 / methods as f64;
-    let mut s = format!("<svg xmlns='http://www.w3.org/2000/svg' width='{w}' height='{}' font-family='sans-serif' font-size='11'>", h + 20.0 * methods as f64 + 10.0);
-    for y in [0, 25, 50, 75, 100] {
-        let py = h - bottom - (h - bottom - 20.0) * y as f64 / 100.0;
-        let _ = write!(s, "<line x1='{left}' x2='{w}' y1='{py}' y2='{py}' stroke='#ddd'/><text x='{}' y='{}' text-anchor='end'>{y}</text>", left - 4.0, py + 4.0);
-    }
-    for (g, t) in report.tables.iter().enumerate() {
-        let x0 = left + 20.0 + 160.0 * g as f64;
-        for (i, r) in t.out_of_distribution.iter().enumerate() {
-            let bh = (h - bottom - 20.0) * r.mean / 100.0;
-            let (x, y) = (x0 + bar * i as f64, h - bottom - bh);
-            let _ = write!(s, "<rect x='{x:.1}' y='{y:.1}' width='{:.1}' height='{bh:.1}' fill='{}'><title>{}: {}</title></rect>", bar - 2.0, colors[i % colors.len()], t.methods[i].label(), r.text());
-        }
-        let _ = write!(
-            s,
-            "<text x='{}' y='{}' text-anchor='middle'>{}</text>",
-            x0 + 60.0,
-            h - bottom + 16.0,
-            t.task
-        );
-    }
-    if let Some(t) = report.tables.first() {
-        for (i, m) in t.methods.iter().enumerate() {
-            let y = h + 20.0 * i as f64;
-            let _ = write!(s, "<rect x='{left}' y='{}' width='12' height='12' fill='{}'/><text x='{}' y='{}'>{}</text>", y - 10.0, colors[i % colors.len()], left + 18.0, y, m.label());
-        }
-    }
-    s.push_str("<text x='10' y='14'>out-of-distribution success (%)</text></svg>");
-    s
-}
-
-/// `report.html`: self-contained, images inlined as data URIs.
-pub fn html(report: &Report, root: &Path) -> String {
-    let mut s = format!("<!doctype html><html><head><meta charset='utf-8'><title>handoff experiment {}</title><style>\
-        body{{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}} table{{border-collapse:collapse;margin:1em 0}}\
-        td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}} td:first-child,th:first-child{{text-align:left}}\
-        tr.robot td{{color:#888;font-style:italic}} tr.ood td{{border-top:2px solid #444}} img{{margin:4px;image-rendering:pixelated;min-width:200px}}\
-        </style></head><body><h1>Experiment <code>{}</code></h1><p>Success rate (%) ± standard error over closed-loop rollouts. \
-        Rows are environment variants; the robot-demo variant is grey; the best method per row is bold.</p>", report.name, report.name);
-    for t in &report.tables {
-        let _ = write!(s, "<h2>{}</h2>{}<ul>", t.task, html_table(t));
-        for c in comparisons(t) {
-            let _ = write!(s, "<li>{c}</li>");
-        }
-        s.push_str("</ul>");
-    }
-    let _ = write!(
-        s,
-        "<h2>Out-of-distribution success</h2>{}",
-        bar_plot_svg(report)
-    );
-    s.push_str("<h2>Inverse-model label quality (held-out human demos)</h2><table><tr><th>task</th><th>images</th><th>gripper accuracy %</th><th>first close, steps late</th><th>sign agreement % (x, y, z)</th><th>L1 per dimension</th></tr>");
-    for l in &report.labels {
-        let _ = write!(
-            s,
-            "<tr><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:?}</td><td>{:?}</td></tr>",
-            l.task,
-            if l.masked { "masked" } else { "unmasked" },
-            l.gripper_accuracy,
-            lag_text(l),
-            round(&l.sign_agreement),
-            round(&l.l1)
-        );
-    }
-    s.push_str("</table>");
-    for l in &report.labels {
-        if let Some(p) = &l.traces_png {
-            s.push_str(&img(
-                root,
-                p,
-                &format!(
-                    "label traces {} ({})",
-                    l.task,
-                    if l.masked { "masked" } else { "unmasked" }
-                ),
-            ));
-        }
-    }
-    s.push_str("<h2>Loss curves</h2>");
-    for (title, path) in &report.loss_curves {
-        s.push_str(&img(root, path, title));
-    }
-    s.push_str("<h2>Rollouts</h2>");
-    for (title, path) in &report.gifs {
-        s.push_str(&img(root, path, title));
-    }
-    s.push_str("</body></html>");
-    s
-}
-
-fn html_table(t: &TaskTable) -> String {
-    let mut s = String::from("<table><tr><th>variant</th>");
-    for m in &t.methods {
-        let _ = write!(s, "<th>{}</th>", m.label());
-    }
-    s.push_str("</tr>");
-    let ood = (
-        "out-of-distribution mean".to_string(),
-        t.out_of_distribution.clone(),
-    );
-    for (v, rates) in t.rows.iter().chain(std::iter::once(&ood)) {
-        let class = if *v == t.robot_variant {
-            " class='robot'"
-        } else if v == &ood.0 {
-            " class='ood'"
-        } else {
-            ""
-        };
-        let _ = write!(s, "<tr{class}><td>{v}</td>");
-        let top = best(rates);
-        for r in rates {
-            if r.mean == top {
-                let _ = write!(s, "<td><b>{}</b></td>", r.text());
-            } else {
-                let _ = write!(s, "<td>{}</td>", r.text());
+        .map(|t| t.methods.clone())
+        .unwrap_or_default();
+    let series = methods
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            let rates: Vec<Rate> = report
+                .tables
+                .iter()
+                .map(|t| t.out_of_distribution[i])
+                .collect();
+            BarSeries {
+                label: m.label().into(),
+                color: PALETTE[i % PALETTE.len()],
+                values: rates.iter().map(|r| r.mean_pct as f32).collect(),
+                notes: rates
+                    .iter()
+                    .map(|r| format!("{}: {}", m.label(), r.text()))
+                    .collect(),
             }
-        }
-        s.push_str("</tr>");
-    }
-    s.push_str("</table>");
-    s
-}
-
-fn img(root: &Path, rel: &str, title: &str) -> String {
-    let path: PathBuf = root.join(rel);
-    let mime = if rel.ends_with(".gif") {
-        "image/gif"
-    } else {
-        "image/png"
-    };
-    match std::fs::read(&path) {
-        Ok(bytes) => format!("<figure style='display:inline-block'><img title='{title}' src='data:{mime};base64,{}'><figcaption>{title}</figcaption></figure>", base64(&bytes)),
-        Err(_) => format!("<p>missing image {rel}</p>"),
+        })
+        .collect();
+    Chart {
+        title: "out-of-distribution success (%)".into(),
+        x_label: String::new(),
+        y_range: Some((0.0, 100.0)),
+        y_grid: vec![0.0, 25.0, 50.0, 75.0, 100.0],
+        marks: Marks::Bars(Bars {
+            groups: report.tables.iter().map(|t| t.task.clone()).collect(),
+            series,
+        }),
     }
 }
 
-/// Standard base64 with padding.
-pub fn base64(bytes: &[u8]) -> String {
-    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for c in bytes.chunks(3) {
-        let n = (c[0] as u32) << 16
-            | (*c.get(1).unwrap_or(&0) as u32) << 8
-            | *c.get(2).unwrap_or(&0) as u32;
-        for (i, shift) in [18, 12, 6, 0].iter().enumerate() {
-            out.push(if i <= c.len() {
-                T[(n >> shift & 63) as usize] as char
-            } else {
-                '='
-            });
-        }
-    }
-    out
-}
-
-/// Writes `report.md`, `report.html`, `bar_plot.svg` and `report.json` into `root`.
-pub fn write_report(report: &Report, root: &Path) -> Result<()> {
-    let json = serde_json::to_string_pretty(report).unwrap_or_default();
-    for (name, text) in [
-        ("report.md", markdown(report)),
-        ("report.html", html(report, root)),
-        ("bar_plot.svg", bar_plot_svg(report)),
-        ("report.json", json),
+/// Writes `report.md`, `report.html`, `bar_plot.svg` and `report.json` into the experiment
+/// folder; the HTML reads the charts' data (metrics, labeled datasets) and GIFs from it.
+pub fn write_report(report: &Report, dir: &ExperimentDir) -> Result<()> {
+    let json_path = dir.file("report.json");
+    let json = serde_json::to_string_pretty(report).map_err(|e| ExperimentError::Record {
+        path: json_path.clone(),
+        reason: e.to_string(),
+    })?;
+    let page = Page::load(report, dir)?;
+    for (path, text) in [
+        (dir.file("report.md"), markdown(report)),
+        (dir.file("report.html"), html(&page)),
+        (
+            dir.file("bar_plot.svg"),
+            svg::standalone(&bar_chart(report)),
+        ),
+        (json_path, json),
     ] {
-        handoff_core::media::write_atomic(&root.join(name), text.as_bytes())?;
+        handoff_core::media::write_atomic(&path, text.as_bytes())?;
     }
     Ok(())
 }
@@ -540,24 +500,16 @@ mod tests {
             &[Method::Robot, Method::Ours],
             &records,
         );
-        assert_eq!(t.rows[0].1[0].mean, 100.0);
-        assert_eq!(t.rows[1].1[0].mean, 50.0);
+        assert_eq!(t.rows[0].1[0].mean_pct, 100.0);
+        assert_eq!(t.rows[1].1[0].mean_pct, 50.0);
         assert_eq!(t.rows[2].1[0].n, 0);
-        assert!((t.out_of_distribution[1].mean - 75.0).abs() < 1e-9);
-        assert!((t.rows[1].1[0].stderr - 35.355).abs() < 1e-2);
+        assert!((t.out_of_distribution[1].mean_pct - 75.0).abs() < 1e-9);
+        assert!((t.rows[1].1[0].stderr_pct - 35.355).abs() < 1e-2);
         let md = md_table(&t);
         assert!(
             md.contains("| *base (robot demos)* | **100.0 ± 0.0** | 50.0 ± 35.4 |"),
             "{md}"
         );
         assert!(comparisons(&t)[0].starts_with("ours − robot: +25.0 points"));
-    }
-
-    #[test]
-    fn base64_matches_rfc4648() {
-        assert_eq!(base64(b""), "");
-        assert_eq!(base64(b"f"), "Zg==");
-        assert_eq!(base64(b"fo"), "Zm8=");
-        assert_eq!(base64(b"foobar"), "Zm9vYmFy");
     }
 }

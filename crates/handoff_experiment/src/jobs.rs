@@ -1,0 +1,584 @@
+//! The experiment as jobs: every stage of every task, planned with its typed inputs and key
+//! before anything runs, then run phase by phase ([`Phase`]), the jobs of a phase on a
+//! dedicated rayon pool.
+use crate::error::{ExperimentError, Result};
+use crate::eval::{EvalSpec, PolicyRollout, ROLLOUTS_FILE};
+use crate::layout::ExperimentDir;
+use crate::method::{Images, Method, Source};
+use crate::report::RolloutRecord;
+use crate::spec::{Collection, DataKind, Plan, TaskPlan};
+use crate::stage::{write_json, Stage};
+use handoff_core::output::OutputKind;
+use handoff_core::{Dataset, DatasetInfo, WriteMode};
+use handoff_learn::{BcTrainConfig, IdmTrainConfig, RunOptions};
+use handoff_sim::{Catalog, CollectRequest};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Training and evaluation jobs run this many at a time: Flex trains on one core per job.
+const WORKERS: usize = 2;
+
+/// The phases of an experiment, in the order they run; a job only reads the outputs of jobs of
+/// earlier phases.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Phase {
+    /// Collect robot demos, human demos and robot play.
+    Collect,
+    /// Train the inverse models on play.
+    TrainIdm,
+    /// Label the human demos with the inverse models.
+    Label,
+    /// Train every method's policy.
+    TrainBc,
+    /// Roll every policy out.
+    Evaluate,
+}
+
+impl Phase {
+    /// Every phase, in running order.
+    pub const ALL: [Phase; 5] = [
+        Phase::Collect,
+        Phase::TrainIdm,
+        Phase::Label,
+        Phase::TrainBc,
+        Phase::Evaluate,
+    ];
+
+    /// Jobs of the phase run at once: collection and labeling use every core themselves.
+    pub fn workers(self) -> usize {
+        match self {
+            Phase::Collect | Phase::Label => 1,
+            Phase::TrainIdm | Phase::TrainBc | Phase::Evaluate => WORKERS,
+        }
+    }
+}
+
+/// The typed inputs of a stage: what its key hashes and its record holds.
+#[derive(Serialize)]
+#[serde(tag = "stage", rename_all = "snake_case")]
+enum Inputs<'a> {
+    Collect {
+        collection: &'a Collection,
+        play_episode_steps: usize,
+        sim_revision: u32,
+    },
+    TrainIdm {
+        config: &'a IdmTrainConfig,
+        play: &'a str,
+    },
+    Label {
+        idm: &'a str,
+        human: &'a str,
+    },
+    TrainBc {
+        method: Method,
+        config: &'a BcTrainConfig,
+        data: Vec<&'a str>,
+    },
+    Evaluate {
+        bc: &'a str,
+        eval: &'a EvalSpec,
+    },
+}
+
+/// Files later stages and the report read from each kind of stage.
+const DATASET_OUTPUTS: &[&str] = &["meta/info.json", "data"];
+const RUN_OUTPUTS: &[&str] = &["model.safetensors", "model.toml", "metrics.csv", "loss.png"];
+const LABEL_OUTPUTS: &[&str] = &[
+    "dataset/meta/info.json",
+    "dataset/data",
+    "label_report.json",
+];
+const EVAL_OUTPUTS: &[&str] = &[ROLLOUTS_FILE];
+
+/// What a job does.
+#[derive(Clone, Debug)]
+enum Work {
+    Collect(Collection),
+    TrainIdm {
+        config: IdmTrainConfig,
+        play: PathBuf,
+    },
+    Label {
+        idm: PathBuf,
+        human: PathBuf,
+        dataset: PathBuf,
+    },
+    TrainBc {
+        config: BcTrainConfig,
+        data: Vec<PathBuf>,
+    },
+    Evaluate {
+        method: Method,
+        spec: EvalSpec,
+        bc: PathBuf,
+        root: PathBuf,
+    },
+}
+
+impl Work {
+    fn phase(&self) -> Phase {
+        match self {
+            Work::Collect(_) => Phase::Collect,
+            Work::TrainIdm { .. } => Phase::TrainIdm,
+            Work::Label { .. } => Phase::Label,
+            Work::TrainBc { .. } => Phase::TrainBc,
+            Work::Evaluate { .. } => Phase::Evaluate,
+        }
+    }
+}
+
+/// One stage to run unless its record says it is done.
+#[derive(Clone, Debug)]
+pub struct Job {
+    /// What the log calls it.
+    pub name: String,
+    /// Its folder and key.
+    pub stage: Stage,
+    /// The folders of the stages whose outputs it reads.
+    pub needs: Vec<PathBuf>,
+    inputs: serde_json::Value,
+    work: Work,
+}
+
+impl Job {
+    /// The phase the job runs in.
+    pub fn phase(&self) -> Phase {
+        self.work.phase()
+    }
+
+    fn new(name: String, stage: (Stage, serde_json::Value), needs: &[&Stage], work: Work) -> Job {
+        Job {
+            name,
+            stage: stage.0,
+            needs: needs.iter().map(|s| s.dir.clone()).collect(),
+            inputs: stage.1,
+            work,
+        }
+    }
+
+    /// Runs the stage and records it as done; returns its name.
+    fn run(self, catalog: &Catalog) -> Result<String> {
+        let resumable = self.stage.was_started()?;
+        let resuming = if resumable { " (resuming)" } else { "" };
+        eprintln!("▶ {}{resuming}", self.name);
+        let t = Instant::now();
+        self.stage.mark_started()?;
+        self.work.run(catalog, &self.stage, resumable)?;
+        let seconds = t.elapsed().as_secs_f64();
+        self.stage.mark_done(self.inputs, seconds)?;
+        eprintln!("✔ {} ({seconds:.0} s)", self.name);
+        Ok(self.name)
+    }
+}
+
+impl Work {
+    fn run(&self, catalog: &Catalog, stage: &Stage, resumable: bool) -> Result<()> {
+        match self {
+            Work::Collect(c) => collect(catalog, c, &stage.dir),
+            Work::TrainIdm { config, play } => {
+                let play = Dataset::read(play)?;
+                let opts = train_options(stage, resumable);
+                handoff_learn::train_idm(config, &[play], &stage.dir, opts)?;
+                Ok(())
+            }
+            Work::Label {
+                idm,
+                human,
+                dataset,
+            } => label(idm, human, &stage.dir, dataset),
+            Work::TrainBc { config, data } => {
+                let datasets = data
+                    .iter()
+                    .map(|p| Dataset::read(p))
+                    .collect::<std::result::Result<Vec<_>, _>>()?;
+                let opts = train_options(stage, resumable);
+                handoff_learn::train_bc(config, &datasets, &stage.dir, opts)?;
+                Ok(())
+            }
+            Work::Evaluate {
+                method,
+                spec,
+                bc,
+                root,
+            } => evaluate(catalog, *method, spec, bc, &stage.dir, root),
+        }
+    }
+}
+
+fn collect(catalog: &Catalog, c: &Collection, dir: &Path) -> Result<()> {
+    let task = catalog.task(&c.task)?;
+    let names: Vec<&str> = c.variants.iter().map(String::as_str).collect();
+    let amount = c.amount.to_sim();
+    let request = CollectRequest::new(&c.task, &names, c.embodiment, c.kind, amount, c.seed);
+    let what = c.data.name();
+    let bar = crate::progress::bar(c.amount.count() as u64, &format!("collect {what}"));
+    let episodes = handoff_sim::collect(catalog, &request, &|ep| {
+        bar.inc(match amount {
+            handoff_sim::Amount::Episodes(_) => 1,
+            handoff_sim::Amount::Steps(_) => ep.len() as u64,
+        })
+    })?;
+    bar.finish_and_clear();
+    let info = DatasetInfo {
+        fps: handoff_sim::CONTROL_HZ as u32,
+        action_space: task.action_space,
+        embodiment: c.embodiment,
+        kind: c.kind,
+        task: c.task.clone(),
+        variants: c.variants.clone(),
+        camera: handoff_sim::camera_info(c.embodiment),
+    };
+    Dataset { info, episodes }.write(dir, WriteMode::Overwrite)?;
+    Ok(())
+}
+
+/// Labels the human demos of `human` into `dataset`; the label report goes into `dir`.
+fn label(idm: &Path, human: &Path, dir: &Path, dataset: &Path) -> Result<()> {
+    let human = Dataset::read(human)?;
+    let (labeled, report) = handoff_learn::label(idm, &human)?;
+    labeled.write(dataset, WriteMode::Overwrite)?;
+    if let Some(report) = report {
+        handoff_learn::write_label_report(dir, &report, &labeled)?;
+    }
+    Ok(())
+}
+
+fn evaluate(
+    catalog: &Catalog,
+    method: Method,
+    spec: &EvalSpec,
+    bc: &Path,
+    dir: &Path,
+    root: &Path,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|source| ExperimentError::Io {
+        path: dir.into(),
+        source,
+    })?;
+    OutputKind::Eval.mark(dir)?;
+    let records: Vec<RolloutRecord> = crate::eval::rollouts(catalog, spec, bc, dir, root)?
+        .into_iter()
+        .map(|r: PolicyRollout| RolloutRecord::new(method, r))
+        .collect();
+    write_json(&dir.join(ROLLOUTS_FILE), &records)
+}
+
+/// Resume a training run interrupted after a checkpoint; otherwise start it afresh. The
+/// configs of the plan already hold the spec's steps override.
+fn train_options(stage: &Stage, resumable: bool) -> RunOptions {
+    let resume = resumable && stage.path("checkpoint").join("state.json").is_file();
+    RunOptions {
+        overwrite: !resume,
+        resume,
+        steps_override: None,
+        progress: false,
+    }
+}
+
+/// Every job of the experiment, in phase order (and within a phase, task by task in plan order).
+pub fn plan_jobs(plan: &Plan, dir: &ExperimentDir) -> Result<Vec<Job>> {
+    let mut jobs = vec![];
+    for task in &plan.tasks {
+        TaskJobs {
+            plan,
+            dir,
+            task,
+            jobs: &mut jobs,
+        }
+        .plan()?;
+    }
+    jobs.sort_by_key(Job::phase);
+    Ok(jobs)
+}
+
+/// Plans the jobs of one task.
+struct TaskJobs<'a> {
+    plan: &'a Plan,
+    dir: &'a ExperimentDir,
+    task: &'a TaskPlan,
+    jobs: &'a mut Vec<Job>,
+}
+
+impl TaskJobs<'_> {
+    fn plan(mut self) -> Result<()> {
+        let needed = |d: DataKind| self.plan.methods.iter().any(|&m| needs_data(m, d));
+        let data: Vec<(DataKind, Stage)> = DataKind::ALL
+            .into_iter()
+            .filter(|&d| needed(d))
+            .map(|d| Ok((d, self.collect(d)?)))
+            .collect::<Result<_>>()?;
+        let data_stage = |d: DataKind| data.iter().find(|(k, _)| *k == d).map(|(_, s)| s);
+        let mut labeled = vec![];
+        for images in self.plan.idm_images() {
+            let (play, human) = (data_stage(DataKind::Play), data_stage(DataKind::HumanDemos));
+            let (play, human) = play
+                .zip(human)
+                .expect("the inverse model's data is planned");
+            let idm = self.idm(images, play)?;
+            labeled.push((images, self.label(images, &idm, human)?));
+        }
+        for &method in &self.plan.methods {
+            let task = &self.task.task;
+            let sources = method.recipe().sources.iter().map(|&s| match s {
+                Source::RobotDemos => data_stage(DataKind::RobotDemos).map(|d| (d, d.dir.clone())),
+                Source::Play => data_stage(DataKind::Play).map(|d| (d, d.dir.clone())),
+                Source::LabeledHuman(i) => labeled
+                    .iter()
+                    .find(|l| l.0 == i)
+                    .map(|l| (&l.1, self.dir.labeled_dataset(task, i))),
+            });
+            let sources: Vec<(&Stage, PathBuf)> = sources
+                .collect::<Option<_>>()
+                .expect("every source of a planned method is planned");
+            let bc = self.bc(method, &sources)?;
+            self.eval(method, &bc)?;
+        }
+        Ok(())
+    }
+
+    fn push(&mut self, job: Job) -> Stage {
+        let stage = job.stage.clone();
+        self.jobs.push(job);
+        stage
+    }
+
+    fn collect(&mut self, data: DataKind) -> Result<Stage> {
+        let collection = self.task.collection(data);
+        let inputs = Inputs::Collect {
+            collection,
+            play_episode_steps: handoff_sim::PLAY_EPISODE_STEPS,
+            sim_revision: handoff_sim::SIM_REVISION,
+        };
+        let dir = self.dir.data(&self.task.task, data);
+        let stage = Stage::new(dir, &inputs, DATASET_OUTPUTS)?;
+        let name = format!("collect {} {}", self.task.task, data.name());
+        let work = Work::Collect(collection.clone());
+        Ok(self.push(Job::new(name, stage, &[], work)))
+    }
+
+    fn idm(&mut self, images: Images, play: &Stage) -> Result<Stage> {
+        let config = self.plan.idm_config(images);
+        let inputs = Inputs::TrainIdm {
+            config: &config,
+            play: &play.key,
+        };
+        let stage = Stage::new(self.dir.idm(&self.task.task, images), &inputs, RUN_OUTPUTS)?;
+        let name = format!("train inverse model {} ({})", self.task.task, images.name());
+        let play_dir = play.dir.clone();
+        let work = Work::TrainIdm {
+            config,
+            play: play_dir,
+        };
+        Ok(self.push(Job::new(name, stage, &[play], work)))
+    }
+
+    fn label(&mut self, images: Images, idm: &Stage, human: &Stage) -> Result<Stage> {
+        let inputs = Inputs::Label {
+            idm: &idm.key,
+            human: &human.key,
+        };
+        let dir = self.dir.labels(&self.task.task, images);
+        let stage = Stage::new(dir, &inputs, LABEL_OUTPUTS)?;
+        let name = format!("label human demos {} ({})", self.task.task, images.name());
+        let work = Work::Label {
+            idm: idm.dir.clone(),
+            human: human.dir.clone(),
+            dataset: self.dir.labeled_dataset(&self.task.task, images),
+        };
+        Ok(self.push(Job::new(name, stage, &[idm, human], work)))
+    }
+
+    /// The policy of `method`, trained on `sources` (each a stage and the dataset it leaves).
+    fn bc(&mut self, method: Method, sources: &[(&Stage, PathBuf)]) -> Result<Stage> {
+        let config = self.plan.bc_config(method);
+        let inputs = Inputs::TrainBc {
+            method,
+            config: &config,
+            data: sources.iter().map(|s| s.0.key.as_str()).collect(),
+        };
+        let stage = Stage::new(self.dir.bc(&self.task.task, method), &inputs, RUN_OUTPUTS)?;
+        let name = format!("train BC {} {}", self.task.task, method.label());
+        let data = sources.iter().map(|s| s.1.clone()).collect();
+        let needs: Vec<&Stage> = sources.iter().map(|s| s.0).collect();
+        let work = Work::TrainBc { config, data };
+        Ok(self.push(Job::new(name, stage, &needs, work)))
+    }
+
+    fn eval(&mut self, method: Method, bc: &Stage) -> Result<Stage> {
+        let spec = &self.task.eval;
+        let inputs = Inputs::Evaluate {
+            bc: &bc.key,
+            eval: spec,
+        };
+        let dir = self.dir.eval(&self.task.task, method);
+        let stage = Stage::new(dir, &inputs, EVAL_OUTPUTS)?;
+        let name = format!("evaluate {} {}", self.task.task, method.label());
+        let work = Work::Evaluate {
+            method,
+            spec: spec.clone(),
+            bc: bc.dir.clone(),
+            root: self.dir.root().to_path_buf(),
+        };
+        Ok(self.push(Job::new(name, stage, &[bc], work)))
+    }
+}
+
+/// Whether `method` needs the task's dataset `data`, directly or through the inverse model.
+fn needs_data(method: Method, data: DataKind) -> bool {
+    method.recipe().sources.iter().any(|&s| {
+        matches!(
+            (s, data),
+            (Source::RobotDemos, DataKind::RobotDemos)
+                | (Source::Play, DataKind::Play)
+                | (
+                    Source::LabeledHuman(_),
+                    DataKind::Play | DataKind::HumanDemos
+                )
+        )
+    })
+}
+
+/// Which stages ran and which came from the cache, in plan order.
+#[derive(Debug, Default)]
+pub struct Log {
+    /// Stages that ran.
+    pub ran: Vec<String>,
+    /// Stages skipped because their inputs had not changed and their outputs were there.
+    pub cached: Vec<String>,
+}
+
+/// Runs every job not yet done, phase by phase; the first error stops the run.
+pub fn run_jobs(jobs: Vec<Job>, catalog: &Catalog) -> Result<Log> {
+    let mut log = Log::default();
+    for phase in Phase::ALL {
+        let of_phase: Vec<Job> = jobs
+            .iter()
+            .filter(|j| j.phase() == phase)
+            .cloned()
+            .collect();
+        run_phase(phase, of_phase, catalog, &mut log)?;
+    }
+    Ok(log)
+}
+
+/// Runs the jobs of one phase on a pool of [`Phase::workers`] threads.
+fn run_phase(phase: Phase, jobs: Vec<Job>, catalog: &Catalog, log: &mut Log) -> Result<()> {
+    let (done, todo): (Vec<Job>, Vec<Job>) = jobs.into_iter().partition(|j| j.stage.is_done());
+    log.cached.extend(done.into_iter().map(|j| j.name));
+    if todo.is_empty() {
+        return Ok(());
+    }
+    let workers = phase.workers();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(workers)
+        .thread_name(move |i| format!("{phase:?}-{i}"))
+        .build()
+        .map_err(|source| ExperimentError::Workers { workers, source })?;
+    let ran: Vec<String> = pool.install(|| {
+        todo.into_par_iter()
+            .map(|job| job.run(catalog))
+            .collect::<Result<_>>()
+    })?;
+    log.ran.extend(ran);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::ExperimentSpec;
+
+    fn toy_jobs() -> Vec<Job> {
+        let catalog = Catalog::builtin().unwrap();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/toy.toml");
+        let plan = ExperimentSpec::from_file(&path)
+            .unwrap()
+            .plan(&path, &catalog)
+            .unwrap();
+        plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap()
+    }
+
+    #[test]
+    fn jobs_come_in_phase_order_and_read_only_earlier_phases() {
+        let jobs = toy_jobs();
+        let phases: Vec<Phase> = jobs.iter().map(Job::phase).collect();
+        let mut sorted = phases.clone();
+        sorted.sort();
+        assert_eq!(phases, sorted);
+        let count = |p: Phase| phases.iter().filter(|&&q| q == p).count();
+        let counts = Phase::ALL.map(count);
+        assert_eq!(counts, [3, 2, 2, 5, 5], "collect, idm, label, bc, eval");
+        for job in &jobs {
+            for need in &job.needs {
+                let upstream = jobs.iter().find(|j| j.stage.dir == *need).unwrap();
+                assert!(
+                    upstream.phase() < job.phase(),
+                    "{} needs {}",
+                    job.name,
+                    upstream.name
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn every_stage_has_its_own_folder_and_key() {
+        let jobs = toy_jobs();
+        let mut dirs: Vec<&Path> = jobs.iter().map(|j| j.stage.dir.as_path()).collect();
+        let mut keys: Vec<&str> = jobs.iter().map(|j| j.stage.key.as_str()).collect();
+        dirs.sort();
+        dirs.dedup();
+        keys.sort();
+        keys.dedup();
+        assert_eq!((dirs.len(), keys.len()), (jobs.len(), jobs.len()));
+    }
+
+    #[test]
+    fn methods_train_on_their_sources_in_order() {
+        let jobs = toy_jobs();
+        let bc = |m: Method| {
+            let job = jobs.iter().find(|j| j.name.ends_with(m.label())).unwrap();
+            match &job.work {
+                Work::TrainBc { config, data } => (config.clone(), data.clone()),
+                w => panic!("{w:?}"),
+            }
+        };
+        let (config, data) = bc(Method::NoMask);
+        assert_eq!(
+            data,
+            [
+                PathBuf::from("/exp/data/cube_grasping/robot_demos"),
+                PathBuf::from("/exp/labeled/cube_grasping/unmasked/dataset")
+            ]
+        );
+        assert_eq!(config.mask, handoff_learn::MaskSpec::none());
+        let (config, data) = bc(Method::RobotPlay);
+        assert_eq!(data[1], PathBuf::from("/exp/data/cube_grasping/play"));
+        assert!(config.network.grasp_state && config.mask != handoff_learn::MaskSpec::none());
+        assert!(!bc(Method::NoGraspState).0.network.grasp_state);
+    }
+
+    #[test]
+    fn a_spec_without_human_methods_collects_no_human_data() {
+        let catalog = Catalog::builtin().unwrap();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/toy.toml");
+        let mut plan = ExperimentSpec::from_file(&path)
+            .unwrap()
+            .plan(&path, &catalog)
+            .unwrap();
+        plan.methods = vec![Method::Robot];
+        let jobs = plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap();
+        let names: Vec<&str> = jobs.iter().map(|j| j.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "collect cube_grasping robot_demos",
+                "train BC cube_grasping robot",
+                "evaluate cube_grasping robot"
+            ]
+        );
+    }
+}

@@ -1,0 +1,175 @@
+//! The BC methods compared in the experiment and what each trains on.
+use serde::{Deserialize, Serialize};
+
+/// A BC method compared in the experiment (the paper's §5 and ablations of §5.3).
+///
+/// Everything that sets one method apart from another is in [`Method::recipe`]: adding a method
+/// is one variant here and one row there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Robot demos only.
+    Robot,
+    /// Robot demos and robot play data.
+    RobotPlay,
+    /// Robot demos and masked human demos labeled by the inverse model (the paper's method).
+    Ours,
+    /// Ablation: inverse model and policy trained and run on unmasked images.
+    NoMask,
+    /// Ablation: masked images, but the policy is not conditioned on grasp state.
+    NoGraspState,
+    // The CycleGAN baseline (robot + human w/ CycleGAN) takes its place here: one more variant,
+    // one more row in `Method::recipe`.
+}
+
+/// Which images a network sees: the training config's mask, or none.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Images {
+    /// The config's mask applied (the paper's top 36 %).
+    Masked,
+    /// No mask.
+    Unmasked,
+}
+
+impl Images {
+    /// Both, in the order their stages are planned.
+    pub const ALL: [Images; 2] = [Images::Masked, Images::Unmasked];
+
+    /// The folder and display name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Images::Masked => "masked",
+            Images::Unmasked => "unmasked",
+        }
+    }
+}
+
+/// A dataset a policy trains on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// The robot demos (in the robot variant).
+    RobotDemos,
+    /// Robot play across the play variants.
+    Play,
+    /// The human demos, labeled by the inverse model trained on play with these images.
+    LabeledHuman(Images),
+}
+
+/// What a method trains on and how its policy differs from the config.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Recipe {
+    /// The spec-file name (also the method's folder name).
+    pub key: &'static str,
+    /// The column heading of the report (the paper's names).
+    pub label: &'static str,
+    /// The datasets the policy trains on, in order.
+    pub sources: &'static [Source],
+    /// The images the policy sees.
+    pub images: Images,
+    /// Whether the policy is conditioned on grasp state.
+    pub grasp_state: bool,
+}
+
+impl Method {
+    /// Every method, in the report's column order.
+    pub const ALL: [Method; 5] = [
+        Method::Robot,
+        Method::RobotPlay,
+        Method::Ours,
+        Method::NoMask,
+        Method::NoGraspState,
+    ];
+
+    /// The method's data sources and policy overrides.
+    pub fn recipe(self) -> Recipe {
+        use Images::{Masked, Unmasked};
+        use Source::{LabeledHuman, Play, RobotDemos};
+        let r = |key, label, sources, images, grasp_state| Recipe {
+            key,
+            label,
+            sources,
+            images,
+            grasp_state,
+        };
+        match self {
+            Method::Robot => r("robot", "robot", &[RobotDemos], Masked, true),
+            Method::RobotPlay => r(
+                "robot_play",
+                "robot + play",
+                &[RobotDemos, Play],
+                Masked,
+                true,
+            ),
+            Method::Ours => r(
+                "ours",
+                "robot + human w/ mask (ours)",
+                &[RobotDemos, LabeledHuman(Masked)],
+                Masked,
+                true,
+            ),
+            Method::NoMask => r(
+                "no_mask",
+                "robot + human, no mask",
+                &[RobotDemos, LabeledHuman(Unmasked)],
+                Unmasked,
+                true,
+            ),
+            Method::NoGraspState => r(
+                "no_grasp_state",
+                "robot + human w/ mask, no grasp state",
+                &[RobotDemos, LabeledHuman(Masked)],
+                Masked,
+                false,
+            ),
+        }
+    }
+
+    /// The spec-file name of the method.
+    pub fn key(self) -> &'static str {
+        self.recipe().key
+    }
+
+    /// The column heading used in the report (the paper's names).
+    pub fn label(self) -> &'static str {
+        self.recipe().label
+    }
+
+    /// Whether the method trains on `source`.
+    pub fn uses(self, source: Source) -> bool {
+        self.recipe().sources.contains(&source)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_the_serde_names_and_every_method_starts_from_robot_demos() {
+        for m in Method::ALL {
+            let json = serde_json::to_string(&m).unwrap();
+            assert_eq!(json, format!("\"{}\"", m.key()));
+            assert_eq!(
+                m.recipe().sources.first(),
+                Some(&Source::RobotDemos),
+                "{m:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_ablations_differ_from_ours_in_one_thing_each() {
+        let ours = Method::Ours.recipe();
+        let no_mask = Method::NoMask.recipe();
+        assert_eq!(no_mask.images, Images::Unmasked);
+        assert!(Method::NoMask.uses(Source::LabeledHuman(Images::Unmasked)));
+        let no_grasp = Method::NoGraspState.recipe();
+        assert_eq!(
+            (no_grasp.sources, no_grasp.images),
+            (ours.sources, ours.images)
+        );
+        assert!(ours.grasp_state && !no_grasp.grasp_state);
+    }
+}

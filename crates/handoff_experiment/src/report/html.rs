@@ -1,0 +1,239 @@
+//! `report.html`: one self-contained page, written with `maud` (every value escaped). Charts
+//! are inline SVG drawn from the runs' data; GIFs are data URIs.
+use super::{bar_chart, comparisons, lag_text, round, Report, TaskTable};
+use crate::error::{ExperimentError, Result};
+use crate::layout::ExperimentDir;
+use base64::Engine as _;
+use handoff_core::Dataset;
+use handoff_learn::plot::{label_trace_charts, loss_chart, Chart};
+use maud::{html, Markup, PreEscaped, DOCTYPE};
+
+const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}\
+    table{border-collapse:collapse;margin:1em 0}\
+    td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}\
+    td:first-child,th:first-child{text-align:left}\
+    tr.robot td{color:#888;font-style:italic} tr.ood td{border-top:2px solid #444}\
+    figure{display:inline-block;margin:4px} img{image-rendering:pixelated;min-width:200px}";
+
+/// What the page shows beyond the report's numbers: charts and GIFs, loaded from the folder.
+#[derive(Clone, Debug)]
+pub struct Page<'a> {
+    /// The numbers.
+    pub report: &'a Report,
+    /// Out-of-distribution success per task and method.
+    pub bar_chart: Chart,
+    /// Label traces (caption, one chart per action component) per inverse model.
+    pub traces: Vec<(String, Vec<Chart>)>,
+    /// Loss curves (caption, chart).
+    pub loss: Vec<(String, Chart)>,
+    /// Rollout GIFs (caption, file bytes).
+    pub gifs: Vec<(String, Vec<u8>)>,
+}
+
+impl<'a> Page<'a> {
+    /// Reads the metrics of every run, the labeled datasets and the GIFs the report names.
+    pub fn load(report: &'a Report, dir: &ExperimentDir) -> Result<Page<'a>> {
+        let mut loss = vec![];
+        for c in &report.loss_curves {
+            let rows =
+                handoff_learn::run::MetricsLog::open_existing(&dir.root().join(&c.run)).rows()?;
+            let mut chart = loss_chart(&rows);
+            chart.title = c.title.clone();
+            loss.push((c.title.clone(), chart));
+        }
+        let mut traces = vec![];
+        for l in &report.labels {
+            let labeled = Dataset::read(&dir.labeled_dataset(&l.task, l.images))?;
+            let names = labeled.info.action_space.names();
+            let first = labeled
+                .episodes
+                .iter()
+                .enumerate()
+                .find(|(_, e)| e.steps.iter().any(|s| s.true_action.is_some()));
+            if let Some((index, episode)) = first {
+                let title = format!("label traces {} ({})", l.task, l.images.name());
+                traces.push((title, label_trace_charts(index, episode, &names)));
+            }
+        }
+        let mut gifs = vec![];
+        for g in &report.gifs {
+            let path = dir.root().join(&g.path);
+            let bytes =
+                std::fs::read(&path).map_err(|source| ExperimentError::Io { path, source })?;
+            gifs.push((g.title.clone(), bytes));
+        }
+        Ok(Page {
+            report,
+            bar_chart: bar_chart(report),
+            traces,
+            loss,
+            gifs,
+        })
+    }
+}
+
+/// The page as HTML.
+pub fn html(page: &Page) -> String {
+    let r = page.report;
+    let markup = html! {
+        (DOCTYPE)
+        html {
+            head {
+                meta charset="utf-8";
+                title { "handoff experiment " (r.name) }
+                style { (PreEscaped(STYLE)) }
+            }
+            body {
+                h1 { "Experiment " code { (r.name) } }
+                p {
+                    "Success rate (%) ± standard error over closed-loop rollouts. Rows are \
+                     environment variants; the robot-demo variant is grey; the best method per \
+                     row is bold."
+                }
+                @for t in &r.tables {
+                    h2 { (t.task) }
+                    (table(t))
+                    ul { @for c in comparisons(t) { li { (c) } } }
+                }
+                h2 { "Out-of-distribution success" }
+                (super::svg::chart(&page.bar_chart))
+                (labels(page))
+                h2 { "Loss curves" }
+                @for (title, chart) in &page.loss {
+                    figure { (super::svg::chart(chart)) figcaption { (title) } }
+                }
+                h2 { "Rollouts" }
+                @for (title, bytes) in &page.gifs {
+                    figure {
+                        img title=(title) alt=(title) src=(data_uri("image/gif", bytes));
+                        figcaption { (title) }
+                    }
+                }
+            }
+        }
+    };
+    markup.into_string()
+}
+
+fn labels(page: &Page) -> Markup {
+    html! {
+        h2 { "Inverse-model label quality (held-out human demos)" }
+        table {
+            tr {
+                th { "task" } th { "images" } th { "gripper accuracy %" }
+                th { "first close, steps late" } th { "sign agreement % (x, y, z)" }
+                th { "L1 per dimension" }
+            }
+            @for l in &page.report.labels {
+                tr {
+                    td { (l.task) } td { (l.images.name()) }
+                    td { (format!("{:.1}", l.gripper_accuracy_pct)) } td { (lag_text(l)) }
+                    td { (l.sign_agreement_text()) } td { (format!("{:?}", round(&l.l1))) }
+                }
+            }
+        }
+        @for (title, charts) in &page.traces {
+            figure {
+                @for c in charts { (super::svg::chart(c)) }
+                figcaption { (title) }
+            }
+        }
+    }
+}
+
+fn table(t: &TaskTable) -> Markup {
+    let ood = (
+        "out-of-distribution mean".to_string(),
+        t.out_of_distribution.clone(),
+    );
+    html! {
+        table {
+            tr { th { "variant" } @for m in &t.methods { th { (m.label()) } } }
+            @for (v, rates) in t.rows.iter().chain(std::iter::once(&ood)) {
+                @let class = if *v == t.robot_variant { Some("robot") } else if *v == ood.0 { Some("ood") } else { None };
+                @let top = super::best(rates);
+                tr class=[class] {
+                    td { (v) }
+                    @for r in rates {
+                        td { @if r.mean_pct == top { b { (r.text()) } } @else { (r.text()) } }
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn data_uri(mime: &str, bytes: &[u8]) -> String {
+    let data = base64::engine::general_purpose::STANDARD.encode(bytes);
+    format!("data:{mime};base64,{data}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{task_table, LabelQuality, RolloutRecord};
+    use super::*;
+    use crate::method::{Images, Method};
+
+    fn report(name: &str, variant: &str) -> Report {
+        let rec = RolloutRecord {
+            task: "t<1>".into(),
+            method: Method::Ours,
+            variant: variant.into(),
+            seed: 0,
+            success: true,
+            steps: 1,
+            gif: None,
+        };
+        let table = task_table("t<1>", variant, &[variant.into()], &[Method::Ours], &[rec]);
+        Report {
+            name: name.into(),
+            tables: vec![table],
+            labels: vec![LabelQuality {
+                task: "t<1>".into(),
+                images: Images::Masked,
+                l1: vec![0.5],
+                gripper_accuracy_pct: 90.0,
+                sign_agreement_pct: vec![Some(50.0), None],
+                close_lag_steps: None,
+                traces_png: None,
+            }],
+            loss_curves: vec![],
+            gifs: vec![],
+            seconds: 0.0,
+        }
+    }
+
+    fn page(report: &Report) -> Page<'_> {
+        Page {
+            report,
+            bar_chart: bar_chart(report),
+            traces: vec![],
+            loss: vec![],
+            gifs: vec![("a \"gif\"".into(), b"GIF89a".to_vec())],
+        }
+    }
+
+    #[test]
+    fn names_from_specs_and_catalogs_are_escaped() {
+        let r = report("<script>alert(1)</script>", "a&b");
+        let html = html(&page(&r));
+        assert!(!html.contains("<script>"), "{html}");
+        assert!(html.contains("&lt;script&gt;alert(1)&lt;/script&gt;"));
+        assert!(html.contains("<td>a&amp;b</td>") && html.contains("t&lt;1&gt;"));
+        assert!(html.contains("title=\"a &quot;gif&quot;\""), "{html}");
+    }
+
+    #[test]
+    fn the_page_inlines_the_bar_chart_gifs_and_label_quality() {
+        let r = report("toy", "white");
+        let html = html(&page(&r));
+        assert!(html.starts_with("<!DOCTYPE html>"));
+        assert!(
+            html.contains("src=\"data:image/gif;base64,R0lGODlh\""),
+            "{html}"
+        );
+        assert!(html.contains("<svg") && html.contains("out-of-distribution success (%)"));
+        assert!(html.contains("<tr class=\"robot\"><td>white</td><td><b>100.0 ± 0.0</b></td>"));
+        assert!(html.contains("<td>[50.0, NaN]</td>"), "{html}");
+    }
+}
