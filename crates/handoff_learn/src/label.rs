@@ -328,6 +328,29 @@ fn axis_agreement(space: ActionSpace, d: usize, pairs: &[(Vec<f32>, Vec<f32>)]) 
 /// Episodes drawn in trace plots.
 const TRACE_EPISODES: usize = 3;
 
+/// The files [`write_label_report`] writes into a folder: the one place that names them.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LabelReportFiles {
+    dir: PathBuf,
+}
+
+impl LabelReportFiles {
+    /// The label-report files of `dir`.
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        LabelReportFiles { dir: dir.into() }
+    }
+
+    /// `label_report.json`: the [`LabelReport`].
+    pub fn report(&self) -> PathBuf {
+        self.dir.join("label_report.json")
+    }
+
+    /// `label_traces_<episode>.png`: predicted against true actions of one episode.
+    pub fn traces(&self, episode: usize) -> PathBuf {
+        self.dir.join(format!("label_traces_{episode}.png"))
+    }
+}
+
 /// Writes `label_report.json` and, for the first few episodes with true actions,
 /// `label_traces_<episode>.png`: one panel per action component, prediction red, truth blue.
 pub fn write_label_report(
@@ -336,7 +359,8 @@ pub fn write_label_report(
     labeled: &Dataset,
 ) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
-    let json = dir.join("label_report.json");
+    let files = LabelReportFiles::new(dir);
+    let json = files.report();
     write_json(&json, report)?;
     let mut written = vec![json];
     let with_truth = labeled
@@ -345,7 +369,7 @@ pub fn write_label_report(
         .enumerate()
         .filter(|(_, e)| e.steps.iter().any(|s| s.true_action.is_some()));
     for (index, episode) in with_truth.take(TRACE_EPISODES) {
-        let path = dir.join(format!("label_traces_{index}.png"));
+        let path = files.traces(index);
         write_panels(
             &path,
             &trace_panels(index, episode, &labeled.info.action_space.names()),

@@ -61,7 +61,7 @@ pub use eval::{evaluate, Rollout};
 pub use handoff_core::output::OnExisting;
 pub use handoff_vision::{MaskSpec, ShiftSpec};
 pub use idm::train_idm;
-pub use label::{label, write_label_report, LabelReport, Labeler, Labeling};
+pub use label::{label, write_label_report, LabelReport, LabelReportFiles, Labeler, Labeling};
 pub use policy::TrainedPolicy;
 pub use preprocessing::{Normalization, Preprocessing};
 pub use run::{ModelCard, RunOptions, RunOutcome, RunSummary};

@@ -99,6 +99,11 @@ pub struct ClaimedRun {
 }
 
 impl RunDir {
+    /// The files of a finished run that later stages read (relative to the run folder): the
+    /// weights, the model card, the metrics and the loss plot.
+    pub const FINISHED_OUTPUTS: &'static [&'static str] =
+        &[WEIGHTS, MODEL_CARD, METRICS, LOSS_PLOT];
+
     /// The run folder at `root`.
     pub fn new(root: impl Into<PathBuf>) -> Self {
         RunDir { root: root.into() }
