@@ -89,6 +89,9 @@ pub fn rollouts(
 ) -> Result<Vec<PolicyRollout>> {
     let task = catalog.task(&spec.task)?;
     let mut policy = TrainedPolicy::load(run_dir)?;
+    if let Some(warning) = check_policy_fits(spec, task.action_space, &policy, run_dir)? {
+        eprintln!("warning: {warning}");
+    }
     let seeds = spec.seeds();
     let mut records = vec![];
     for variant in &spec.variants {
@@ -111,6 +114,35 @@ pub fn rollouts(
         }
     }
     Ok(records)
+}
+
+/// Refuses a policy whose action space is not the task's; returns a warning when the policy's
+/// training data (where the run recorded it) holds no episode of the evaluated task.
+fn check_policy_fits(
+    spec: &EvalSpec,
+    action_space: handoff_core::ActionSpace,
+    policy: &TrainedPolicy,
+    run_dir: &Path,
+) -> Result<Option<String>> {
+    let trained = policy.card().action_space;
+    if trained != action_space {
+        return Err(ExperimentError::Eval {
+            task: spec.task.clone(),
+            reason: format!(
+                "the policy in {} acts in the {trained:?} action space, the task in {action_space:?}",
+                run_dir.display()
+            ),
+        });
+    }
+    Ok(match policy.trained_tasks() {
+        Some(tasks) if !tasks.contains(&spec.task.as_str()) => Some(format!(
+            "the policy in {} was trained on {} data only, not on {}",
+            run_dir.display(),
+            tasks.join(", "),
+            spec.task
+        )),
+        _ => None,
+    })
 }
 
 /// Whether a success and a failure have been kept as GIFs yet.
