@@ -16,6 +16,7 @@ mod error;
 mod format;
 pub mod media;
 pub mod output;
+pub mod seed;
 mod traits;
 
 pub use data::{
