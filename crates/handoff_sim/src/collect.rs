@@ -9,6 +9,7 @@ use crate::env::SimEnv;
 use crate::error::{Result, SimError};
 use crate::play::PlayGenerator;
 use crate::task::{Catalog, TaskSpec};
+use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Action, Embodiment, Env, Episode, EpisodeKind, Observation, Step};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -16,8 +17,9 @@ use std::sync::mpsc;
 
 /// Default length of one play episode, control steps.
 pub const PLAY_EPISODE_STEPS: usize = 200;
-/// Attempts a demonstration gets (each with its own seed) before a failure is kept.
+/// Attempts a demonstration gets (each with its own seed) before a failure is kept (at least 1).
 const DEMO_ATTEMPTS: u64 = 4;
+const _: () = assert!(DEMO_ATTEMPTS >= 1);
 
 /// How much to collect.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -99,6 +101,7 @@ pub fn collect_each(
 ) -> Result<usize> {
     let plan = Plan::new(catalog, req)?;
     let threads = match req.threads {
+        // One thread where the platform cannot tell how many cores there are.
         0 => std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1),
@@ -212,19 +215,16 @@ impl<'a> Plan<'a> {
         match self.req.kind {
             EpisodeKind::Play => record_play(env, self.play_steps(index), seed),
             EpisodeKind::Demo => {
-                let mut last = None;
-                for attempt in 0..DEMO_ATTEMPTS {
-                    let episode = record_demo(env, mix(seed, attempt))?;
+                let attempt_seed =
+                    |attempt| derive_seed(seed, SeedStream::CollectionRetry { attempt });
+                for attempt in 0..DEMO_ATTEMPTS - 1 {
+                    let episode = record_demo(env, attempt_seed(attempt))?;
                     if episode.success == Some(true) {
                         return Ok(episode);
                     }
-                    last = Some(episode);
                 }
-                last.ok_or_else(|| SimError::Request {
-                    task: self.task.name.clone(),
-                    field: "amount".into(),
-                    reason: "no demonstration attempt ran".into(),
-                })
+                // The last attempt is kept whether it succeeds or not.
+                record_demo(env, attempt_seed(DEMO_ATTEMPTS - 1))
             }
         }
     }
@@ -260,10 +260,7 @@ fn worker(
 
 /// Runs one scripted demonstration from `seed` until success or the task's horizon.
 pub fn record_demo(env: &mut SimEnv, seed: u64) -> Result<Episode> {
-    let style = match env.embodiment() {
-        Embodiment::Robot => DemoStyle::Robot,
-        Embodiment::Human => DemoStyle::Human,
-    };
+    let style = DemoStyle::of(env.embodiment());
     let mut expert = Demonstrator::new(style, &env.task().success, seed);
     let mut observation = env.reset(seed)?;
     let mut steps = Vec::with_capacity(env.task().horizon);
@@ -320,20 +317,10 @@ fn labelled_step(embodiment: Embodiment, observation: Observation, action: Actio
     }
 }
 
-/// The seed of episode `index` of a request with base seed `seed`.
+/// The seed of episode `index` of a request with base seed `seed`
+/// ([`SeedStream::CollectionEpisode`]).
 pub fn episode_seed(seed: u64, index: u64) -> u64 {
-    mix(seed, index)
-}
-
-fn mix(a: u64, b: u64) -> u64 {
-    splitmix(splitmix(a) ^ b.wrapping_mul(0x9e37_79b9_7f4a_7c15))
-}
-
-fn splitmix(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    x ^ (x >> 31)
+    derive_seed(seed, SeedStream::CollectionEpisode { index })
 }
 
 #[cfg(test)]

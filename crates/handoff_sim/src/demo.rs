@@ -9,7 +9,8 @@
 //! notice a missed grasp (the object stays down while the hand rises), open and try again.
 use crate::env::{PrivilegedState, MAX_STEP_M};
 use crate::task::SuccessSpec;
-use handoff_core::{Action, GRIPPER_CLOSE, GRIPPER_OPEN};
+use handoff_core::seed::{derive_seed, SeedStream};
+use handoff_core::{Action, Embodiment, GRIPPER_CLOSE, GRIPPER_OPEN};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -20,6 +21,17 @@ pub enum DemoStyle {
     Robot,
     /// A simulated person: slower, bell-shaped speed, pauses and jitter.
     Human,
+}
+
+impl DemoStyle {
+    /// The style of whoever holds the camera: the scripted expert for the robot, the
+    /// simulated person for the human hand.
+    pub fn of(embodiment: Embodiment) -> DemoStyle {
+        match embodiment {
+            Embodiment::Robot => DemoStyle::Robot,
+            Embodiment::Human => DemoStyle::Human,
+        }
+    }
 }
 
 /// Phases of a grasp.
@@ -91,9 +103,10 @@ const REACH_CLEARANCE_M: f32 = 0.012;
 const HOVER_M: f32 = 0.05;
 
 impl Demonstrator {
-    /// A demonstrator of `style` for a task judged by `success`, with its own random stream.
+    /// A demonstrator of `style` for a task judged by `success`, with its own random stream
+    /// ([`SeedStream::Demonstrator`] of `seed`).
     pub fn new(style: DemoStyle, success: &SuccessSpec, seed: u64) -> Demonstrator {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd3e0_5eed);
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, SeedStream::Demonstrator));
         let pace = match style {
             DemoStyle::Robot => 1.0,
             DemoStyle::Human => rng.random_range(0.6..0.85),
@@ -149,7 +162,7 @@ impl Demonstrator {
             object.position_m[1],
             top + REACH_CLEARANCE_M,
         ];
-        let delta = self.move_towards(state.tcp_m, goal);
+        let delta = self.move_towards(state.tcp_in_world_m, goal);
         Action::position(delta, GRIPPER_OPEN)
     }
 
@@ -159,7 +172,7 @@ impl Demonstrator {
         let (x, y) = (cx + self.aim_offset[0], cy + self.aim_offset[1]);
         let bottom = z - object.half_extents_m[2];
         let top = z + object.half_extents_m[2];
-        let tcp = state.tcp_m;
+        let tcp = state.tcp_in_world_m;
         let horizontal = (x - tcp[0]).hypot(y - tcp[1]);
         let grasp_height = self.habits.grasp_height_m;
         let missed = tcp[2] > bottom + grasp_height + 0.03 && z < object.rest_height_m + 0.01;

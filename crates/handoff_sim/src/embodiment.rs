@@ -9,23 +9,18 @@
 //! held between the fingertips still shows just below the masked rows (the masking test sees the
 //! hand no lower than row 22 for the robot and 32 for the person), as in the paper's figure 2:
 //! that is where the grasp cues (the object turning into the grip, rising with the camera) show.
+use crate::shape::Shape;
 use handoff_core::{CameraInfo, Embodiment, IMAGE_SIZE};
 use rapier3d::math::Vec3;
 
-/// A part of a finger or palm, in the frame of the body that carries it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum PartShape {
-    /// A box with these half extents.
-    Box(Vec3),
-    /// A sphere of this radius.
-    Sphere(f32),
-}
-
-/// One rigid part: shape, offset from its body's origin and colour.
+/// One rigid part of a finger or palm: its shape, where its centre sits in the frame of the
+/// body that carries it, and its colour.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Part {
-    pub shape: PartShape,
-    pub offset: Vec3,
+    pub shape: Shape,
+    /// The part's centre in its body's frame, metres.
+    pub center_in_body: Vec3,
+    /// Display colour, RGB in [0, 1].
     pub color: Vec3,
 }
 
@@ -40,8 +35,10 @@ pub(crate) struct ColorResponse {
 /// Where the eye-in-hand camera sits on the wrist and how it sees.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct CameraMount {
+    /// The camera's name in dataset metadata.
+    pub name: &'static str,
     /// Camera centre in the wrist frame (x forward, y left, z up), metres.
-    pub offset: Vec3,
+    pub center_in_wrist: Vec3,
     /// Tilt of the optical axis from straight down towards +x, degrees.
     pub pitch_deg: f32,
     /// Vertical (and horizontal: the image is square) field of view, degrees.
@@ -51,10 +48,12 @@ pub(crate) struct CameraMount {
 
 impl CameraMount {
     /// The one camera model both embodiments carry (as in the paper: the same camera on the
-    /// robot's wrist and on the person's forearm), at `offset` with `pitch_deg` of tilt.
-    fn eye_in_hand(offset: Vec3, pitch_deg: f32) -> CameraMount {
+    /// robot's wrist and on the person's forearm), called `name`, centred at `center_in_wrist`
+    /// with `pitch_deg` of tilt.
+    fn eye_in_hand(name: &'static str, center_in_wrist: Vec3, pitch_deg: f32) -> CameraMount {
         CameraMount {
-            offset,
+            name,
+            center_in_wrist,
             pitch_deg,
             fov_deg: 70.0,
             response: ColorResponse {
@@ -90,14 +89,10 @@ pub(crate) struct HandModel {
 
 /// The camera of an embodiment, as recorded in datasets.
 pub fn camera_info(embodiment: Embodiment) -> CameraInfo {
-    let model = HandModel::of(embodiment);
-    let name = match embodiment {
-        Embodiment::Robot => "robot_wrist",
-        Embodiment::Human => "human_forearm",
-    };
+    let camera = HandModel::of(embodiment).camera;
     CameraInfo {
-        name: name.into(),
-        fov_deg: model.camera.fov_deg,
+        name: camera.name.into(),
+        fov_deg: camera.fov_deg,
         width: IMAGE_SIZE,
         height: IMAGE_SIZE,
     }
@@ -113,10 +108,20 @@ impl HandModel {
     }
 }
 
-fn part(shape: PartShape, offset: [f32; 3], color: Vec3) -> Part {
+/// A box part with `half_extents_m`, centred at `center_in_body`.
+fn block(half_extents_m: [f32; 3], center_in_body: [f32; 3], color: Vec3) -> Part {
     Part {
-        shape,
-        offset: Vec3::from(offset),
+        shape: Shape::Box { half_extents_m },
+        center_in_body: Vec3::from(center_in_body),
+        color,
+    }
+}
+
+/// A sphere part of `radius_m`, centred at `center_in_body`.
+fn ball(radius_m: f32, center_in_body: [f32; 3], color: Vec3) -> Part {
+    Part {
+        shape: Shape::Sphere { radius_m },
+        center_in_body: Vec3::from(center_in_body),
         color,
     }
 }
@@ -126,23 +131,11 @@ fn robot_gripper() -> HandModel {
     let pad = Vec3::new(0.08, 0.08, 0.09);
     // A finger is a 2 cm (x) by 1.2 cm (y) aluminium slab, 7 cm tall, with a rubber pad inside.
     let finger = vec![
-        part(
-            PartShape::Box(Vec3::new(0.010, 0.004, 0.035)),
-            [0.0, 0.002, 0.035],
-            grey,
-        ),
-        part(
-            PartShape::Box(Vec3::new(0.009, 0.002, 0.022)),
-            [0.0, -0.004, 0.022],
-            pad,
-        ),
+        block([0.010, 0.004, 0.035], [0.0, 0.002, 0.035], grey),
+        block([0.009, 0.002, 0.022], [0.0, -0.004, 0.022], pad),
     ];
     let thumb = mirror(&finger);
-    let palm = vec![part(
-        PartShape::Box(Vec3::new(0.02, 0.065, 0.012)),
-        [0.0, 0.0, 0.082],
-        grey,
-    )];
+    let palm = vec![block([0.02, 0.065, 0.012], [0.0, 0.0, 0.082], grey)];
     HandModel {
         finger,
         thumb,
@@ -152,7 +145,7 @@ fn robot_gripper() -> HandModel {
         finger_height_m: 0.0,
         max_force_n: 25.0,
         finger_mass_kg: 0.15,
-        camera: CameraMount::eye_in_hand(Vec3::new(-0.075, 0.0, 0.085), 16.0),
+        camera: CameraMount::eye_in_hand("robot_wrist", Vec3::new(-0.075, 0.0, 0.085), 16.0),
     }
 }
 
@@ -163,26 +156,18 @@ fn human_hand() -> HandModel {
     let mut finger = Vec::new();
     for (i, x) in [-0.021f32, 0.0, 0.021].into_iter().enumerate() {
         let length = [0.034, 0.037, 0.033][i];
-        finger.push(part(
-            PartShape::Box(Vec3::new(0.0095, 0.0085, length)),
+        finger.push(block(
+            [0.0095, 0.0085, length],
             [x, 0.0, 0.009 + length],
             skin,
         ));
-        finger.push(part(PartShape::Sphere(0.0095), [x, 0.0, 0.0095], skin));
+        finger.push(ball(0.0095, [x, 0.0, 0.0095], skin));
     }
     let thumb = vec![
-        part(
-            PartShape::Box(Vec3::new(0.012, 0.0105, 0.036)),
-            [0.0, 0.0, 0.011 + 0.036],
-            skin_dark,
-        ),
-        part(PartShape::Sphere(0.0115), [0.0, 0.0, 0.0115], skin_dark),
+        block([0.012, 0.0105, 0.036], [0.0, 0.0, 0.011 + 0.036], skin_dark),
+        ball(0.0115, [0.0, 0.0, 0.0115], skin_dark),
     ];
-    let palm = vec![part(
-        PartShape::Box(Vec3::new(0.035, 0.07, 0.02)),
-        [0.0, 0.0, 0.105],
-        skin,
-    )];
+    let palm = vec![block([0.035, 0.07, 0.02], [0.0, 0.0, 0.105], skin)];
     HandModel {
         finger,
         thumb,
@@ -197,7 +182,7 @@ fn human_hand() -> HandModel {
         // ends above the mask line (row 32 of 36), and a cube between the fingertips shows under
         // it as for the robot; a mount further back hid the grasp cues, and the labelled grasps
         // lagged (README, measurements).
-        camera: CameraMount::eye_in_hand(Vec3::new(-0.078, 0.01, 0.088), 17.0),
+        camera: CameraMount::eye_in_hand("human_forearm", Vec3::new(-0.078, 0.01, 0.088), 17.0),
     }
 }
 
@@ -206,7 +191,7 @@ fn mirror(finger: &[Part]) -> Vec<Part> {
     finger
         .iter()
         .map(|p| Part {
-            offset: p.offset * Vec3::new(1.0, -1.0, 1.0),
+            center_in_body: p.center_in_body * Vec3::new(1.0, -1.0, 1.0),
             ..*p
         })
         .collect()
@@ -228,7 +213,7 @@ mod tests {
             HandModel::of(Embodiment::Human).camera,
         );
         assert_eq!(r.response, h.response);
-        assert_ne!(r.offset, h.offset);
+        assert_ne!(r.center_in_wrist, h.center_in_wrist);
         assert_ne!(r.pitch_deg, h.pitch_deg);
     }
 
@@ -240,10 +225,7 @@ mod tests {
             let inner = model
                 .finger
                 .iter()
-                .map(|p| match p.shape {
-                    PartShape::Box(h) => p.offset.y - h.y,
-                    PartShape::Sphere(r) => p.offset.y - r,
-                })
+                .map(|p| p.center_in_body.y - p.shape.half_extents().y)
                 .fold(f32::INFINITY, f32::min);
             assert!(
                 model.closed_offset_m + inner >= -1e-4,

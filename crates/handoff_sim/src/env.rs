@@ -1,11 +1,9 @@
 //! [`SimEnv`]: one task variant, one embodiment, driven by end-effector deltas at 5 Hz.
-use crate::embodiment::{HandModel, Part, PartShape};
+use crate::embodiment::{HandModel, Part};
 use crate::error::{Result, SimError};
-use crate::physics::{BodyInit, BodyShape, Physics, PlateInit, WORKSPACE_MAX, WORKSPACE_MIN};
-use crate::render::{texture, Camera, Geometry, Prim, Renderer, ResponseLut, Scene, TableLook};
-use crate::task::{
-    Background, ObjectSpec, PlacementRange, ShapeKind, SuccessSpec, TaskSpec, VariantSpec,
-};
+use crate::physics::{BodyInit, Physics, WORKSPACE_MAX, WORKSPACE_MIN};
+use crate::render::{Camera, Prim, Renderer, ResponseLut, Scene, TableLook};
+use crate::task::{PlacementRange, SuccessSpec, TaskSpec, VariantSpec};
 use handoff_core::{
     grasp_state_from_previous, Action, ActionSpace, Embodiment, Env, Observation, StepOutcome,
     IMAGE_SIZE,
@@ -41,8 +39,8 @@ pub struct ObjectState {
 /// Privileged state, for scripted demonstrators and success checks.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PrivilegedState {
-    /// The point between the fingertips (x, y, z), metres.
-    pub tcp_m: [f32; 3],
+    /// The point between the fingertips (x, y, z) in the world frame, metres.
+    pub tcp_in_world_m: [f32; 3],
     /// Offset of each finger from the wrist axis, metres (small when closed).
     pub finger_offset_m: f32,
     /// The movable objects, in task-file order.
@@ -64,9 +62,10 @@ pub struct SimEnv {
     lut: ResponseLut,
     renderer: Renderer,
     physics: Physics,
-    shapes: Vec<BodyShape>,
-    rest_heights: Vec<f32>,
-    wrist_target: Pose,
+    /// Object centres' heights when resting at the start, metres (task-file order).
+    rest_heights_m: Vec<f32>,
+    /// Where the wrist is headed: the start pose plus the clamped sum of the actions so far.
+    world_from_wrist_target: Pose,
     previous_action: Option<Action>,
     steps: usize,
     scene: Scene,
@@ -85,10 +84,17 @@ impl SimEnv {
                 field: format!("variants.{}.objects", variant.name),
                 reason: format!("no object `{}`", task.success.object()),
             })?;
+        if task.start.z_m.is_none() {
+            return Err(SimError::Invalid {
+                path: format!("task:{}", task.name).into(),
+                field: "start.z_m".into(),
+                reason: "is required for the end-effector".into(),
+            });
+        }
         let hand = HandModel::of(embodiment);
-        let table = table_look(&variant.background);
+        let table = variant.background.table_look();
         let lut = ResponseLut::new(&hand.camera.response);
-        let shapes: Vec<BodyShape> = variant.objects.iter().map(body_shape).collect();
+        let objects = variant.objects.len();
         let mut env = SimEnv {
             task: task.clone(),
             physics: Physics::new(&hand, &[], None, Vec3::new(0.0, 0.0, 0.2), CONTROL_PERIOD_S),
@@ -99,9 +105,8 @@ impl SimEnv {
             table,
             lut,
             renderer: Renderer::new(IMAGE_SIZE as usize),
-            rest_heights: vec![0.0; shapes.len()],
-            shapes,
-            wrist_target: Pose::IDENTITY,
+            rest_heights_m: vec![0.0; objects],
+            world_from_wrist_target: Pose::IDENTITY,
             previous_action: None,
             steps: 0,
             scene: Scene {
@@ -135,15 +140,15 @@ impl SimEnv {
 
     /// The privileged state of the world.
     pub fn state(&self) -> PrivilegedState {
-        let objects = (0..self.shapes.len())
+        let objects = (0..self.variant.objects.len())
             .map(|i| self.object_state(i))
             .collect();
         PrivilegedState {
-            tcp_m: self.physics.wrist_pose().translation.to_array(),
-            finger_offset_m: self.physics.finger_offset(),
+            tcp_in_world_m: self.physics.world_from_wrist().translation.to_array(),
+            finger_offset_m: self.physics.finger_offset_m(),
             objects,
             target: self.target,
-            support_height_m: support_height(&self.variant.background),
+            support_height_m: self.variant.background.support_height_m(),
         }
     }
 
@@ -153,47 +158,43 @@ impl SimEnv {
     }
 
     fn object_state(&self, i: usize) -> ObjectState {
-        let pose = self.physics.object_pose(i);
-        let half = match self.shapes[i] {
-            BodyShape::Box(h) => h,
-            BodyShape::Cylinder {
-                radius,
-                half_height,
-            } => Vec3::new(radius, radius, half_height),
-        };
-        let forward = pose.rotation * Vec3::X;
+        let world_from_object = self.physics.world_from_object(i);
+        let spec = &self.variant.objects[i];
+        let forward = world_from_object.rotation * Vec3::X;
         ObjectState {
-            name: self.variant.objects[i].name.clone(),
-            position_m: pose.translation.to_array(),
+            name: spec.name.clone(),
+            position_m: world_from_object.translation.to_array(),
             yaw_rad: forward.y.atan2(forward.x),
-            half_extents_m: half.to_array(),
-            rest_height_m: self.rest_heights[i],
+            half_extents_m: spec.shape.half_extents().to_array(),
+            rest_height_m: self.rest_heights_m[i],
         }
     }
 
     fn judge(&self) -> bool {
-        let pose = self.physics.object_pose(self.target);
+        let world_from_object = self.physics.world_from_object(self.target);
         match &self.task.success {
             SuccessSpec::Reach { max_distance_m, .. } => {
-                let tcp = self.physics.wrist_pose().translation;
-                distance_to_shape(&pose, &self.shapes[self.target], tcp) <= *max_distance_m
+                let tcp_in_world = self.physics.world_from_wrist().translation;
+                let tcp_in_object = world_from_object.inverse_transform_point(tcp_in_world);
+                let shape = &self.variant.objects[self.target].shape;
+                shape.distance_to_surface_m(tcp_in_object) <= *max_distance_m
             }
             SuccessSpec::Lift { min_lift_m, .. } => {
-                pose.translation.z - self.rest_heights[self.target] >= *min_lift_m
+                world_from_object.translation.z - self.rest_heights_m[self.target] >= *min_lift_m
             }
         }
     }
 
     fn observe(&mut self) -> Result<Observation> {
         self.scene = self.build_scene();
-        let camera = Camera::on_wrist(self.physics.wrist_pose(), &self.hand.camera);
+        let camera = Camera::on_wrist(self.physics.world_from_wrist(), &self.hand.camera);
         let image = self
             .renderer
             .render(&self.scene, &camera, &self.lut)
             .map_err(|source| SimError::Frame {
                 task: self.task.name.clone(),
                 variant: self.variant.name.clone(),
-                source,
+                source: Box::new(source),
             })?;
         Ok(Observation {
             image,
@@ -202,34 +203,20 @@ impl SimEnv {
     }
 
     fn build_scene(&self) -> Scene {
-        let mut prims = Vec::with_capacity(self.shapes.len() + 12);
-        for (i, shape) in self.shapes.iter().enumerate() {
-            let color = Vec3::from(self.variant.objects[i].color);
-            prims.push(Prim::new(
-                geometry_of(shape),
-                &self.physics.object_pose(i),
-                color,
-                false,
-            ));
+        let mut prims = Vec::with_capacity(self.variant.objects.len() + 12);
+        for (i, object) in self.variant.objects.iter().enumerate() {
+            let color = Vec3::from(object.color);
+            let world_from_object = self.physics.world_from_object(i);
+            prims.push(Prim::new(object.shape, &world_from_object, color, false));
         }
-        if let Background::Plate {
-            color,
-            radius_m,
-            thickness_m,
-            center_m,
-            ..
-        } = &self.variant.background
-        {
-            let pose =
-                Pose::from_translation(Vec3::new(center_m[0], center_m[1], 0.5 * thickness_m));
-            let disc = Geometry::Cylinder {
-                radius: *radius_m,
-                half_height: 0.5 * thickness_m,
-            };
-            prims.push(Prim::new(disc, &pose, Vec3::from(*color), false).without_shadow());
+        if let Some(plate) = self.variant.background.plate() {
+            let [x, y] = plate.center_m;
+            let world_from_plate = Pose::from_translation(Vec3::new(x, y, 0.5 * plate.thickness_m));
+            let color = Vec3::from(plate.color);
+            prims.push(Prim::new(plate.shape(), &world_from_plate, color, false).without_shadow());
         }
-        let [finger, thumb] = self.physics.finger_poses();
-        push_parts(&mut prims, &self.hand.palm, self.physics.wrist_pose());
+        let [finger, thumb] = self.physics.world_from_fingers();
+        push_parts(&mut prims, &self.hand.palm, self.physics.world_from_wrist());
         push_parts(&mut prims, &self.hand.finger, &finger);
         push_parts(&mut prims, &self.hand.thumb, &thumb);
         Scene {
@@ -241,29 +228,34 @@ impl SimEnv {
     fn sample_world(&mut self, seed: u64) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let start = &self.task.start;
-        let z = start.z_m.unwrap_or([0.2, 0.2]);
-        let tcp = Vec3::new(
+        let z_m = start
+            .z_m
+            .expect("SimEnv::new checked that the task gives start.z_m");
+        let tcp_in_world = Vec3::new(
             uniform(&mut rng, start.x_m),
             uniform(&mut rng, start.y_m),
-            uniform(&mut rng, z),
+            uniform(&mut rng, z_m),
         );
         let inits = self.place_objects(&mut rng);
-        self.rest_heights = inits.iter().map(|o| o.pose.translation.z).collect();
+        self.rest_heights_m = inits
+            .iter()
+            .map(|o| o.world_from_body.translation.z)
+            .collect();
         self.physics = Physics::new(
             &self.hand,
             &inits,
-            plate_of(&self.variant.background),
-            tcp,
+            self.variant.background.plate(),
+            tcp_in_world,
             CONTROL_PERIOD_S,
         );
-        self.wrist_target = Pose::from_translation(tcp);
+        self.world_from_wrist_target = Pose::from_translation(tcp_in_world);
     }
 
     fn place_objects(&self, rng: &mut ChaCha8Rng) -> Vec<BodyInit> {
         let mut placed: Vec<(Vec3, f32)> = Vec::new();
-        let mut inits = Vec::with_capacity(self.shapes.len());
-        for (spec, shape) in self.variant.objects.iter().zip(&self.shapes) {
-            let radius = shape.footprint_radius();
+        let mut inits = Vec::with_capacity(self.variant.objects.len());
+        for spec in &self.variant.objects {
+            let radius = spec.shape.footprint_radius_m();
             let mut xy = sample_xy(rng, &spec.placement);
             for _ in 0..200 {
                 if placed
@@ -276,12 +268,14 @@ impl SimEnv {
             }
             placed.push((xy, radius));
             let yaw = uniform(rng, spec.yaw_deg).to_radians();
-            let z = support_at(&self.variant.background, xy) + shape.half_height();
-            let pose = Pose::from_parts(Vec3::new(xy.x, xy.y, z), Rotation::from_rotation_z(yaw));
+            let z = self.variant.background.support_height_at_m(xy.x, xy.y)
+                + spec.shape.half_height_m();
+            let world_from_body =
+                Pose::from_parts(Vec3::new(xy.x, xy.y, z), Rotation::from_rotation_z(yaw));
             inits.push(BodyInit {
-                shape: *shape,
-                pose,
-                density: spec.density_kg_m3,
+                shape: spec.shape,
+                world_from_body,
+                density_kg_m3: spec.density_kg_m3,
                 friction: spec.friction,
             });
         }
@@ -312,16 +306,16 @@ impl SimEnv {
 
     fn next_wrist_target(&self, action: &Action) -> Pose {
         let a = action.clamped();
-        let delta = Vec3::from(a.delta_position) * MAX_STEP_M;
-        let translation = (self.wrist_target.translation + delta)
+        let delta_position_m = Vec3::from(a.delta_position) * MAX_STEP_M;
+        let translation = (self.world_from_wrist_target.translation + delta_position_m)
             .clamp(Vec3::from(WORKSPACE_MIN), Vec3::from(WORKSPACE_MAX));
         let rotation = match (self.task.action_space, a.delta_rotation) {
             (ActionSpace::PositionRotation, Some(r)) => {
                 let [roll, pitch, yaw] = r.map(|v| v * MAX_ROTATION_STEP_RAD);
                 let delta = Rotation::from_euler(rapier3d::glamx::EulerRot::ZYX, yaw, pitch, roll);
-                (delta * self.wrist_target.rotation).normalize()
+                (delta * self.world_from_wrist_target.rotation).normalize()
             }
-            _ => self.wrist_target.rotation,
+            _ => self.world_from_wrist_target.rotation,
         };
         Pose::from_parts(translation, rotation)
     }
@@ -343,8 +337,9 @@ impl Env for SimEnv {
 
     fn step(&mut self, action: &Action) -> Result<StepOutcome> {
         self.check_action(action)?;
-        self.wrist_target = self.next_wrist_target(action);
-        self.physics.advance(self.wrist_target, action.closes());
+        self.world_from_wrist_target = self.next_wrist_target(action);
+        self.physics
+            .advance(self.world_from_wrist_target, action.closes());
         self.steps += 1;
         if !self.physics.is_finite() {
             return Err(SimError::PhysicsDiverged {
@@ -366,105 +361,11 @@ impl Env for SimEnv {
     }
 }
 
-fn push_parts(prims: &mut Vec<Prim>, parts: &[Part], body: &Pose) {
+fn push_parts(prims: &mut Vec<Prim>, parts: &[Part], world_from_body: &Pose) {
     for part in parts {
-        let pose = Pose::from_parts(body.transform_point(part.offset), body.rotation);
-        let geometry = match part.shape {
-            PartShape::Box(h) => Geometry::Box(h),
-            PartShape::Sphere(r) => Geometry::Sphere(r),
-        };
-        prims.push(Prim::new(geometry, &pose, part.color, true));
-    }
-}
-
-fn body_shape(spec: &ObjectSpec) -> BodyShape {
-    let half = Vec3::from(spec.size_m) * 0.5;
-    match spec.shape {
-        ShapeKind::Box => BodyShape::Box(half),
-        ShapeKind::Cylinder => BodyShape::Cylinder {
-            radius: half.x,
-            half_height: half.z,
-        },
-    }
-}
-
-fn geometry_of(shape: &BodyShape) -> Geometry {
-    match *shape {
-        BodyShape::Box(h) => Geometry::Box(h),
-        BodyShape::Cylinder {
-            radius,
-            half_height,
-        } => Geometry::Cylinder {
-            radius,
-            half_height,
-        },
-    }
-}
-
-fn table_look(background: &Background) -> TableLook {
-    match background {
-        Background::Plain { color } => TableLook::plain(Vec3::from(*color)),
-        Background::Floral { palette } => TableLook::Textured(texture::floral(*palette)),
-        Background::Plate { table_color, .. } => TableLook::plain(Vec3::from(*table_color)),
-    }
-}
-
-fn plate_of(background: &Background) -> Option<PlateInit> {
-    match background {
-        Background::Plate {
-            radius_m,
-            thickness_m,
-            center_m,
-            ..
-        } => Some(PlateInit {
-            center: *center_m,
-            radius: *radius_m,
-            thickness: *thickness_m,
-        }),
-        Background::Plain { .. } | Background::Floral { .. } => None,
-    }
-}
-
-/// Height of the support surface at table point `xy`.
-fn support_at(background: &Background, xy: Vec3) -> f32 {
-    match background {
-        Background::Plate {
-            radius_m,
-            thickness_m,
-            center_m,
-            ..
-        } => {
-            let d = (xy.x - center_m[0]).hypot(xy.y - center_m[1]);
-            if d <= *radius_m {
-                *thickness_m
-            } else {
-                0.0
-            }
-        }
-        Background::Plain { .. } | Background::Floral { .. } => 0.0,
-    }
-}
-
-fn support_height(background: &Background) -> f32 {
-    match background {
-        Background::Plate { thickness_m, .. } => *thickness_m,
-        Background::Plain { .. } | Background::Floral { .. } => 0.0,
-    }
-}
-
-/// Distance from `point` to the surface of `shape` at `pose` (0 inside).
-fn distance_to_shape(pose: &Pose, shape: &BodyShape, point: Vec3) -> f32 {
-    let local = pose.inverse_transform_point(point);
-    match *shape {
-        BodyShape::Box(h) => (local.abs() - h).max(Vec3::ZERO).length(),
-        BodyShape::Cylinder {
-            radius,
-            half_height,
-        } => {
-            let radial = (local.x.hypot(local.y) - radius).max(0.0);
-            let axial = (local.z.abs() - half_height).max(0.0);
-            radial.hypot(axial)
-        }
+        let center_in_world = world_from_body.transform_point(part.center_in_body);
+        let world_from_part = Pose::from_parts(center_in_world, world_from_body.rotation);
+        prims.push(Prim::new(part.shape, &world_from_part, part.color, true));
     }
 }
 
@@ -564,9 +465,8 @@ mod tests {
             gripper: 1.0,
         };
         let after = e.step(&turn).unwrap().observation;
-        let yaw = (e.physics.wrist_pose().rotation * Vec3::X)
-            .y
-            .atan2((e.physics.wrist_pose().rotation * Vec3::X).x);
+        let forward = e.physics.world_from_wrist().rotation * Vec3::X;
+        let yaw = forward.y.atan2(forward.x);
         assert!((yaw - MAX_ROTATION_STEP_RAD).abs() < 1e-3, "yaw {yaw}");
         assert_ne!(before.image, after.image);
         let mask = e.embodiment_mask();
@@ -591,7 +491,7 @@ mod tests {
         for _ in 0..20 {
             e.step(&Action::position([1.0, 1.0, 1.0], 1.0)).unwrap();
         }
-        let tcp = e.state().tcp_m;
+        let tcp = e.state().tcp_in_world_m;
         assert!(
             (tcp[0] - WORKSPACE_MAX[0]).abs() < 1e-3 && (tcp[2] - WORKSPACE_MAX[2]).abs() < 1e-3,
             "{tcp:?}"

@@ -85,8 +85,8 @@ pub enum SimError {
         task: String,
         /// The variant.
         variant: String,
-        /// The underlying error.
-        source: handoff_core::CoreError,
+        /// The underlying error (boxed: it is large, and rare).
+        source: Box<handoff_core::CoreError>,
     },
 }
 

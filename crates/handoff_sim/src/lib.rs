@@ -3,6 +3,8 @@
 //!
 //! # The pieces
 //!
+//! - **Shapes** ([`Shape`]): one geometry type for task objects, hand parts, colliders and the
+//!   renderer's primitives.
 //! - **Tasks** ([`TaskSpec`], [`Catalog`]): TOML files in `configs/tasks/` (embedded as builtins,
 //!   or loaded from a path) declare the instruction, action space, horizon, success criterion
 //!   ([`SuccessSpec`]), the start range of the end-effector and the variants (background and
@@ -20,7 +22,8 @@
 //! - **[`SimEnv`]** implements [`handoff_core::Env`] at [`CONTROL_HZ`]; [`SimEnv::state`] gives
 //!   privileged state to the scripted [`Demonstrator`] and the [`PlayGenerator`].
 //! - **Collection** ([`collect`], [`collect_each`]): demonstrations or play for a
-//!   [`CollectRequest`], on all cores, identical for identical seeds. Robot steps carry
+//!   [`CollectRequest`], on all cores, identical for identical seeds. Every derived seed comes
+//!   from [`handoff_core::seed::derive_seed`]. Robot steps carry
 //!   `Step::action`; human steps leave it `None` and keep the truth in `Step::true_action`.
 //!
 //! World frame: x forward, y left, z up, metres, table top at z = 0.
@@ -64,14 +67,16 @@
 //!
 //! - `cargo test -p handoff_sim`: unit and integration tests (a few seconds).
 //! - `HANDOFF_UPDATE_GOLDEN=1 cargo test -p handoff_sim --test golden`: regenerates the golden
-//!   renders in `tests/golden/` after an intended change.
+//!   renders in `tests/golden/` after an intended change (the only regeneration mechanism;
+//!   commit the PNGs).
 //! - `cargo test -p handoff_sim --test demo_success -- --ignored --nocapture`: success rates of
 //!   the scripted demonstrators, 40 episodes per variant and embodiment.
-//! - `cargo test -p handoff_sim --test play -- --ignored --nocapture`: play statistics and the
-//!   time to collect 20,000 play steps.
+//! - `cargo run --release -p handoff_sim --example play_stats`: play statistics and the time to
+//!   collect 20,000 play steps.
 //! - `cargo bench --profile dev -p handoff_sim --bench step_rate`: control steps per second on
 //!   one core (physics of 0.2 s plus one rendered frame per step).
-//! - `cargo test -p handoff_sim --test samples -- --ignored`: sample renders in /tmp/sim_samples.
+//! - `cargo run -p handoff_sim --example samples [-- OUT_DIR]`: sample renders (default
+//!   `/tmp/sim_samples`).
 #![deny(missing_docs)]
 
 mod collect;
@@ -82,6 +87,7 @@ mod error;
 mod physics;
 mod play;
 mod render;
+mod shape;
 mod task;
 
 pub use collect::{
@@ -97,8 +103,9 @@ pub use env::{
 pub use error::{Result, SimError};
 pub use physics::{PHYSICS_DT_S, WORKSPACE_MAX, WORKSPACE_MIN};
 pub use play::PlayGenerator;
+pub use shape::Shape;
 pub use task::{
-    Background, Catalog, FloralPalette, Interval, ObjectSpec, PlacementRange, Rgb, ShapeKind,
+    Background, Catalog, FloralPalette, Interval, ObjectSpec, PlacementRange, Plate, Rgb,
     SuccessSpec, TaskSpec, VariantSpec,
 };
 

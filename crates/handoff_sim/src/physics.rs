@@ -5,7 +5,9 @@
 //! a straight line to its target during each control period; the fingers are dynamic bodies on
 //! prismatic joints whose force-based motors squeeze with a bounded force, so a grasp holds by
 //! friction alone.
-use crate::embodiment::{HandModel, Part, PartShape};
+use crate::embodiment::{HandModel, Part};
+use crate::shape::Shape;
+use crate::task::Plate;
 use rapier3d::math::{Pose, Vec3};
 use rapier3d::prelude::{
     ColliderBuilder, ImpulseJointHandle, JointAxis, MotorModel, PhysicsWorld,
@@ -26,53 +28,13 @@ pub const WORKSPACE_MIN: [f32; 3] = [-0.40, -0.40, 0.012];
 /// Upper corner of the box the TCP is clamped to, metres (world frame).
 pub const WORKSPACE_MAX: [f32; 3] = [0.40, 0.40, 0.36];
 
-/// The geometry of a movable object, for physics and rendering.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum BodyShape {
-    /// A box with these half extents.
-    Box(Vec3),
-    /// An upright cylinder (axis z).
-    Cylinder {
-        /// Radius, metres.
-        radius: f32,
-        /// Half height, metres.
-        half_height: f32,
-    },
-}
-
-impl BodyShape {
-    /// Half the height of the shape (its centre's height when resting upright).
-    pub fn half_height(&self) -> f32 {
-        match *self {
-            BodyShape::Box(h) => h.z,
-            BodyShape::Cylinder { half_height, .. } => half_height,
-        }
-    }
-
-    /// Radius of the shape's footprint on the table (bounding circle).
-    pub fn footprint_radius(&self) -> f32 {
-        match *self {
-            BodyShape::Box(h) => (h.x * h.x + h.y * h.y).sqrt(),
-            BodyShape::Cylinder { radius, .. } => radius,
-        }
-    }
-}
-
 /// A movable object to insert.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct BodyInit {
-    pub shape: BodyShape,
-    pub pose: Pose,
-    pub density: f32,
+    pub shape: Shape,
+    pub world_from_body: Pose,
+    pub density_kg_m3: f32,
     pub friction: f32,
-}
-
-/// A fixed round plate on the table.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct PlateInit {
-    pub center: [f32; 2],
-    pub radius: f32,
-    pub thickness: f32,
 }
 
 /// The simulated world of one episode.
@@ -83,18 +45,19 @@ pub(crate) struct Physics {
     joints: [ImpulseJointHandle; 2],
     objects: Vec<RigidBodyHandle>,
     substeps: usize,
-    open_offset: f32,
-    closed_offset: f32,
+    open_offset_m: f32,
+    closed_offset_m: f32,
 }
 
 impl Physics {
-    /// Builds the world with the wrist's TCP at `tcp`, fingers open.
+    /// Builds the world with the wrist's TCP at `tcp_in_world`, fingers open, stepping
+    /// `control_dt_s` per [`Physics::advance`].
     pub fn new(
         hand: &HandModel,
         objects: &[BodyInit],
-        plate: Option<PlateInit>,
-        tcp: Vec3,
-        control_dt: f32,
+        plate: Option<Plate>,
+        tcp_in_world: Vec3,
+        control_dt_s: f32,
     ) -> Physics {
         let mut world = PhysicsWorld::new();
         world.gravity = Vec3::new(0.0, 0.0, -9.81);
@@ -107,9 +70,9 @@ impl Physics {
             .iter()
             .map(|o| insert_object(&mut world, o))
             .collect();
-        let wrist = insert_wrist(&mut world, hand, tcp);
-        let (fingers, joints) = insert_fingers(&mut world, hand, wrist, tcp);
-        let substeps = (control_dt / PHYSICS_DT_S).round().max(1.0) as usize;
+        let wrist = insert_wrist(&mut world, hand, tcp_in_world);
+        let (fingers, joints) = insert_fingers(&mut world, hand, wrist, tcp_in_world);
+        let substeps = (control_dt_s / PHYSICS_DT_S).round().max(1.0) as usize;
         Physics {
             world,
             wrist,
@@ -117,66 +80,78 @@ impl Physics {
             joints,
             objects,
             substeps,
-            open_offset: hand.open_offset_m,
-            closed_offset: hand.closed_offset_m,
+            open_offset_m: hand.open_offset_m,
+            closed_offset_m: hand.closed_offset_m,
         }
     }
 
     /// Runs one control period: the wrist moves in a straight line from where it is to
-    /// `target` (position and orientation), and the fingers are driven open or closed.
-    pub fn advance(&mut self, target: Pose, close: bool) {
+    /// `world_from_wrist_target` (position and orientation), and the fingers are driven open or
+    /// closed.
+    pub fn advance(&mut self, world_from_wrist_target: Pose, close: bool) {
         self.set_grip(close);
-        let start = *self.wrist_pose();
+        let start = *self.world_from_wrist();
+        let target = world_from_wrist_target;
         for i in 1..=self.substeps {
             let s = i as f32 / self.substeps as f32;
             let translation = start.translation.lerp(target.translation, s);
             let rotation = start.rotation.slerp(target.rotation, s);
-            if let Some(body) = self.world.bodies.get_mut(self.wrist) {
-                body.set_next_kinematic_position(Pose::from_parts(translation, rotation));
-            }
+            self.world
+                .bodies
+                .get_mut(self.wrist)
+                .expect("the wrist body is inserted at construction and never removed")
+                .set_next_kinematic_position(Pose::from_parts(translation, rotation));
             self.world.step();
         }
     }
 
     fn set_grip(&mut self, close: bool) {
         // Closing aims past the touching point so the motor force, not its position, holds the grasp.
-        let target = if close {
-            self.closed_offset - 0.02
+        let target_m = if close {
+            self.closed_offset_m - 0.02
         } else {
-            self.open_offset
+            self.open_offset_m
         };
         for joint in self.joints {
-            if let Some(j) = self.world.impulse_joints.get_mut(joint, true) {
-                j.data
-                    .set_motor_position(JointAxis::LinX, target, MOTOR_STIFFNESS, MOTOR_DAMPING);
-            }
+            self.world
+                .impulse_joints
+                .get_mut(joint, true)
+                .expect("the finger joints are inserted at construction and never removed")
+                .data
+                .set_motor_position(JointAxis::LinX, target_m, MOTOR_STIFFNESS, MOTOR_DAMPING);
         }
     }
 
-    /// The wrist (TCP) pose.
-    pub fn wrist_pose(&self) -> &Pose {
-        self.body_pose(self.wrist)
+    /// The wrist pose in the world (its origin is the TCP).
+    pub fn world_from_wrist(&self) -> &Pose {
+        self.world_from_body(self.wrist)
     }
 
-    /// The poses of the +y finger and the −y finger (thumb) bodies.
-    pub fn finger_poses(&self) -> [Pose; 2] {
-        self.fingers.map(|f| *self.body_pose(f))
+    /// The world poses of the +y finger and the −y finger (thumb) bodies.
+    pub fn world_from_fingers(&self) -> [Pose; 2] {
+        self.fingers.map(|f| *self.world_from_body(f))
     }
 
-    /// The pose of object `i` (in insertion order).
-    pub fn object_pose(&self, i: usize) -> Pose {
-        self.objects
-            .get(i)
-            .map(|h| *self.body_pose(*h))
-            .unwrap_or(Pose::IDENTITY)
+    /// The world pose of object `i` (in insertion order).
+    ///
+    /// # Panics
+    /// When there is no object `i`: callers index the objects they inserted.
+    pub fn world_from_object(&self, i: usize) -> Pose {
+        let handle = self.objects.get(i).unwrap_or_else(|| {
+            panic!(
+                "object {i} does not exist: the world holds {} objects",
+                self.objects.len()
+            )
+        });
+        *self.world_from_body(*handle)
     }
 
     /// The current finger opening: offset of each finger body from the wrist axis, metres.
-    pub fn finger_offset(&self) -> f32 {
-        let wrist = self.wrist_pose();
-        let [a, b] = self.finger_poses();
-        let local = |p: &Pose| wrist.inverse_transform_point(p.translation).y;
-        0.5 * (local(&a) - local(&b))
+    pub fn finger_offset_m(&self) -> f32 {
+        let world_from_wrist = self.world_from_wrist();
+        let [a, b] = self.world_from_fingers();
+        let y_in_wrist = |p: &Pose| world_from_wrist.inverse_transform_point(p.translation).y;
+        0.5 * (y_in_wrist(&a) - y_in_wrist(&b))
     }
 
     /// True when every body's state is finite.
@@ -187,26 +162,44 @@ impl Physics {
             .all(|(_, b)| b.translation().is_finite() && b.rotation().is_finite())
     }
 
-    fn body_pose(&self, handle: RigidBodyHandle) -> &Pose {
-        static IDENTITY: Pose = Pose::IDENTITY;
+    /// The world pose of a body this world inserted (bodies are never removed).
+    fn world_from_body(&self, handle: RigidBodyHandle) -> &Pose {
         self.world
             .bodies
             .get(handle)
-            .map(|b| b.position())
-            .unwrap_or(&IDENTITY)
+            .unwrap_or_else(|| panic!("rigid body {handle:?} is missing from the world"))
+            .position()
     }
 }
 
-fn insert_table(world: &mut PhysicsWorld, plate: Option<PlateInit>) {
+/// A collider of `shape`, centred on its body's origin (rapier's cylinders stand along y: ours
+/// are turned upright, along z).
+fn collider(shape: &Shape) -> ColliderBuilder {
+    match *shape {
+        Shape::Box {
+            half_extents_m: [x, y, z],
+        } => ColliderBuilder::cuboid(x, y, z),
+        Shape::Sphere { radius_m } => ColliderBuilder::ball(radius_m),
+        Shape::Cylinder {
+            radius_m,
+            half_height_m,
+        } => ColliderBuilder::cylinder(half_height_m, radius_m).rotation(Vec3::new(
+            std::f32::consts::FRAC_PI_2,
+            0.0,
+            0.0,
+        )),
+    }
+}
+
+fn insert_table(world: &mut PhysicsWorld, plate: Option<Plate>) {
     let table = world.insert_body(RigidBodyBuilder::fixed());
     let top = ColliderBuilder::cuboid(1.0, 1.0, 0.05)
         .translation(Vec3::new(0.0, 0.0, -0.05))
         .friction(0.8);
     world.insert_collider(top, Some(table));
     if let Some(p) = plate {
-        let disc = ColliderBuilder::cylinder(0.5 * p.thickness, p.radius)
-            .rotation(Vec3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
-            .translation(Vec3::new(p.center[0], p.center[1], 0.5 * p.thickness))
+        let disc = collider(&p.shape())
+            .translation(Vec3::new(p.center_m[0], p.center_m[1], 0.5 * p.thickness_m))
             .friction(0.8);
         world.insert_collider(disc, Some(table));
     }
@@ -214,27 +207,18 @@ fn insert_table(world: &mut PhysicsWorld, plate: Option<PlateInit>) {
 
 fn insert_object(world: &mut PhysicsWorld, init: &BodyInit) -> RigidBodyHandle {
     let body = RigidBodyBuilder::dynamic()
-        .pose(init.pose)
+        .pose(init.world_from_body)
         .linear_damping(0.05)
         .angular_damping(0.2);
-    let collider = match init.shape {
-        BodyShape::Box(h) => ColliderBuilder::cuboid(h.x, h.y, h.z),
-        BodyShape::Cylinder {
-            radius,
-            half_height,
-        } => ColliderBuilder::cylinder(half_height, radius).rotation(Vec3::new(
-            std::f32::consts::FRAC_PI_2,
-            0.0,
-            0.0,
-        )),
-    };
-    world
-        .insert(body, collider.density(init.density).friction(init.friction))
-        .0
+    let collider = collider(&init.shape)
+        .density(init.density_kg_m3)
+        .friction(init.friction);
+    world.insert(body, collider).0
 }
 
-fn insert_wrist(world: &mut PhysicsWorld, hand: &HandModel, tcp: Vec3) -> RigidBodyHandle {
-    let wrist = world.insert_body(RigidBodyBuilder::kinematic_position_based().translation(tcp));
+fn insert_wrist(world: &mut PhysicsWorld, hand: &HandModel, tcp_in_world: Vec3) -> RigidBodyHandle {
+    let wrist =
+        world.insert_body(RigidBodyBuilder::kinematic_position_based().translation(tcp_in_world));
     for part in &hand.palm {
         world.insert_collider(part_collider(part, 1000.0), Some(wrist));
     }
@@ -245,13 +229,13 @@ fn insert_fingers(
     world: &mut PhysicsWorld,
     hand: &HandModel,
     wrist: RigidBodyHandle,
-    tcp: Vec3,
+    tcp_in_world: Vec3,
 ) -> ([RigidBodyHandle; 2], [ImpulseJointHandle; 2]) {
     let sides = [(1.0f32, &hand.finger), (-1.0f32, &hand.thumb)];
     let mut bodies = [wrist; 2];
     let mut joints = Vec::with_capacity(2);
     for (i, (sign, parts)) in sides.into_iter().enumerate() {
-        let origin = tcp + Vec3::new(0.0, sign * hand.open_offset_m, hand.finger_height_m);
+        let origin = tcp_in_world + Vec3::new(0.0, sign * hand.open_offset_m, hand.finger_height_m);
         let body = world.insert_body(
             RigidBodyBuilder::dynamic()
                 .translation(origin)
@@ -261,9 +245,9 @@ fn insert_fingers(
         // One box around all of a finger's parts: the contact is the same where it matters (the
         // inner face) and the narrow phase has a single shape per finger to test.
         let hull = bounding_box(parts);
-        let volume = part_volume(&hull);
+        let volume_m3 = hull.shape.volume_m3();
         world.insert_collider(
-            part_collider(&hull, hand.finger_mass_kg / volume).friction(FINGER_FRICTION),
+            part_collider(&hull, hand.finger_mass_kg / volume_m3).friction(FINGER_FRICTION),
             Some(body),
         );
         let joint = PrismaticJointBuilder::new(Vec3::new(0.0, sign, 0.0))
@@ -280,37 +264,30 @@ fn insert_fingers(
     (bodies, [joints[0], joints[1]])
 }
 
-fn part_collider(part: &Part, density: f32) -> ColliderBuilder {
-    let builder = match part.shape {
-        PartShape::Box(h) => ColliderBuilder::cuboid(h.x, h.y, h.z),
-        PartShape::Sphere(r) => ColliderBuilder::ball(r),
-    };
-    builder.translation(part.offset).density(density)
+fn part_collider(part: &Part, density_kg_m3: f32) -> ColliderBuilder {
+    collider(&part.shape)
+        .translation(part.center_in_body)
+        .density(density_kg_m3)
 }
 
-/// The box part that bounds `parts` (in their common body frame).
+/// The box part that bounds `parts` (in their common body frame), coloured like the first.
+///
+/// # Panics
+/// When `parts` is empty: every finger has at least one part.
 fn bounding_box(parts: &[Part]) -> Part {
+    let first = parts.first().expect("a finger has at least one part");
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
     for part in parts {
-        let half = match part.shape {
-            PartShape::Box(h) => h,
-            PartShape::Sphere(r) => Vec3::splat(r),
-        };
-        lo = lo.min(part.offset - half);
-        hi = hi.max(part.offset + half);
+        let half = part.shape.half_extents();
+        lo = lo.min(part.center_in_body - half);
+        hi = hi.max(part.center_in_body + half);
     }
-    let color = parts.first().map(|p| p.color).unwrap_or(Vec3::ONE);
     Part {
-        shape: PartShape::Box((hi - lo) * 0.5),
-        offset: (hi + lo) * 0.5,
-        color,
-    }
-}
-
-fn part_volume(part: &Part) -> f32 {
-    match part.shape {
-        PartShape::Box(h) => 8.0 * h.x * h.y * h.z,
-        PartShape::Sphere(r) => 4.0 / 3.0 * std::f32::consts::PI * r * r * r,
+        shape: Shape::Box {
+            half_extents_m: ((hi - lo) * 0.5).to_array(),
+        },
+        center_in_body: (hi + lo) * 0.5,
+        color: first.color,
     }
 }
 
@@ -321,9 +298,11 @@ mod tests {
 
     fn cube_at(x: f32, y: f32, z: f32) -> BodyInit {
         BodyInit {
-            shape: BodyShape::Box(Vec3::splat(0.025)),
-            pose: Pose::from_translation(Vec3::new(x, y, z)),
-            density: 600.0,
+            shape: Shape::Box {
+                half_extents_m: [0.025; 3],
+            },
+            world_from_body: Pose::from_translation(Vec3::new(x, y, z)),
+            density_kg_m3: 600.0,
             friction: 0.9,
         }
     }
@@ -345,9 +324,9 @@ mod tests {
         let mut lowest = f32::INFINITY;
         for _ in 0..10 {
             physics.advance(Pose::from_translation(far), false);
-            lowest = lowest.min(physics.object_pose(0).translation.z);
+            lowest = lowest.min(physics.world_from_object(0).translation.z);
         }
-        let z = physics.object_pose(0).translation.z;
+        let z = physics.world_from_object(0).translation.z;
         assert!((z - 0.025).abs() < 0.002, "cube rests at z = {z}");
         assert!(lowest > 0.012, "cube tunnelled to {lowest}");
     }
@@ -360,7 +339,7 @@ mod tests {
         for _ in 0..10 {
             physics.advance(Pose::from_translation(far), false);
         }
-        let top = physics.object_pose(1).translation.z;
+        let top = physics.world_from_object(1).translation.z;
         assert!((top - 0.075).abs() < 0.003, "top cube at z = {top}");
     }
 
@@ -376,7 +355,7 @@ mod tests {
                 target.z += 0.04;
                 physics.advance(Pose::from_translation(target), true);
             }
-            let cube = physics.object_pose(0).translation;
+            let cube = physics.world_from_object(0).translation;
             assert!(
                 cube.z > 0.2,
                 "{embodiment:?}: cube at {cube:?}, wrist at {target:?}"
@@ -389,7 +368,7 @@ mod tests {
             for _ in 0..5 {
                 physics.advance(Pose::from_translation(target), false);
             }
-            let dropped = physics.object_pose(0).translation.z;
+            let dropped = physics.world_from_object(0).translation.z;
             assert!(
                 dropped < 0.03,
                 "{embodiment:?}: cube did not drop: {dropped}"
@@ -404,15 +383,15 @@ mod tests {
         let model = HandModel::of(Embodiment::Robot);
         physics.advance(Pose::from_translation(tcp), false);
         assert!(
-            (physics.finger_offset() - model.open_offset_m).abs() < 0.003,
+            (physics.finger_offset_m() - model.open_offset_m).abs() < 0.003,
             "{}",
-            physics.finger_offset()
+            physics.finger_offset_m()
         );
         physics.advance(Pose::from_translation(tcp), true);
         assert!(
-            (physics.finger_offset() - model.closed_offset_m).abs() < 0.003,
+            (physics.finger_offset_m() - model.closed_offset_m).abs() < 0.003,
             "{}",
-            physics.finger_offset()
+            physics.finger_offset_m()
         );
     }
 }

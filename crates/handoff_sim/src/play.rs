@@ -6,6 +6,7 @@ use crate::demo::{DemoStyle, Demonstrator, Habits};
 use crate::env::{PrivilegedState, MAX_STEP_M};
 use crate::physics::{WORKSPACE_MAX, WORKSPACE_MIN};
 use crate::task::SuccessSpec;
+use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Action, GRIPPER_CLOSE, GRIPPER_OPEN};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -47,10 +48,10 @@ pub struct PlayGenerator {
 }
 
 impl PlayGenerator {
-    /// A generator with its own random stream.
+    /// A generator with its own random stream ([`SeedStream::Play`] of `seed`).
     pub fn new(seed: u64) -> PlayGenerator {
         PlayGenerator {
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x91a7_5eed),
+            rng: ChaCha8Rng::seed_from_u64(derive_seed(seed, SeedStream::Play)),
             current: Primitive::Pause,
             steps_left: 0,
             speed: 1.0,
@@ -72,7 +73,7 @@ impl PlayGenerator {
     fn finished(&self, state: &PrivilegedState) -> bool {
         match &self.current {
             Primitive::Wave { goal } | Primitive::Carry { goal } => {
-                distance(state.tcp_m, *goal) < 0.01
+                distance(state.tcp_in_world_m, *goal) < 0.01
             }
             Primitive::Grasp {
                 object, lift_to_m, ..
@@ -80,12 +81,15 @@ impl PlayGenerator {
                 let o = &state.objects[*object];
                 self.closed
                     && o.position_m[2] > o.rest_height_m + 0.02
-                    && state.tcp_m[2] >= *lift_to_m
+                    && state.tcp_in_world_m[2] >= *lift_to_m
             }
             Primitive::Reach { object, .. } => {
                 let o = &state.objects[*object];
                 let top = o.position_m[2] + o.half_extents_m[2];
-                distance(state.tcp_m, [o.position_m[0], o.position_m[1], top + 0.012]) < 0.012
+                distance(
+                    state.tcp_in_world_m,
+                    [o.position_m[0], o.position_m[1], top + 0.012],
+                ) < 0.012
             }
             Primitive::Release | Primitive::Pause | Primitive::Squeeze => false,
         }
@@ -100,10 +104,13 @@ impl PlayGenerator {
         if reachable.is_empty() && !holding {
             roll = 0.0;
         }
+        // Drawn even when nothing is reachable, so the stream does not depend on reachability;
+        // only reaches and grasps use it, and they need a reachable object (`roll` is 0 without).
         let object = reachable
             .get(self.rng.random_range(0..reachable.len().max(1)))
-            .copied()
-            .unwrap_or(0);
+            .copied();
+        let reachable_object =
+            || object.expect("reach and grasp are chosen only with an object in reach");
         self.speed = self.rng.random_range(0.4..1.0);
         let stack_goal = held_object(state).and_then(|held| stack_goal(state, held, &reachable));
         let (primitive, steps) = if holding {
@@ -134,7 +141,7 @@ impl PlayGenerator {
                 ),
                 r if r < 0.42 => (
                     Primitive::Reach {
-                        object,
+                        object: reachable_object(),
                         expert: self.expert(true),
                     },
                     16,
@@ -143,7 +150,7 @@ impl PlayGenerator {
                     let lift_to_m = self.rng.random_range(0.09..0.25);
                     (
                         Primitive::Grasp {
-                            object,
+                            object: reachable_object(),
                             expert: self.expert(false),
                             lift_to_m,
                         },
@@ -210,10 +217,10 @@ impl PlayGenerator {
         let speed = self.speed;
         match &mut self.current {
             Primitive::Wave { goal } => {
-                Action::position(towards(state.tcp_m, *goal, speed), gripper)
+                Action::position(towards(state.tcp_in_world_m, *goal, speed), gripper)
             }
             Primitive::Carry { goal } => {
-                Action::position(towards(state.tcp_m, *goal, speed), GRIPPER_CLOSE)
+                Action::position(towards(state.tcp_in_world_m, *goal, speed), GRIPPER_CLOSE)
             }
             Primitive::Reach { object, expert } | Primitive::Grasp { object, expert, .. } => {
                 let mut aimed = state.clone();
@@ -249,8 +256,8 @@ fn held_object(state: &PrivilegedState) -> Option<usize> {
     (0..state.objects.len())
         .filter(|&i| state.objects[i].position_m[2] > state.objects[i].rest_height_m + 0.015)
         .min_by(|&a, &b| {
-            distance(state.objects[a].position_m, state.tcp_m)
-                .total_cmp(&distance(state.objects[b].position_m, state.tcp_m))
+            distance(state.objects[a].position_m, state.tcp_in_world_m)
+                .total_cmp(&distance(state.objects[b].position_m, state.tcp_in_world_m))
         })
 }
 
@@ -258,7 +265,7 @@ fn held_object(state: &PrivilegedState) -> Option<usize> {
 fn stack_goal(state: &PrivilegedState, held: usize, reachable: &[usize]) -> Option<[f32; 3]> {
     let below = reachable.iter().copied().find(|&i| i != held)?;
     let o = &state.objects[below];
-    let held_bottom_below_tcp = state.tcp_m[2]
+    let held_bottom_below_tcp = state.tcp_in_world_m[2]
         - (state.objects[held].position_m[2] - state.objects[held].half_extents_m[2]);
     let top = o.position_m[2] + o.half_extents_m[2];
     Some([
@@ -271,7 +278,8 @@ fn stack_goal(state: &PrivilegedState, held: usize, reachable: &[usize]) -> Opti
 /// True when an object is lifted off its rest height near the fingertips.
 fn is_holding(state: &PrivilegedState) -> bool {
     state.objects.iter().any(|o| {
-        o.position_m[2] > o.rest_height_m + 0.015 && distance(o.position_m, state.tcp_m) < 0.06
+        o.position_m[2] > o.rest_height_m + 0.015
+            && distance(o.position_m, state.tcp_in_world_m) < 0.06
     })
 }
 

@@ -34,6 +34,7 @@
 //! ```
 //! (Real files keep each inline table on one line, as TOML 1.0 requires.)
 use crate::error::{Result, SimError};
+use crate::shape::Shape;
 use handoff_core::ActionSpace;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -103,6 +104,24 @@ impl SuccessSpec {
             SuccessSpec::Reach { object, .. } | SuccessSpec::Lift { object, .. } => object,
         }
     }
+
+    fn validate(&self) -> std::result::Result<(), FieldError> {
+        let (field, value, lo, hi) = match self {
+            SuccessSpec::Reach { max_distance_m, .. } => {
+                ("success.max_distance_m", *max_distance_m, 0.001, 0.2)
+            }
+            SuccessSpec::Lift { min_lift_m, .. } => {
+                ("success.min_lift_m", *min_lift_m, 0.005, 0.25)
+            }
+        };
+        if !(lo..=hi).contains(&value) {
+            return Err((
+                field.into(),
+                format!("must be in [{lo}, {hi}], got {value}"),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A box-shaped range of positions on or above the table, in metres (world frame: x forward,
@@ -129,6 +148,95 @@ pub struct VariantSpec {
     pub background: Background,
     /// The movable objects.
     pub objects: Vec<ObjectSpec>,
+}
+
+/// The fixed round plate of a [`Background::Plate`], in metres (world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plate {
+    /// The plate colour.
+    pub color: Rgb,
+    /// Plate radius, metres.
+    pub radius_m: f32,
+    /// Plate thickness, metres.
+    pub thickness_m: f32,
+    /// Plate centre (x, y) on the table, metres.
+    pub center_m: [f32; 2],
+}
+
+impl Plate {
+    /// The plate's geometry: a flat upright cylinder, centred half its thickness above the table.
+    pub fn shape(&self) -> Shape {
+        Shape::Cylinder {
+            radius_m: self.radius_m,
+            half_height_m: 0.5 * self.thickness_m,
+        }
+    }
+
+    /// Whether table point (x, y) lies on the plate (its rim included).
+    fn covers(&self, x_m: f32, y_m: f32) -> bool {
+        (x_m - self.center_m[0]).hypot(y_m - self.center_m[1]) <= self.radius_m
+    }
+}
+
+impl Background {
+    /// The plate on the table, if this background has one.
+    pub fn plate(&self) -> Option<Plate> {
+        match *self {
+            Background::Plate {
+                color,
+                radius_m,
+                thickness_m,
+                center_m,
+                ..
+            } => Some(Plate {
+                color,
+                radius_m,
+                thickness_m,
+                center_m,
+            }),
+            Background::Plain { .. } | Background::Floral { .. } => None,
+        }
+    }
+
+    /// Height of the support under the objects' starting area (a plate's top, or the table at
+    /// 0), metres.
+    pub fn support_height_m(&self) -> f32 {
+        self.plate().map_or(0.0, |p| p.thickness_m)
+    }
+
+    /// Height of the support surface at table point (x, y): the plate's top on the plate, the
+    /// table (0) elsewhere, metres.
+    pub fn support_height_at_m(&self, x_m: f32, y_m: f32) -> f32 {
+        match self.plate() {
+            Some(plate) if plate.covers(x_m, y_m) => plate.thickness_m,
+            Some(_) | None => 0.0,
+        }
+    }
+
+    fn validate(&self) -> std::result::Result<(), FieldError> {
+        match self {
+            Background::Plain { color } => validate_color("background.color", *color),
+            Background::Floral { .. } => Ok(()),
+            Background::Plate {
+                table_color,
+                color,
+                radius_m,
+                thickness_m,
+                center_m,
+            } => {
+                validate_color("background.table_color", *table_color)?;
+                validate_color("background.color", *color)?;
+                validate_range("background.radius_m", [*radius_m, *radius_m], 0.03, 0.4)?;
+                validate_range(
+                    "background.thickness_m",
+                    [*thickness_m, *thickness_m],
+                    0.002,
+                    0.05,
+                )?;
+                validate_range("background.center_m", *center_m, -0.3, 0.3).map(|_| ())
+            }
+        }
+    }
 }
 
 /// The table's appearance.
@@ -172,39 +280,83 @@ pub enum FloralPalette {
     Blue,
 }
 
-/// Object shapes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ShapeKind {
-    /// A box; `size_m` is (length x, width y, height z).
-    Box,
-    /// An upright cylinder; `size_m` is (diameter, diameter, height) and the first two must match.
-    Cylinder,
-}
-
-/// One movable object.
+/// One movable object. In task files its geometry is spelled `shape = "box"` or
+/// `shape = "cylinder"` plus `size_m`, the full size (x, y, z) in metres (a cylinder's x and y
+/// sizes are its diameter and must match); parsing turns the two into one [`Shape`].
 #[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "ObjectFile")]
 pub struct ObjectSpec {
     /// Object name, unique in the variant (the success criterion refers to it).
     pub name: String,
-    /// The object's shape.
-    pub shape: ShapeKind,
-    /// Full size (x, y, z), in metres.
-    pub size_m: [f32; 3],
+    /// The object's geometry, centred on the object's origin.
+    pub shape: Shape,
     /// The object's colour.
     pub color: Rgb,
     /// Density, in kg/m³ (wood ≈ 600, foam sponge ≈ 80).
-    #[serde(default = "default_density")]
     pub density_kg_m3: f32,
     /// Friction coefficient.
-    #[serde(default = "default_friction")]
     pub friction: f32,
     /// Where the object's centre may start (z is ignored: objects start resting on their support).
     pub placement: PlacementRange,
     /// Interval of the initial yaw, in degrees.
-    #[serde(default)]
     pub yaw_deg: Interval,
+}
+
+/// An object as a task file spells it.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObjectFile {
+    name: String,
+    shape: ShapeName,
+    size_m: [f32; 3],
+    color: Rgb,
+    #[serde(default = "default_density")]
+    density_kg_m3: f32,
+    #[serde(default = "default_friction")]
+    friction: f32,
+    placement: PlacementRange,
+    #[serde(default)]
+    yaw_deg: Interval,
+}
+
+/// How a task file names an object's [`Shape`] (the file-format edge only).
+#[derive(Clone, Copy, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum ShapeName {
+    Box,
+    Cylinder,
+}
+
+impl TryFrom<ObjectFile> for ObjectSpec {
+    type Error = String;
+
+    fn try_from(file: ObjectFile) -> std::result::Result<ObjectSpec, String> {
+        let [x, y, z] = file.size_m;
+        let shape = match file.shape {
+            ShapeName::Box => Shape::Box {
+                half_extents_m: file.size_m.map(|s| s * 0.5),
+            },
+            ShapeName::Cylinder if (x - y).abs() > 1e-6 => {
+                return Err(format!(
+                    "object `{}`: field `size_m`: a cylinder needs equal x and y sizes (its diameter), got {:?}",
+                    file.name, file.size_m
+                ))
+            }
+            ShapeName::Cylinder => Shape::Cylinder {
+                radius_m: x * 0.5,
+                half_height_m: z * 0.5,
+            },
+        };
+        Ok(ObjectSpec {
+            name: file.name,
+            shape,
+            color: file.color,
+            density_kg_m3: file.density_kg_m3,
+            friction: file.friction,
+            placement: file.placement,
+            yaw_deg: file.yaw_deg,
+        })
+    }
 }
 
 fn default_density() -> f32 {
@@ -267,7 +419,7 @@ impl TaskSpec {
                 format!("must be in 1..=10000, got {}", self.horizon),
             ));
         }
-        self.validate_success(path)?;
+        self.success.validate().map_err(|(f, r)| bad(f, r))?;
         validate_range("start.x_m", self.start.x_m, -0.35, 0.35).map_err(|(f, r)| bad(f, r))?;
         validate_range("start.y_m", self.start.y_m, -0.35, 0.35).map_err(|(f, r)| bad(f, r))?;
         let z = self.start.z_m.ok_or_else(|| {
@@ -296,25 +448,6 @@ impl TaskSpec {
         }
         Ok(())
     }
-
-    fn validate_success(&self, path: &Path) -> Result<()> {
-        let (field, value, lo, hi) = match &self.success {
-            SuccessSpec::Reach { max_distance_m, .. } => {
-                ("success.max_distance_m", *max_distance_m, 0.001, 0.2)
-            }
-            SuccessSpec::Lift { min_lift_m, .. } => {
-                ("success.min_lift_m", *min_lift_m, 0.005, 0.25)
-            }
-        };
-        if !(lo..=hi).contains(&value) {
-            return Err(SimError::Invalid {
-                path: path.to_path_buf(),
-                field: field.into(),
-                reason: format!("must be in [{lo}, {hi}], got {value}"),
-            });
-        }
-        Ok(())
-    }
 }
 
 type FieldError = (String, String);
@@ -325,7 +458,7 @@ impl VariantSpec {
         if self.name.trim().is_empty() {
             return Err((at("name"), "must not be empty".into()));
         }
-        self.validate_background().map_err(|(f, r)| (at(&f), r))?;
+        self.background.validate().map_err(|(f, r)| (at(&f), r))?;
         if self.objects.is_empty() || self.objects.len() > 8 {
             return Err((
                 at("objects"),
@@ -355,31 +488,6 @@ impl VariantSpec {
         }
         Ok(())
     }
-
-    fn validate_background(&self) -> std::result::Result<(), FieldError> {
-        match &self.background {
-            Background::Plain { color } => validate_color("background.color", *color),
-            Background::Floral { .. } => Ok(()),
-            Background::Plate {
-                table_color,
-                color,
-                radius_m,
-                thickness_m,
-                center_m,
-            } => {
-                validate_color("background.table_color", *table_color)?;
-                validate_color("background.color", *color)?;
-                validate_range("background.radius_m", [*radius_m, *radius_m], 0.03, 0.4)?;
-                validate_range(
-                    "background.thickness_m",
-                    [*thickness_m, *thickness_m],
-                    0.002,
-                    0.05,
-                )?;
-                validate_range("background.center_m", *center_m, -0.3, 0.3).map(|_| ())
-            }
-        }
-    }
 }
 
 impl ObjectSpec {
@@ -387,19 +495,13 @@ impl ObjectSpec {
         if self.name.trim().is_empty() {
             return Err(("name".into(), "must not be empty".into()));
         }
-        for (axis, size) in self.size_m.iter().enumerate() {
+        for (axis, size) in self.shape.size_m().iter().enumerate() {
             if !(0.005..=0.3).contains(size) {
                 return Err((
                     format!("size_m[{axis}]"),
                     format!("must be in [0.005, 0.3] m, got {size}"),
                 ));
             }
-        }
-        if self.shape == ShapeKind::Cylinder && (self.size_m[0] - self.size_m[1]).abs() > 1e-6 {
-            return Err((
-                "size_m".into(),
-                "a cylinder needs equal x and y sizes (its diameter)".into(),
-            ));
         }
         validate_color("color", self.color)?;
         if !(10.0..=20_000.0).contains(&self.density_kg_m3) {
@@ -574,6 +676,64 @@ mod tests {
             err.contains("cube.toml") && err.contains("variants[0].objects[0].size_m[1]"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn shape_spellings_become_shapes() {
+        let catalog = Catalog::builtin().unwrap();
+        let cube = &catalog.task("cube_grasping").unwrap().variants[0].objects[0];
+        assert_eq!(
+            cube.shape,
+            Shape::Box {
+                half_extents_m: [0.025; 3]
+            }
+        );
+        let text = BUILTIN_TASKS[1].1.replacen(
+            "shape = \"box\", size_m = [0.05, 0.05, 0.05]",
+            "shape = \"cylinder\", size_m = [0.04, 0.04, 0.1]",
+            1,
+        );
+        let task = TaskSpec::from_toml_str(&text, Path::new("can.toml")).unwrap();
+        assert_eq!(
+            task.variants[0].objects[0].shape,
+            Shape::Cylinder {
+                radius_m: 0.02,
+                half_height_m: 0.05
+            }
+        );
+        let oval = text.replacen(
+            "size_m = [0.04, 0.04, 0.1]",
+            "size_m = [0.04, 0.06, 0.1]",
+            1,
+        );
+        let err = TaskSpec::from_toml_str(&oval, Path::new("oval.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("oval.toml") && err.contains("size_m") && err.contains("cylinder"),
+            "{err}"
+        );
+        let ball = text.replacen("shape = \"cylinder\"", "shape = \"sphere\"", 1);
+        let err = TaskSpec::from_toml_str(&ball, Path::new("ball.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("sphere"), "{err}");
+    }
+
+    #[test]
+    fn plate_backgrounds_raise_the_support_on_the_plate_only() {
+        let catalog = Catalog::builtin().unwrap();
+        let task = catalog.task("cube_grasping").unwrap();
+        let plate = &task.variant("blue_plate").unwrap().background;
+        let p = plate.plate().unwrap();
+        assert_eq!((p.radius_m, p.thickness_m), (0.26, 0.012));
+        assert_eq!(plate.support_height_m(), 0.012);
+        assert_eq!(plate.support_height_at_m(0.1, -0.1), 0.012);
+        assert_eq!(plate.support_height_at_m(0.3, 0.0), 0.0);
+        let white = &task.variant("white").unwrap().background;
+        assert!(white.plate().is_none());
+        assert_eq!(white.support_height_m(), 0.0);
+        assert_eq!(white.support_height_at_m(0.0, 0.0), 0.0);
     }
 
     #[test]

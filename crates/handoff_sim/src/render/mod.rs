@@ -9,6 +9,8 @@
 pub(crate) mod texture;
 
 use crate::embodiment::{CameraMount, ColorResponse};
+use crate::shape::Shape;
+use crate::task::Background;
 use handoff_core::Frame;
 use rapier3d::math::{Mat3, Pose, Vec3};
 use std::sync::Arc;
@@ -30,26 +32,10 @@ const EDGE_SAMPLES: [[f32; 2]; 4] = [
     [-0.375, 0.125],
 ];
 
-/// The geometry of a primitive, in its local frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Geometry {
-    /// A box with these half extents.
-    Box(Vec3),
-    /// A sphere.
-    Sphere(f32),
-    /// A cylinder along local z.
-    Cylinder {
-        /// Radius.
-        radius: f32,
-        /// Half height.
-        half_height: f32,
-    },
-}
-
 /// One primitive of a scene.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Prim {
-    geometry: Geometry,
+    shape: Shape,
     center: Vec3,
     world_from_local: Mat3,
     local_from_world: Mat3,
@@ -62,24 +48,17 @@ pub(crate) struct Prim {
 }
 
 impl Prim {
-    /// A primitive at `pose` with display colour `color`; `hand` parts neither cast nor receive shadows.
-    pub fn new(geometry: Geometry, pose: &Pose, color: Vec3, hand: bool) -> Prim {
-        let world_from_local = Mat3::from_quat(pose.rotation);
-        let bound_radius = match geometry {
-            Geometry::Box(h) => h.length(),
-            Geometry::Sphere(r) => r,
-            Geometry::Cylinder {
-                radius,
-                half_height,
-            } => (radius * radius + half_height * half_height).sqrt(),
-        };
+    /// A primitive of `shape` at `world_from_local` with display colour `color`; `hand` parts
+    /// neither cast nor receive shadows.
+    pub fn new(shape: Shape, world_from_local: &Pose, color: Vec3, hand: bool) -> Prim {
+        let rotation = Mat3::from_quat(world_from_local.rotation);
         Prim {
-            geometry,
-            center: pose.translation,
-            world_from_local,
-            local_from_world: world_from_local.transpose(),
+            shape,
+            center: world_from_local.translation,
+            world_from_local: rotation,
+            local_from_world: rotation.transpose(),
             color: texture::srgb_to_linear(color),
-            bound_radius,
+            bound_radius: shape.bounding_radius_m(),
             hand,
             casts_shadow: !hand,
         }
@@ -120,14 +99,7 @@ impl Prim {
 
     /// Half extents of the primitive's oriented bounding box.
     fn half_box(&self) -> Vec3 {
-        match self.geometry {
-            Geometry::Box(h) => h,
-            Geometry::Sphere(r) => Vec3::splat(r),
-            Geometry::Cylinder {
-                radius,
-                half_height,
-            } => Vec3::new(radius, radius, half_height),
-        }
+        self.shape.half_extents()
     }
 
     /// Distance along the (unit) ray to the first hit in front of `origin`, with the world normal.
@@ -135,13 +107,13 @@ impl Prim {
     fn intersect(&self, origin: Vec3, dir: Vec3) -> Option<(f32, Vec3)> {
         let o = self.local_from_world * (origin - self.center);
         let d = self.local_from_world * dir;
-        let (t, n) = match self.geometry {
-            Geometry::Box(h) => intersect_box(o, d, h)?,
-            Geometry::Sphere(r) => intersect_sphere(o, d, r)?,
-            Geometry::Cylinder {
-                radius,
-                half_height,
-            } => intersect_cylinder(o, d, radius, half_height)?,
+        let (t, n) = match self.shape {
+            Shape::Box { half_extents_m } => intersect_box(o, d, Vec3::from(half_extents_m))?,
+            Shape::Sphere { radius_m } => intersect_sphere(o, d, radius_m)?,
+            Shape::Cylinder {
+                radius_m,
+                half_height_m,
+            } => intersect_cylinder(o, d, radius_m, half_height_m)?,
         };
         Some((t, self.world_from_local * n))
     }
@@ -234,6 +206,18 @@ impl TableLook {
     }
 }
 
+impl Background {
+    /// How the renderer draws the table top of this background (a plate is a primitive of its
+    /// own, on a plain table).
+    pub(crate) fn table_look(&self) -> TableLook {
+        match self {
+            Background::Plain { color } => TableLook::plain(Vec3::from(*color)),
+            Background::Floral { palette } => TableLook::Textured(texture::floral(*palette)),
+            Background::Plate { table_color, .. } => TableLook::plain(Vec3::from(*table_color)),
+        }
+    }
+}
+
 /// A pinhole camera.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Camera {
@@ -247,15 +231,16 @@ pub(crate) struct Camera {
 }
 
 impl Camera {
-    /// The camera of `mount` on a wrist at `wrist` (x forward, y left, z up in the wrist frame).
-    pub fn on_wrist(wrist: &Pose, mount: &CameraMount) -> Camera {
+    /// The camera of `mount` on a wrist at `world_from_wrist` (x forward, y left, z up in the
+    /// wrist frame).
+    pub fn on_wrist(world_from_wrist: &Pose, mount: &CameraMount) -> Camera {
         let pitch = mount.pitch_deg.to_radians();
         let forward_local = Vec3::new(pitch.sin(), 0.0, -pitch.cos());
         let up_local = Vec3::new(pitch.cos(), 0.0, pitch.sin());
-        let forward = wrist.rotation * forward_local;
-        let up = wrist.rotation * up_local;
+        let forward = world_from_wrist.rotation * forward_local;
+        let up = world_from_wrist.rotation * up_local;
         Camera {
-            eye: wrist.transform_point(mount.offset),
+            eye: world_from_wrist.transform_point(mount.center_in_wrist),
             right: forward.cross(up),
             up,
             forward,
@@ -709,7 +694,9 @@ mod tests {
     fn cube_is_centred_and_casts_a_shadow() {
         let pose = Pose::from_parts(Vec3::new(0.0, 0.0, 0.1), Rotation::IDENTITY);
         let cube = Prim::new(
-            Geometry::Box(Vec3::splat(0.025)),
+            Shape::Box {
+                half_extents_m: [0.025; 3],
+            },
             &pose,
             Vec3::new(0.8, 0.1, 0.1),
             false,
@@ -741,7 +728,9 @@ mod tests {
     fn edges_are_anti_aliased() {
         let pose = Pose::from_parts(Vec3::new(0.0, 0.0, 0.1), Rotation::from_rotation_z(0.3));
         let cube = Prim::new(
-            Geometry::Box(Vec3::splat(0.04)),
+            Shape::Box {
+                half_extents_m: [0.04; 3],
+            },
             &pose,
             Vec3::new(0.0, 0.0, 0.0),
             false,

@@ -113,12 +113,9 @@ impl Level {
 /// The floral texture of `palette` (baked on first use, then shared).
 pub(crate) fn floral(palette: FloralPalette) -> Arc<Texture> {
     static CACHE: [OnceLock<Arc<Texture>>; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
-    let slot = match palette {
-        FloralPalette::Rainbow => 0,
-        FloralPalette::Green => 1,
-        FloralPalette::Blue => 2,
-    };
-    CACHE[slot].get_or_init(|| Arc::new(bake(palette))).clone()
+    CACHE[palette.cache_slot()]
+        .get_or_init(|| Arc::new(bake(palette)))
+        .clone()
 }
 
 fn bake(palette: FloralPalette) -> Texture {
@@ -162,7 +159,7 @@ fn print_color(palette: FloralPalette, x: f32, y: f32) -> Vec3 {
     }
     let half = 0.5 * CELL_M;
     let small = flower_layer(palette, x + half, y + half, CELL_M, 0.007, 0.011, 0xbeef);
-    small.unwrap_or_else(|| base_color(palette))
+    small.unwrap_or_else(|| palette.base_color())
 }
 
 /// The colour of the flower covering (x, y) in a grid of `cell`-sized cells, if any.
@@ -187,54 +184,69 @@ fn flower_layer(
         return None;
     }
     if r < 0.22 * radius {
-        return Some(center_color(palette));
+        return Some(palette.center_color());
     }
     let petals = 5.0 + (unit(h, 3) * 2.0).floor();
     let theta = dy.atan2(dx) + unit(h, 4) * std::f32::consts::TAU;
     let edge = radius * (0.35 + 0.65 * (0.5 * petals * theta).cos().abs());
-    (r < edge).then(|| petal_color(palette, unit(h, 5), r / radius))
+    (r < edge).then(|| palette.petal_color(unit(h, 5), r / radius))
 }
 
-fn base_color(palette: FloralPalette) -> Vec3 {
-    match palette {
-        FloralPalette::Rainbow => Vec3::new(0.94, 0.91, 0.82),
-        FloralPalette::Green => Vec3::new(0.80, 0.89, 0.74),
-        FloralPalette::Blue => Vec3::new(0.80, 0.86, 0.96),
+/// The printed colours of each palette (display-referred RGB).
+impl FloralPalette {
+    /// Index of the palette's baked texture in the cache.
+    fn cache_slot(self) -> usize {
+        match self {
+            FloralPalette::Rainbow => 0,
+            FloralPalette::Green => 1,
+            FloralPalette::Blue => 2,
+        }
     }
-}
 
-fn center_color(palette: FloralPalette) -> Vec3 {
-    match palette {
-        FloralPalette::Rainbow => Vec3::new(0.98, 0.85, 0.20),
-        FloralPalette::Green => Vec3::new(0.93, 0.90, 0.45),
-        FloralPalette::Blue => Vec3::new(0.95, 0.95, 0.98),
+    /// The cloth between the flowers.
+    fn base_color(self) -> Vec3 {
+        match self {
+            FloralPalette::Rainbow => Vec3::new(0.94, 0.91, 0.82),
+            FloralPalette::Green => Vec3::new(0.80, 0.89, 0.74),
+            FloralPalette::Blue => Vec3::new(0.80, 0.86, 0.96),
+        }
     }
-}
 
-/// A petal colour: `pick` in [0, 1) chooses from the palette, `radial` in [0, 1] darkens the tips.
-fn petal_color(palette: FloralPalette, pick: f32, radial: f32) -> Vec3 {
-    let color = match palette {
-        FloralPalette::Rainbow => hue(pick),
-        FloralPalette::Green => choose(
-            pick,
-            &[
-                [0.13, 0.52, 0.20],
-                [0.42, 0.68, 0.14],
-                [0.08, 0.38, 0.26],
-                [0.62, 0.76, 0.28],
-            ],
-        ),
-        FloralPalette::Blue => choose(
-            pick,
-            &[
-                [0.10, 0.20, 0.68],
-                [0.30, 0.42, 0.86],
-                [0.42, 0.28, 0.74],
-                [0.12, 0.50, 0.80],
-            ],
-        ),
-    };
-    color * (1.0 - 0.18 * radial)
+    /// The disc at a flower's centre.
+    fn center_color(self) -> Vec3 {
+        match self {
+            FloralPalette::Rainbow => Vec3::new(0.98, 0.85, 0.20),
+            FloralPalette::Green => Vec3::new(0.93, 0.90, 0.45),
+            FloralPalette::Blue => Vec3::new(0.95, 0.95, 0.98),
+        }
+    }
+
+    /// A petal colour: `pick` in [0, 1) chooses from the palette, `radial` in [0, 1] darkens
+    /// the tips.
+    fn petal_color(self, pick: f32, radial: f32) -> Vec3 {
+        let color = match self {
+            FloralPalette::Rainbow => hue(pick),
+            FloralPalette::Green => choose(
+                pick,
+                &[
+                    [0.13, 0.52, 0.20],
+                    [0.42, 0.68, 0.14],
+                    [0.08, 0.38, 0.26],
+                    [0.62, 0.76, 0.28],
+                ],
+            ),
+            FloralPalette::Blue => choose(
+                pick,
+                &[
+                    [0.10, 0.20, 0.68],
+                    [0.30, 0.42, 0.86],
+                    [0.42, 0.28, 0.74],
+                    [0.12, 0.50, 0.80],
+                ],
+            ),
+        };
+        color * (1.0 - 0.18 * radial)
+    }
 }
 
 fn choose(pick: f32, colors: &[[f32; 3]]) -> Vec3 {
@@ -295,7 +307,7 @@ mod tests {
             for k in 0..2000 {
                 let (x, y) = ((k % 50) as f32 * 0.0071, (k / 50) as f32 * 0.0067);
                 let c = print_color(palette, x, y);
-                flowered += usize::from((c - base_color(palette)).length() > 0.05);
+                flowered += usize::from((c - palette.base_color()).length() > 0.05);
                 mean += c / 2000.0;
             }
             assert!(
