@@ -1,6 +1,7 @@
-//! Play covers the behaviours of appendix A.4, and collection is fast enough for 20,000 steps.
-use handoff_core::{Embodiment, Env, EpisodeKind};
-use handoff_sim::{collect, Amount, Catalog, CollectRequest, PlayGenerator, SimEnv};
+//! Play covers the behaviours of appendix A.4 (longer statistics and the time to collect 20,000
+//! play steps: `cargo run --release -p handoff_sim --example play_stats`).
+use handoff_core::{Embodiment, Env};
+use handoff_sim::{Catalog, PlayGenerator, SimEnv};
 
 /// Counts, over `steps` of play, the steps with an object lifted, the lifts and the drops.
 fn play_stats(task: &str, variant: &str, steps: usize, seed: u64) -> (usize, usize, usize) {
@@ -36,36 +37,5 @@ fn play_grasps_lifts_and_drops() {
     assert!(
         lifted_steps > 20 && lifted_steps < 250,
         "lifted steps {lifted_steps}"
-    );
-}
-
-#[test]
-#[ignore]
-fn play_statistics_and_collect_speed() {
-    for (task, variant) in [
-        ("reaching", "both_distractors"),
-        ("cube_grasping", "white"),
-        ("cube_grasping", "green_plate"),
-    ] {
-        let (lifted_steps, lifts, drops) = play_stats(task, variant, 2000, 1);
-        println!("{task}/{variant}: 2000 play steps, {lifted_steps} with an object lifted, {lifts} lifts, {drops} drops");
-    }
-    let catalog = Catalog::builtin().unwrap();
-    let variants = catalog.task("cube_grasping").unwrap().variant_names();
-    let req = CollectRequest::new(
-        "cube_grasping",
-        &variants,
-        Embodiment::Robot,
-        EpisodeKind::Play,
-        Amount::Steps(20_000),
-        7,
-    );
-    let start = std::time::Instant::now();
-    let episodes = collect(&catalog, &req, &|_| {}).unwrap();
-    let steps: usize = episodes.iter().map(|e| e.len()).sum();
-    println!(
-        "collect: {steps} play steps in {} episodes, {:.1} s",
-        episodes.len(),
-        start.elapsed().as_secs_f64()
     );
 }
