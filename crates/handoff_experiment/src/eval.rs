@@ -6,6 +6,7 @@ use crate::error::{ExperimentError, Result};
 use crate::report::Rate;
 use crate::stage::write_json;
 use handoff_core::output::{OutputKind, OutputLock};
+use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Embodiment, Frame};
 use handoff_learn::TrainedPolicy;
 use handoff_sim::{Catalog, SimEnv};
@@ -13,8 +14,6 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// Seeds of evaluation episodes start here, far from the seeds of collected data.
-pub const EVAL_SEED_BASE: u64 = 1_000_000;
 /// The rollout records of an evaluation folder.
 pub const ROLLOUTS_FILE: &str = "rollouts.json";
 
@@ -35,7 +34,7 @@ impl EvalSpec {
     /// The episode seeds, the same in every variant.
     pub fn seeds(&self) -> Vec<u64> {
         (0..self.trials as u64)
-            .map(|i| EVAL_SEED_BASE + self.seed * 10_000 + i)
+            .map(|trial| derive_seed(self.seed, SeedStream::EvaluationTrial { trial }))
             .collect()
     }
 

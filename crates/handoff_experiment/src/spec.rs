@@ -3,6 +3,7 @@
 use crate::error::{ExperimentError, Result};
 use crate::eval::EvalSpec;
 use crate::method::{Images, Method, Source};
+use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Embodiment, EpisodeKind};
 use handoff_learn::{BcTrainConfig, IdmTrainConfig, LearnError, MaskSpec};
 use handoff_sim::Catalog;
@@ -121,6 +122,15 @@ pub enum DataKind {
 impl DataKind {
     /// Every kind, in planning order.
     pub const ALL: [DataKind; 3] = [DataKind::RobotDemos, DataKind::HumanDemos, DataKind::Play];
+
+    /// The seed stream its collection draws from.
+    fn seed_stream(self) -> SeedStream {
+        match self {
+            DataKind::RobotDemos => SeedStream::RobotDemoData,
+            DataKind::HumanDemos => SeedStream::HumanDemoData,
+            DataKind::Play => SeedStream::PlayData,
+        }
+    }
 
     /// The folder name.
     pub fn name(self) -> &'static str {
@@ -355,7 +365,7 @@ impl ExperimentSpec {
     }
 }
 
-/// The request of one of a task's datasets (seeds: base, base + 1, base + 2).
+/// The request of one of a task's datasets.
 fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
     let (embodiment, kind, variants, amount) = match data {
         DataKind::RobotDemos => (
@@ -384,7 +394,7 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
         kind,
         variants,
         amount,
-        seed: seed + data as u64,
+        seed: derive_seed(seed, data.seed_stream()),
     }
 }
 

@@ -2,6 +2,7 @@
 //! by episode, and batch tensors (mask + normalize + shift per batch).
 use crate::error::{LearnError, Result};
 use burn::prelude::*;
+use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{ActionSpace, Dataset, Frame};
 use handoff_vision::{prepare_into, prepare_pair_into, MaskSpec, Shift};
 use rand::seq::SliceRandom;
@@ -77,11 +78,8 @@ pub fn held_out_episodes(ids: &[(usize, usize)], fraction: f32, seed: u64) -> Ve
 }
 
 fn split_rng(seed: u64) -> ChaCha8Rng {
-    ChaCha8Rng::seed_from_u64(seed.wrapping_add(SPLIT_SEED_OFFSET))
+    ChaCha8Rng::seed_from_u64(derive_seed(seed, SeedStream::ValidationSplit))
 }
-
-/// Offset that keeps the split's random stream apart from training's (same `seed`).
-const SPLIT_SEED_OFFSET: u64 = 0x9E37_79B9_7F4A_7C15;
 
 /// The samples of one episode.
 struct EpisodeSamples<S> {

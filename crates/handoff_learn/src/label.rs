@@ -12,7 +12,7 @@ use crate::data::tensor_rows;
 use crate::error::{LearnError, Result};
 use crate::json::write_json;
 use crate::nets::idm::InverseModel;
-use crate::plot::{write_panels, Panel, Series, BLUE, RED};
+use crate::plot::{label_trace_charts, write_png};
 use crate::preprocessing::Preprocessing;
 use crate::run::{ModelCard, ModelKind};
 use crate::run_dir::RunDir;
@@ -370,37 +370,11 @@ pub fn write_label_report(
         .filter(|(_, e)| e.steps.iter().any(|s| s.true_action.is_some()));
     for (index, episode) in with_truth.take(TRACE_EPISODES) {
         let path = files.traces(index);
-        write_panels(
-            &path,
-            &trace_panels(index, episode, &labeled.info.action_space.names()),
-        )?;
+        let names = labeled.info.action_space.names();
+        write_png(&path, &label_trace_charts(index, episode, &names))?;
         written.push(path);
     }
     Ok(written)
-}
-
-fn trace_panels(index: usize, episode: &Episode, names: &[&str]) -> Vec<Panel> {
-    let series = |d: usize, truth: bool, color| Series {
-        label: if truth { "true" } else { "predicted" }.into(),
-        points: episode
-            .steps
-            .iter()
-            .enumerate()
-            .filter_map(|(t, s)| {
-                Some((
-                    t as f32,
-                    if truth { s.true_action? } else { s.action? }.to_vec()[d],
-                ))
-            })
-            .collect(),
-        color,
-    };
-    let panel = |(d, name): (usize, &&str)| Panel {
-        title: format!("episode {index}: {name}"),
-        x_label: "step".into(),
-        series: vec![series(d, true, BLUE), series(d, false, RED)],
-    };
-    names.iter().enumerate().map(panel).collect()
 }
 
 #[cfg(test)]

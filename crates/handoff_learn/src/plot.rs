@@ -5,12 +5,10 @@
 //!
 //! [`loss_chart`] and [`label_trace_charts`] build the charts of `loss.png` and
 //! `label_traces_<episode>.png`, so a report can draw them again from the run's data.
-//! [`write_panels`] and [`Panel`] are the older line-panel interface, kept as a thin layer over
-//! [`Chart`].
 mod raster;
 
 use crate::error::Result;
-use crate::run::MetricsRow;
+use crate::metrics::MetricsRow;
 use handoff_core::Episode;
 use std::path::Path;
 
@@ -240,29 +238,6 @@ pub fn write_png(path: &Path, charts: &[Chart]) -> Result<()> {
     raster::write(path, charts)
 }
 
-/// One line panel of the older interface: a title, an x-axis label and its lines.
-#[derive(Clone, Debug)]
-pub struct Panel {
-    /// Drawn above the panel on the left.
-    pub title: String,
-    /// Drawn under the panel, between the x range's ends.
-    pub x_label: String,
-    /// The lines, drawn in order; their labels form the legend above the panel on the right.
-    pub series: Vec<Series>,
-}
-
-impl From<&Panel> for Chart {
-    fn from(panel: &Panel) -> Chart {
-        Chart::lines(&panel.title, &panel.x_label, panel.series.clone())
-    }
-}
-
-/// Draws `panels` stacked vertically (each with its own y range) and writes a PNG.
-pub fn write_panels(path: &Path, panels: &[Panel]) -> Result<()> {
-    let charts: Vec<Chart> = panels.iter().map(Chart::from).collect();
-    write_png(path, &charts)
-}
-
 /// The chart of `loss.png`: training loss (red) and validation loss (blue) against the step.
 pub fn loss_chart(rows: &[MetricsRow]) -> Chart {
     let train = rows.iter().map(|r| (r.step as f32, r.train_loss)).collect();
@@ -377,23 +352,5 @@ mod tests {
         assert_eq!(format_number(-1.05), "-1.05");
         assert_eq!(format_number(12.34), "12.3");
         assert_eq!(format_number(0.00123), "1.2e-3");
-    }
-
-    #[test]
-    fn a_panel_is_the_line_chart_of_its_series() {
-        let s = Series {
-            label: "predicted".into(),
-            points: vec![(0.0, 0.0), (1.0, 1.0)],
-            color: RED,
-        };
-        let panel = Panel {
-            title: "delta_x".into(),
-            x_label: "step".into(),
-            series: vec![s.clone()],
-        };
-        assert_eq!(
-            Chart::from(&panel),
-            Chart::lines("delta_x", "step", vec![s])
-        );
     }
 }

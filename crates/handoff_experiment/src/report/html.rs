@@ -35,8 +35,10 @@ impl<'a> Page<'a> {
     pub fn load(report: &'a Report, dir: &ExperimentDir) -> Result<Page<'a>> {
         let mut loss = vec![];
         for c in &report.loss_curves {
-            let rows =
-                handoff_learn::run::MetricsLog::open_existing(&dir.root().join(&c.run)).rows()?;
+            let rows = handoff_learn::metrics::MetricsLog::open_existing(
+                &handoff_learn::RunDir::new(dir.root().join(&c.run)),
+            )
+            .rows()?;
             let mut chart = loss_chart(&rows);
             chart.title = c.title.clone();
             loss.push((c.title.clone(), chart));

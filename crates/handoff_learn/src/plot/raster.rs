@@ -265,15 +265,11 @@ fn glyph(c: char) -> [u8; 5] {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{write_panels, BarSeries, Panel, Series, BLUE, RED};
+    use super::super::{write_png, BarSeries, Series, BLUE, RED};
     use super::*;
 
-    fn panel(series: Vec<Series>) -> Panel {
-        Panel {
-            title: "delta_x".into(),
-            x_label: "step".into(),
-            series,
-        }
+    fn panel(series: Vec<Series>) -> Chart {
+        Chart::lines("delta_x", "step", series)
     }
 
     #[test]
@@ -285,7 +281,7 @@ mod tests {
             points: vec![(0.0, 0.0), (1.0, 1.0)],
             color: RED,
         };
-        write_panels(&path, &[panel(vec![s])]).unwrap();
+        write_png(&path, &[panel(vec![s])]).unwrap();
         let img = image::open(&path).unwrap().into_rgb8();
         assert!(img.pixels().any(|p| p.0 == RED));
         // The title is drawn in black above the panel box.
