@@ -3,7 +3,7 @@
 //! evaluation stages and `handoff eval` both run [`rollouts`]; [`run_eval`] is the whole
 //! command: it claims and marks the output folder and writes `rollouts.json`.
 use crate::error::{ExperimentError, Result};
-use crate::report::Rate;
+use crate::rate::Rate;
 use crate::stage::write_json;
 use handoff_core::output::{OutputKind, OutputLock};
 use handoff_core::seed::{derive_seed, SeedStream};

@@ -28,6 +28,7 @@ pub mod layout;
 mod method;
 mod pipeline;
 mod progress;
+pub mod rate;
 pub mod report;
 mod spec;
 pub mod stage;

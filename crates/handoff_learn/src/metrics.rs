@@ -1,6 +1,6 @@
 //! `metrics.csv` (one row per validation pass) and the loss curve drawn from it.
 use crate::error::{LearnError, Result};
-use crate::plot::{loss_chart, write_png};
+use crate::plot::{write_png, Chart, Series, BLUE, RED};
 use crate::run_dir::RunDir;
 use std::io::Write;
 use std::path::PathBuf;
@@ -107,4 +107,26 @@ impl MetricsRow {
 /// `loss.png`: training loss (red) and validation loss (blue) against the step.
 pub fn write_loss_plot(run: &RunDir, metrics: &MetricsLog) -> Result<()> {
     write_png(&run.loss_plot(), &[loss_chart(&metrics.rows()?)])
+}
+
+/// The chart of `loss.png`: training loss (red) and validation loss (blue) against the step.
+pub fn loss_chart(rows: &[MetricsRow]) -> Chart {
+    let train = rows.iter().map(|r| (r.step as f32, r.train_loss)).collect();
+    let val = rows
+        .iter()
+        .filter_map(|r| r.val_loss.map(|v| (r.step as f32, v)))
+        .collect();
+    let series = vec![
+        Series {
+            label: "train".into(),
+            points: train,
+            color: RED,
+        },
+        Series {
+            label: "validation".into(),
+            points: val,
+            color: BLUE,
+        },
+    ];
+    Chart::lines("loss", "step", series)
 }

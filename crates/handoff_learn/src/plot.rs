@@ -3,12 +3,11 @@
 //! built-in 3×5 pixel font, so there is no font dependency; stacked charts make one PNG), and the
 //! experiment report writes the same charts as SVG (text drawn by the browser).
 //!
-//! [`loss_chart`] and [`label_trace_charts`] build the charts of `loss.png` and
-//! `label_traces_<episode>.png`, so a report can draw them again from the run's data.
+//! [`label_trace_charts`] (here) and `metrics::loss_chart` build the charts of
+//! `label_traces_<episode>.png` and `loss.png`, so a report can draw them again from the run's data.
 mod raster;
 
 use crate::error::Result;
-use crate::metrics::MetricsRow;
 use handoff_core::Episode;
 use std::path::Path;
 
@@ -236,28 +235,6 @@ pub fn format_number(v: f32) -> String {
 /// Draws `charts` stacked vertically (each with its own ranges) and writes a PNG.
 pub fn write_png(path: &Path, charts: &[Chart]) -> Result<()> {
     raster::write(path, charts)
-}
-
-/// The chart of `loss.png`: training loss (red) and validation loss (blue) against the step.
-pub fn loss_chart(rows: &[MetricsRow]) -> Chart {
-    let train = rows.iter().map(|r| (r.step as f32, r.train_loss)).collect();
-    let val = rows
-        .iter()
-        .filter_map(|r| r.val_loss.map(|v| (r.step as f32, v)))
-        .collect();
-    let series = vec![
-        Series {
-            label: "train".into(),
-            points: train,
-            color: RED,
-        },
-        Series {
-            label: "validation".into(),
-            points: val,
-            color: BLUE,
-        },
-    ];
-    Chart::lines("loss", "step", series)
 }
 
 /// The charts of `label_traces_<index>.png`: one per action component (`names`), the true

@@ -5,7 +5,8 @@ use crate::error::{ExperimentError, Result};
 use crate::layout::ExperimentDir;
 use base64::Engine as _;
 use handoff_core::Dataset;
-use handoff_learn::plot::{label_trace_charts, loss_chart, Chart};
+use handoff_learn::metrics::loss_chart;
+use handoff_learn::plot::{label_trace_charts, Chart};
 use maud::{html, Markup, PreEscaped, DOCTYPE};
 
 const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}\

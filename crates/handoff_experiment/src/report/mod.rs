@@ -8,6 +8,7 @@ use crate::error::{ExperimentError, Result};
 use crate::eval::PolicyRollout;
 use crate::layout::ExperimentDir;
 use crate::method::{Images, Method};
+pub use crate::rate::Rate;
 use handoff_learn::plot::{BarSeries, Bars, Chart, Marks, PALETTE};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -45,44 +46,6 @@ impl RolloutRecord {
             steps: r.steps,
             gif: r.gif,
         }
-    }
-}
-
-/// Success rate and standard error over a set of trials, in percent.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Rate {
-    /// Mean success, %.
-    pub mean_pct: f64,
-    /// Standard error of the mean, %.
-    pub stderr_pct: f64,
-    /// Trials.
-    pub n: usize,
-}
-
-impl Rate {
-    /// Binomial mean and standard error of `successes` in `n`.
-    pub fn of(outcomes: impl Iterator<Item = bool>) -> Rate {
-        let (mut n, mut k) = (0usize, 0usize);
-        for s in outcomes {
-            n += 1;
-            k += usize::from(s);
-        }
-        let p = if n == 0 { 0.0 } else { k as f64 / n as f64 };
-        let stderr = if n == 0 {
-            0.0
-        } else {
-            (p * (1.0 - p) / n as f64).sqrt()
-        };
-        Rate {
-            mean_pct: 100.0 * p,
-            stderr_pct: 100.0 * stderr,
-            n,
-        }
-    }
-
-    /// `mean ± s.e.` with one decimal.
-    pub fn text(&self) -> String {
-        format!("{:.1} ± {:.1}", self.mean_pct, self.stderr_pct)
     }
 }
 
