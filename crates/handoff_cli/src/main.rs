@@ -5,6 +5,7 @@ mod collect;
 mod eval;
 mod experiment;
 mod label;
+mod serve;
 mod show;
 mod train;
 
@@ -34,6 +35,8 @@ enum Command {
     Eval(eval::Args),
     /// Run a whole experiment from a spec file (collect, inverse model, label, BC methods, eval, report).
     Experiment(experiment::Args),
+    /// Serve a trained BC policy to a robot (OpenPI websocket protocol, GET /healthz).
+    Serve(serve::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -46,6 +49,7 @@ fn main() -> anyhow::Result<()> {
         Command::TrainBc(args) => train::run_bc(args),
         Command::Eval(args) => eval::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::Serve(args) => serve::run(args),
     }
 }
 

@@ -178,8 +178,12 @@ fn concurrent_clients_are_batched_and_each_gets_its_own_actions() {
     for (observation, reply) in replies.iter().flatten() {
         let expected = act(&mut policy, &observation.image, observation.grasp_state).to_vec();
         // Batch norm runs on its running statistics, so a row's output does not depend on the
-        // other rows of its batch: batched actions equal the batch-1 ones exactly.
-        assert_eq!(reply.action, expected);
+        // other rows of its batch, up to float rounding (kernels may sum in another order for
+        // another batch size); a reply meant for another observation differs far more.
+        assert_eq!(reply.action[3], expected[3], "gripper");
+        for (got, want) in reply.action.iter().zip(&expected) {
+            assert!((got - want).abs() <= 1e-5, "batched {got} vs alone {want}");
+        }
         largest_batch = largest_batch.max(reply.timing.batch_size);
         assert!(reply.timing.batch_size <= 4);
     }
