@@ -10,7 +10,7 @@ use crate::error::{Result, ServeError};
 use handoff_core::{Action, Observation, GRIPPER_CLOSE, GRIPPER_OPEN};
 use handoff_learn::TrainedPolicy;
 use std::panic::AssertUnwindSafe;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
@@ -145,9 +145,9 @@ impl InferenceThread {
     }
 }
 
-fn load(run: &PathBuf) -> Result<TrainedPolicy> {
+fn load(run: &Path) -> Result<TrainedPolicy> {
     TrainedPolicy::load(run).map_err(|source| ServeError::Policy {
-        run: run.clone(),
+        run: run.to_path_buf(),
         source,
     })
 }
