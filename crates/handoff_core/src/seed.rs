@@ -48,6 +48,10 @@ pub enum SeedStream {
     /// The collection seed of an experiment's play data; the base is the experiment seed.
     /// Formula: `base + 2`.
     PlayData,
+    /// The collection seed of an experiment's diagnostic robot demonstrations spread over the
+    /// robot variant and every human variant; the base is the experiment seed.
+    /// Formula: `base + 3`.
+    RobotAllVariantsData,
     /// The shuffle that holds out validation episodes; the base is the training seed.
     /// Formula: `base + 0x9E37_79B9_7F4A_7C15` (wrapping).
     ValidationSplit,
@@ -77,6 +81,7 @@ pub fn derive_seed(base: u64, stream: SeedStream) -> u64 {
         SeedStream::RobotDemoData => base,
         SeedStream::HumanDemoData => base + 1,
         SeedStream::PlayData => base + 2,
+        SeedStream::RobotAllVariantsData => base + 3,
         SeedStream::ValidationSplit => base.wrapping_add(SPLIT_OFFSET),
         SeedStream::EvaluationTrial { trial } => EVAL_BASE + base * EVAL_PER_SEED + trial,
     }
@@ -140,6 +145,12 @@ mod tests {
         assert_eq!(derive_seed(41, SeedStream::HumanDemoData), 42);
         assert_eq!(derive_seed(0, SeedStream::PlayData), 2);
         assert_eq!(derive_seed(41, SeedStream::PlayData), 43);
+    }
+
+    #[test]
+    fn robot_all_variants_data_stream_is_pinned() {
+        assert_eq!(derive_seed(0, SeedStream::RobotAllVariantsData), 3);
+        assert_eq!(derive_seed(41, SeedStream::RobotAllVariantsData), 44);
     }
 
     #[test]

@@ -45,6 +45,18 @@ pub enum ExperimentError {
         /// The unexpected entry.
         entry: String,
     },
+    /// A human demo to label with the simulator's truth lacks its true action.
+    #[error(
+        "{dataset}: episode {episode}, step {step} has no `ground_truth.action` to label it with"
+    )]
+    MissingTrueAction {
+        /// The human dataset.
+        dataset: PathBuf,
+        /// Episode index.
+        episode: usize,
+        /// Step index.
+        step: usize,
+    },
     /// An I/O error on a path.
     #[error("I/O error on {path}: {source}")]
     Io {

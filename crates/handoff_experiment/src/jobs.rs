@@ -30,7 +30,7 @@ pub enum Phase {
     Collect,
     /// Train the inverse models on play.
     TrainIdm,
-    /// Label the human demos with the inverse models.
+    /// Label the human demos with the inverse models (and, for a diagnostic, with the truth).
     Label,
     /// Train every method's policy.
     TrainBc,
@@ -74,6 +74,9 @@ enum Inputs<'a> {
         idm: &'a str,
         human: &'a str,
     },
+    TrueLabel {
+        human: &'a str,
+    },
     TrainBc {
         method: Method,
         config: &'a BcTrainConfig,
@@ -93,6 +96,7 @@ const LABEL_OUTPUTS: &[&str] = &[
     "dataset/data",
     "label_report.json",
 ];
+const TRUE_LABEL_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data"];
 const EVAL_OUTPUTS: &[&str] = &[ROLLOUTS_FILE];
 
 /// What a job does.
@@ -105,6 +109,10 @@ enum Work {
     },
     Label {
         idm: PathBuf,
+        human: PathBuf,
+        dataset: PathBuf,
+    },
+    TrueLabel {
         human: PathBuf,
         dataset: PathBuf,
     },
@@ -125,7 +133,7 @@ impl Work {
         match self {
             Work::Collect(_) => Phase::Collect,
             Work::TrainIdm { .. } => Phase::TrainIdm,
-            Work::Label { .. } => Phase::Label,
+            Work::Label { .. } | Work::TrueLabel { .. } => Phase::Label,
             Work::TrainBc { .. } => Phase::TrainBc,
             Work::Evaluate { .. } => Phase::Evaluate,
         }
@@ -191,6 +199,7 @@ impl Work {
                 human,
                 dataset,
             } => label(idm, human, &stage.dir, dataset),
+            Work::TrueLabel { human, dataset } => true_label(human, dataset),
             Work::TrainBc { config, data } => {
                 let datasets = data
                     .iter()
@@ -247,6 +256,13 @@ fn label(idm: &Path, human: &Path, dir: &Path, dataset: &Path) -> Result<()> {
     if let Some(report) = report {
         handoff_learn::write_label_report(dir, &report, &labeled)?;
     }
+    Ok(())
+}
+
+/// Labels the human demos of `human` with their true actions into `dataset`.
+fn true_label(human: &Path, dataset: &Path) -> Result<()> {
+    let labeled = crate::true_labels::true_labeled(&Dataset::read(human)?, human)?;
+    labeled.write(dataset, WriteMode::Overwrite)?;
     Ok(())
 }
 
@@ -326,6 +342,14 @@ impl TaskJobs<'_> {
             let idm = self.idm(images, play)?;
             labeled.push((images, self.label(images, &idm, human)?));
         }
+        let uses = |s: Source| self.plan.methods.iter().any(|m| m.uses(s));
+        let true_labeled = match uses(Source::TrueLabeledHuman) {
+            true => {
+                let human = data_stage(DataKind::HumanDemos).expect("the human demos are planned");
+                Some(self.true_label(human)?)
+            }
+            false => None,
+        };
         for &method in &self.plan.methods {
             let task = &self.task.task;
             let sources = method.recipe().sources.iter().map(|&s| match s {
@@ -335,6 +359,12 @@ impl TaskJobs<'_> {
                     .iter()
                     .find(|l| l.0 == i)
                     .map(|l| (&l.1, self.dir.labeled_dataset(task, i))),
+                Source::TrueLabeledHuman => true_labeled
+                    .as_ref()
+                    .map(|l| (l, self.dir.true_labeled_dataset(task))),
+                Source::RobotAllVariants => {
+                    data_stage(DataKind::RobotAllVariants).map(|d| (d, d.dir.clone()))
+                }
             });
             let sources: Vec<(&Stage, PathBuf)> = sources
                 .collect::<Option<_>>()
@@ -397,6 +427,18 @@ impl TaskJobs<'_> {
         Ok(self.push(Job::new(name, stage, &[idm, human], work)))
     }
 
+    fn true_label(&mut self, human: &Stage) -> Result<Stage> {
+        let inputs = Inputs::TrueLabel { human: &human.key };
+        let dir = self.dir.true_labels(&self.task.task);
+        let stage = Stage::new(dir, &inputs, TRUE_LABEL_OUTPUTS)?;
+        let name = format!("label human demos {} (true labels)", self.task.task);
+        let work = Work::TrueLabel {
+            human: human.dir.clone(),
+            dataset: self.dir.true_labeled_dataset(&self.task.task),
+        };
+        Ok(self.push(Job::new(name, stage, &[human], work)))
+    }
+
     /// The policy of `method`, trained on `sources` (each a stage and the dataset it leaves).
     fn bc(&mut self, method: Method, sources: &[(&Stage, PathBuf)]) -> Result<Stage> {
         let config = self.plan.bc_config(method);
@@ -439,6 +481,8 @@ fn needs_data(method: Method, data: DataKind) -> bool {
             (s, data),
             (Source::RobotDemos, DataKind::RobotDemos)
                 | (Source::Play, DataKind::Play)
+                | (Source::TrueLabeledHuman, DataKind::HumanDemos)
+                | (Source::RobotAllVariants, DataKind::RobotAllVariants)
                 | (
                     Source::LabeledHuman(_),
                     DataKind::Play | DataKind::HumanDemos
@@ -516,7 +560,7 @@ mod tests {
         assert_eq!(phases, sorted);
         let count = |p: Phase| phases.iter().filter(|&&q| q == p).count();
         let counts = Phase::ALL.map(count);
-        assert_eq!(counts, [3, 2, 2, 5, 5], "collect, idm, label, bc, eval");
+        assert_eq!(counts, [4, 2, 3, 8, 8], "collect, idm, label, bc, eval");
         for job in &jobs {
             for need in &job.needs {
                 let upstream = jobs.iter().find(|j| j.stage.dir == *need).unwrap();
@@ -565,6 +609,70 @@ mod tests {
         assert_eq!(data[1], PathBuf::from("/exp/data/cube_grasping/play"));
         assert!(config.network.grasp_state && config.mask != handoff_learn::MaskSpec::none());
         assert!(!bc(Method::NoGraspState).0.network.grasp_state);
+        let (config, data) = bc(Method::OursTrueLabels);
+        assert_eq!(
+            data,
+            [
+                PathBuf::from("/exp/data/cube_grasping/robot_demos"),
+                PathBuf::from("/exp/labeled/cube_grasping/true_labels/dataset")
+            ]
+        );
+        assert_eq!(config, bc(Method::Ours).0);
+        let robot_all = [PathBuf::from("/exp/data/cube_grasping/robot_all_variants")];
+        assert_eq!(bc(Method::RobotAllVariants).1, robot_all);
+        let human_only = [PathBuf::from("/exp/labeled/cube_grasping/masked/dataset")];
+        assert_eq!(bc(Method::HumanOnly).1, human_only);
+    }
+
+    #[test]
+    fn the_robot_demos_of_every_variant_are_as_many_as_the_robot_demos() {
+        let jobs = toy_jobs();
+        let collection = |name: &str| {
+            let job = jobs.iter().find(|j| j.name == name).unwrap();
+            match &job.work {
+                Work::Collect(c) => c.clone(),
+                w => panic!("{w:?}"),
+            }
+        };
+        let robot = collection("collect cube_grasping robot_demos");
+        let all = collection("collect cube_grasping robot_all_variants");
+        assert_eq!(all.variants, ["white", "rainbow_floral", "green_plate"]);
+        assert_eq!(
+            (all.amount, all.embodiment, all.kind),
+            (robot.amount, robot.embodiment, robot.kind)
+        );
+        assert_eq!(
+            all.seed,
+            handoff_core::seed::derive_seed(
+                3,
+                handoff_core::seed::SeedStream::RobotAllVariantsData
+            )
+        );
+        assert_ne!(all.seed, robot.seed);
+    }
+
+    #[test]
+    fn the_paper_methods_plan_the_stages_they_planned_before_the_diagnostics() {
+        let catalog = Catalog::builtin().unwrap();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/toy.toml");
+        let mut plan = ExperimentSpec::from_file(&path)
+            .unwrap()
+            .plan(&path, &catalog)
+            .unwrap();
+        let all = plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap();
+        plan.methods.retain(|m| !m.is_diagnostic());
+        let paper = plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap();
+        let names: Vec<&str> = paper.iter().map(|j| j.name.as_str()).collect();
+        assert!(
+            !names
+                .iter()
+                .any(|n| n.contains("true labels") || n.contains("robot_all_variants")),
+            "{names:?}"
+        );
+        for job in &paper {
+            let same = all.iter().find(|j| j.name == job.name).unwrap();
+            assert_eq!(same.stage, job.stage, "{}", job.name);
+        }
     }
 
     #[test]

@@ -3,8 +3,10 @@
 //! ```text
 //! <out>/handoff_output.json                            marker: an experiment folder
 //! <out>/data/<task>/{robot_demos,human_demos,play}/   collected datasets (LeRobot v3.0)
+//! <out>/data/<task>/robot_all_variants/                diagnostic robot demos in every variant
 //! <out>/idm/<task>/{masked,unmasked}/                  inverse-model run folders
 //! <out>/labeled/<task>/{masked,unmasked}/              labeled human data (dataset/) + label report
+//! <out>/labeled/<task>/true_labels/dataset/            human data with the simulator's true labels
 //! <out>/bc/<task>/<method>/                            BC run folders
 //! <out>/bc/<task>/<method>/eval/                       rollouts.json and rollout GIFs
 //! <out>/rollouts.json                                  every rollout of the experiment
@@ -101,6 +103,16 @@ impl ExperimentDir {
     /// The labeled human dataset inside [`ExperimentDir::labels`].
     pub fn labeled_dataset(&self, task: &str, images: Images) -> PathBuf {
         self.labels(task, images).join("dataset")
+    }
+
+    /// The folder of the stage that labels the human demos with their true actions.
+    pub fn true_labels(&self, task: &str) -> PathBuf {
+        self.root.join("labeled").join(task).join("true_labels")
+    }
+
+    /// The human dataset with true labels inside [`ExperimentDir::true_labels`].
+    pub fn true_labeled_dataset(&self, task: &str) -> PathBuf {
+        self.true_labels(task).join("dataset")
     }
 
     /// A BC run folder.

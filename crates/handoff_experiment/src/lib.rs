@@ -32,6 +32,7 @@ pub mod rate;
 pub mod report;
 mod spec;
 pub mod stage;
+mod true_labels;
 
 pub use error::{ExperimentError, Result};
 pub use layout::ExperimentDir;

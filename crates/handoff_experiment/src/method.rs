@@ -20,6 +20,14 @@ pub enum Method {
     NoGraspState,
     // The CycleGAN baseline (robot + human w/ CycleGAN) takes its place here: one more variant,
     // one more row in `Method::recipe`.
+    /// Diagnostic: robot demos and masked human demos with the simulator's true actions and
+    /// grasp states (an upper bound for the inverse model's labels).
+    OursTrueLabels,
+    /// Diagnostic: as many robot demos as [`Method::Robot`]'s, spread over the robot variant and
+    /// every human variant (an upper bound for coverage).
+    RobotAllVariants,
+    /// Diagnostic: the masked, inverse-model-labeled human demos alone.
+    HumanOnly,
 }
 
 /// Which images a network sees: the training config's mask, or none.
@@ -55,6 +63,10 @@ pub enum Source {
     Play,
     /// The human demos, labeled by the inverse model trained on play with these images.
     LabeledHuman(Images),
+    /// The human demos labeled with the simulator's true actions and grasp states.
+    TrueLabeledHuman,
+    /// Robot demos spread over the robot variant and every human variant.
+    RobotAllVariants,
 }
 
 /// What a method trains on and how its policy differs from the config.
@@ -70,28 +82,39 @@ pub struct Recipe {
     pub images: Images,
     /// Whether the policy is conditioned on grasp state.
     pub grasp_state: bool,
+    /// Whether the method is a diagnostic the simulator's ground truth allows: reported in its
+    /// own table, never in the paper's comparison.
+    pub diagnostic: bool,
 }
 
 impl Method {
     /// Every method, in the report's column order.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 8] = [
         Method::Robot,
         Method::RobotPlay,
         Method::Ours,
         Method::NoMask,
         Method::NoGraspState,
+        Method::OursTrueLabels,
+        Method::RobotAllVariants,
+        Method::HumanOnly,
     ];
 
     /// The method's data sources and policy overrides.
     pub fn recipe(self) -> Recipe {
         use Images::{Masked, Unmasked};
-        use Source::{LabeledHuman, Play, RobotDemos};
+        use Source::{LabeledHuman, Play, RobotAllVariants, RobotDemos, TrueLabeledHuman};
         let r = |key, label, sources, images, grasp_state| Recipe {
             key,
             label,
             sources,
             images,
             grasp_state,
+            diagnostic: false,
+        };
+        let diagnostic = |key, label, sources| Recipe {
+            diagnostic: true,
+            ..r(key, label, sources, Masked, true)
         };
         match self {
             Method::Robot => r("robot", "robot", &[RobotDemos], Masked, true),
@@ -123,6 +146,17 @@ impl Method {
                 Masked,
                 false,
             ),
+            Method::OursTrueLabels => diagnostic(
+                "ours_true_labels",
+                "robot + human w/ true labels",
+                &[RobotDemos, TrueLabeledHuman],
+            ),
+            Method::RobotAllVariants => diagnostic(
+                "robot_all_variants",
+                "robot in every variant",
+                &[RobotAllVariants],
+            ),
+            Method::HumanOnly => diagnostic("human_only", "human only", &[LabeledHuman(Masked)]),
         }
     }
 
@@ -136,6 +170,11 @@ impl Method {
         self.recipe().label
     }
 
+    /// Whether the method is a diagnostic (reported apart from the paper's methods).
+    pub fn is_diagnostic(self) -> bool {
+        self.recipe().diagnostic
+    }
+
     /// Whether the method trains on `source`.
     pub fn uses(self, source: Source) -> bool {
         self.recipe().sources.contains(&source)
@@ -147,10 +186,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn keys_are_the_serde_names_and_every_method_starts_from_robot_demos() {
+    fn keys_are_the_serde_names_and_every_paper_method_starts_from_robot_demos() {
         for m in Method::ALL {
             let json = serde_json::to_string(&m).unwrap();
             assert_eq!(json, format!("\"{}\"", m.key()));
+            if m.is_diagnostic() {
+                continue;
+            }
             assert_eq!(
                 m.recipe().sources.first(),
                 Some(&Source::RobotDemos),
@@ -171,5 +213,27 @@ mod tests {
             (ours.sources, ours.images)
         );
         assert!(ours.grasp_state && !no_grasp.grasp_state);
+    }
+
+    #[test]
+    fn the_diagnostics_come_after_the_paper_methods_and_see_what_ours_sees() {
+        let paper: Vec<Method> = Method::ALL
+            .into_iter()
+            .filter(|m| !m.is_diagnostic())
+            .collect();
+        assert_eq!(paper, Method::ALL[..5]);
+        let ours = Method::Ours.recipe();
+        for m in &Method::ALL[5..] {
+            let d = m.recipe();
+            assert!(d.diagnostic, "{m:?}");
+            assert_eq!((d.images, d.grasp_state), (ours.images, ours.grasp_state));
+        }
+        let true_labels = Method::OursTrueLabels.recipe().sources;
+        assert_eq!(true_labels, [Source::RobotDemos, Source::TrueLabeledHuman]);
+        assert_eq!(
+            Method::HumanOnly.recipe().sources,
+            [Source::LabeledHuman(Images::Masked)]
+        );
+        assert!(!Method::RobotAllVariants.uses(Source::RobotDemos));
     }
 }

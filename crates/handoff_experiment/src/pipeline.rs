@@ -40,6 +40,7 @@ pub fn run_experiment(plan: &Plan, catalog: &Catalog, out: &Path) -> Result<Outc
     let mut report = Report {
         name: plan.name.clone(),
         tables: vec![],
+        diagnostics: vec![],
         labels: vec![],
         loss_curves: vec![],
         gifs: vec![],
@@ -59,7 +60,7 @@ pub fn run_experiment(plan: &Plan, catalog: &Catalog, out: &Path) -> Result<Outc
     })
 }
 
-/// Adds one task's table, label quality, loss curves and GIFs; returns its rollout records.
+/// Adds one task's tables (the paper's methods, then the diagnostics), label quality, loss curves and GIFs; returns its rollout records.
 fn add_task(
     report: &mut Report,
     plan: &Plan,
@@ -73,13 +74,21 @@ fn add_task(
             &dir.eval(name, m).join(ROLLOUTS_FILE),
         )?);
     }
-    report.tables.push(task_table(
-        name,
-        &task.robot_variant,
-        &task.eval.variants,
-        &plan.methods,
-        &records,
-    ));
+    let (diagnostics, paper): (Vec<Method>, Vec<Method>) =
+        plan.methods.iter().partition(|m| m.is_diagnostic());
+    let table = |methods: &[Method]| {
+        task_table(
+            name,
+            &task.robot_variant,
+            &task.eval.variants,
+            methods,
+            &records,
+        )
+    };
+    report.tables.push(table(&paper));
+    if !diagnostics.is_empty() {
+        report.diagnostics.push(table(&diagnostics));
+    }
     for images in plan.idm_images() {
         report.labels.push(label_quality(name, images, dir)?);
         let run = dir.idm(name, images);

@@ -107,7 +107,7 @@ impl CollectAmount {
     }
 }
 
-/// The three datasets a task collects.
+/// The datasets a task collects (each only where a planned method needs it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DataKind {
@@ -117,11 +117,19 @@ pub enum DataKind {
     HumanDemos,
     /// Robot play across the play variants.
     Play,
+    /// Diagnostic robot demos, as many as [`DataKind::RobotDemos`], spread over the robot variant
+    /// and every human variant.
+    RobotAllVariants,
 }
 
 impl DataKind {
     /// Every kind, in planning order.
-    pub const ALL: [DataKind; 3] = [DataKind::RobotDemos, DataKind::HumanDemos, DataKind::Play];
+    pub const ALL: [DataKind; 4] = [
+        DataKind::RobotDemos,
+        DataKind::HumanDemos,
+        DataKind::Play,
+        DataKind::RobotAllVariants,
+    ];
 
     /// The seed stream its collection draws from.
     fn seed_stream(self) -> SeedStream {
@@ -129,6 +137,7 @@ impl DataKind {
             DataKind::RobotDemos => SeedStream::RobotDemoData,
             DataKind::HumanDemos => SeedStream::HumanDemoData,
             DataKind::Play => SeedStream::PlayData,
+            DataKind::RobotAllVariants => SeedStream::RobotAllVariantsData,
         }
     }
 
@@ -138,6 +147,7 @@ impl DataKind {
             DataKind::RobotDemos => "robot_demos",
             DataKind::HumanDemos => "human_demos",
             DataKind::Play => "play",
+            DataKind::RobotAllVariants => "robot_all_variants",
         }
     }
 }
@@ -161,15 +171,15 @@ pub struct Collection {
     pub seed: u64,
 }
 
-/// One task, resolved: its three collections and its evaluation.
+/// One task, resolved: its collections and its evaluation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TaskPlan {
     /// Task name.
     pub task: String,
     /// The variant of the robot demos.
     pub robot_variant: String,
-    /// Robot demos, human demos and play, in [`DataKind::ALL`] order.
-    pub collections: [Collection; 3],
+    /// Every dataset it may collect, in [`DataKind::ALL`] order.
+    pub collections: [Collection; 4],
     /// Where and how often every policy is evaluated.
     pub eval: EvalSpec,
 }
@@ -386,6 +396,12 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
             t.play_variants.clone(),
             CollectAmount::Steps(t.play_steps),
         ),
+        DataKind::RobotAllVariants => (
+            Embodiment::Robot,
+            EpisodeKind::Demo,
+            robot_and_human_variants(t),
+            CollectAmount::Episodes(t.robot_demos),
+        ),
     };
     Collection {
         task: t.task.clone(),
@@ -396,6 +412,17 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
         amount,
         seed: derive_seed(seed, data.seed_stream()),
     }
+}
+
+/// The robot variant, then every human variant not already listed.
+fn robot_and_human_variants(t: &TaskSpec) -> Vec<String> {
+    let mut variants = vec![t.robot_variant.clone()];
+    for v in &t.human_variants {
+        if !variants.contains(v) {
+            variants.push(v.clone());
+        }
+    }
+    variants
 }
 
 /// Reads a training config relative to the spec, applies the steps override and validates it.

@@ -21,23 +21,66 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     let first = run_experiment(&plan, &catalog, out.path()).unwrap();
     assert!(first.cached.is_empty(), "{:?}", first.cached);
     let table = &first.report.tables[0];
-    assert_eq!(table.methods.len(), 5);
+    let paper: Vec<Method> = Method::ALL
+        .into_iter()
+        .filter(|m| !m.is_diagnostic())
+        .collect();
+    assert_eq!(
+        table.methods, paper,
+        "the main table holds the paper's methods only"
+    );
     assert_eq!(table.rows.len(), 3, "white + two human variants");
+    let diagnostics = &first.report.diagnostics[0];
+    assert_eq!(
+        diagnostics.methods,
+        [
+            Method::OursTrueLabels,
+            Method::RobotAllVariants,
+            Method::HumanOnly
+        ]
+    );
+    let rows = |t: &handoff_experiment::report::TaskTable| -> Vec<String> {
+        t.rows.iter().map(|r| r.0.clone()).collect()
+    };
+    assert_eq!(rows(diagnostics), rows(table), "the same per-variant rows");
     assert!(table
         .rows
         .iter()
+        .chain(&diagnostics.rows)
         .all(|(_, rates)| rates.iter().all(|r| r.n == 1)));
+    for stage in [
+        "collect cube_grasping robot_all_variants",
+        "label human demos cube_grasping (true labels)",
+    ] {
+        assert!(
+            first.ran.iter().any(|s| s == stage),
+            "{stage}: {:?}",
+            first.ran
+        );
+    }
     for name in ["report.md", "report.html", "bar_plot.svg", "rollouts.json"] {
         assert!(out.path().join(name).is_file(), "{name}");
     }
     let records: Vec<handoff_experiment::report::RolloutRecord> =
         serde_json::from_str(&std::fs::read_to_string(out.path().join("rollouts.json")).unwrap())
             .unwrap();
-    assert_eq!(records.len(), 5 * 3);
+    assert_eq!(records.len(), 8 * 3);
     let md = std::fs::read_to_string(out.path().join("report.md")).unwrap();
-    assert!(md.contains("robot + human w/ mask (ours)"));
+    let (paper, diagnostic) = md
+        .split_once("## Diagnostics (simulator ground truth)")
+        .expect("report.md has the diagnostics table");
+    assert!(paper.contains("robot + human w/ mask (ours)"));
+    for m in &diagnostics.methods {
+        assert!(
+            !paper.contains(m.label()),
+            "{} in the paper's table",
+            m.label()
+        );
+        assert!(diagnostic.contains(m.label()), "{}", m.label());
+    }
     let html = std::fs::read_to_string(out.path().join("report.html")).unwrap();
-    let charts = 1 + 7 + 2 * 4; // bar chart, 7 loss curves, 2 × 4 label-trace components
+    assert!(html.contains("<h2>Diagnostics (simulator ground truth)</h2>"));
+    let charts = 1 + 10 + 2 * 4; // bar chart, 10 loss curves, 2 × 4 label-trace components
     assert_eq!(
         html.matches("<svg").count(),
         charts,
@@ -105,7 +148,7 @@ fn plan_error(text: &str) -> String {
 #[test]
 fn bad_specs_fail_before_any_work() {
     let good = std::fs::read_to_string(spec_path()).unwrap();
-    let e = plan_error(&good.replace("\"no_grasp_state\"]", "\"cyclegan_typo\"]"));
+    let e = plan_error(&good.replace("\"human_only\"", "\"cyclegan_typo\""));
     assert!(
         e.contains("spec.toml") && e.contains("cyclegan_typo"),
         "{e}"

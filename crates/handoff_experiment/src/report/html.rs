@@ -1,6 +1,8 @@
 //! `report.html`: one self-contained page, written with `maud` (every value escaped). Charts
 //! are inline SVG drawn from the runs' data; GIFs are data URIs.
-use super::{bar_chart, comparisons, lag_text, round, Report, TaskTable};
+use super::{
+    bar_chart, comparisons, lag_text, round, Report, TaskTable, DIAGNOSTICS_NOTE, DIAGNOSTICS_TITLE,
+};
 use crate::error::{ExperimentError, Result};
 use crate::layout::ExperimentDir;
 use base64::Engine as _;
@@ -100,6 +102,14 @@ pub fn html(page: &Page) -> String {
                 }
                 h2 { "Out-of-distribution success" }
                 (super::svg::chart(&page.bar_chart))
+                @if !r.diagnostics.is_empty() {
+                    h2 { (DIAGNOSTICS_TITLE) }
+                    p { (DIAGNOSTICS_NOTE) }
+                    @for t in &r.diagnostics {
+                        h3 { (t.task) }
+                        (table(t))
+                    }
+                }
                 (labels(page))
                 h2 { "Loss curves" }
                 @for (title, chart) in &page.loss {
@@ -191,6 +201,7 @@ mod tests {
         Report {
             name: name.into(),
             tables: vec![table],
+            diagnostics: vec![],
             labels: vec![LabelQuality {
                 task: "t<1>".into(),
                 images: Images::Masked,

@@ -185,8 +185,11 @@ pub struct LossCurve {
 pub struct Report {
     /// Experiment name.
     pub name: String,
-    /// One table per task.
+    /// One table per task: the paper's methods only.
     pub tables: Vec<TaskTable>,
+    /// One table per task of the diagnostic methods (simulator ground truth), where the spec
+    /// has any; never part of [`Report::tables`] or the bar chart.
+    pub diagnostics: Vec<TaskTable>,
     /// Label quality per task and inverse model.
     pub labels: Vec<LabelQuality>,
     /// Loss curves of every training run.
@@ -237,40 +240,58 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
 pub fn terminal_text(report: &Report) -> String {
     let mut s = String::new();
     for t in &report.tables {
-        let _ = writeln!(
-            s,
-            "\n{} (robot demos in {}; success % ± s.e.)",
-            t.task, t.robot_variant
-        );
-        let _ = write!(s, "{:<22}", "variant");
-        for m in &t.methods {
-            let _ = write!(s, "{:>16}", m.key());
-        }
-        let _ = writeln!(s);
-        for (v, rates) in t.rows.iter().chain(std::iter::once(&(
-            "out-of-distribution".to_string(),
-            t.out_of_distribution.clone(),
-        ))) {
-            let name = if *v == t.robot_variant {
-                format!("{v} (robot)")
-            } else {
-                v.clone()
-            };
-            let _ = write!(s, "{name:<22}");
-            for r in rates {
-                let _ = write!(s, "{:>16}", r.text());
-            }
-            let _ = writeln!(s);
-        }
+        terminal_table(&mut s, t, "");
         for c in comparisons(t) {
             let _ = writeln!(s, "  {c}");
         }
+    }
+    for t in &report.diagnostics {
+        terminal_table(&mut s, t, &format!("{DIAGNOSTICS_TITLE}: "));
     }
     for l in &report.labels {
         let _ = writeln!(s, "\ninverse model ({}, {}): gripper accuracy {:.1}%, first close {} steps late, sign agreement {}%, L1 {:?}",
             l.task, l.images.name(), l.gripper_accuracy_pct, lag_text(l), l.sign_agreement_text(), round(&l.l1));
     }
     s
+}
+
+/// The heading of the diagnostic tables.
+pub const DIAGNOSTICS_TITLE: &str = "Diagnostics (simulator ground truth)";
+
+/// One table on the terminal, its heading prefixed by `prefix`.
+fn terminal_table(s: &mut String, t: &TaskTable, prefix: &str) {
+    let _ = writeln!(
+        s,
+        "\n{prefix}{} (robot demos in {}; success % ± s.e.)",
+        t.task, t.robot_variant
+    );
+    // A column fits its method's key and two spaces (at least 16 wide).
+    let widths: Vec<usize> = t
+        .methods
+        .iter()
+        .map(|m| (m.key().len() + 2).max(16))
+        .collect();
+    let _ = write!(s, "{:<22}", "variant");
+    for (m, w) in t.methods.iter().zip(&widths) {
+        let _ = write!(s, "{:>w$}", m.key());
+    }
+    let _ = writeln!(s);
+    let ood = (
+        "out-of-distribution".to_string(),
+        t.out_of_distribution.clone(),
+    );
+    for (v, rates) in t.rows.iter().chain(std::iter::once(&ood)) {
+        let name = if *v == t.robot_variant {
+            format!("{v} (robot)")
+        } else {
+            v.clone()
+        };
+        let _ = write!(s, "{name:<22}");
+        for (r, w) in rates.iter().zip(&widths) {
+            let _ = write!(s, "{:>w$}", r.text());
+        }
+        let _ = writeln!(s);
+    }
 }
 
 /// The close lag as a signed number of steps, or `n/a`.
@@ -319,6 +340,12 @@ fn md_table(t: &TaskTable) -> String {
     s
 }
 
+/// What the diagnostic tables are, under their heading.
+pub const DIAGNOSTICS_NOTE: &str = "Methods only a simulator allows, kept out of the comparison \
+    above: robot + human demos with the simulator's true actions and grasp states (an upper \
+    bound for the inverse model's labels), as many robot demos spread over the robot and every \
+    human variant (an upper bound for coverage), and the labeled human demos alone.";
+
 /// `report.md`, with images referenced by relative path.
 pub fn markdown(report: &Report) -> String {
     let mut s = format!("# Experiment `{}`\n\nSuccess rate (%) ± standard error over closed-loop rollouts; rows are environment variants, \
@@ -329,7 +356,17 @@ pub fn markdown(report: &Report) -> String {
             let _ = writeln!(s, "- {c}");
         }
     }
-    let _ = writeln!(s, "\n![success rates](bar_plot.svg)\n\n## Inverse-model label quality (held-out human demos)\n");
+    let _ = writeln!(s, "\n![success rates](bar_plot.svg)");
+    if !report.diagnostics.is_empty() {
+        let _ = writeln!(s, "\n## {DIAGNOSTICS_TITLE}\n\n{DIAGNOSTICS_NOTE}");
+        for t in &report.diagnostics {
+            let _ = writeln!(s, "\n### {}\n\n{}", t.task, md_table(t));
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\n## Inverse-model label quality (held-out human demos)\n"
+    );
     let _ = writeln!(s, "| task | images | gripper accuracy % | first close, steps late | sign agreement % (x, y, z) | L1 per dimension |\n|---|---|---|---|---|---|");
     for l in &report.labels {
         let _ = writeln!(
@@ -474,5 +511,49 @@ mod tests {
             "{md}"
         );
         assert!(comparisons(&t)[0].starts_with("ours − robot: +25.0 points"));
+    }
+
+    #[test]
+    fn diagnostics_get_their_own_table_after_the_paper_comparison() {
+        let records = vec![
+            rec(Method::Ours, "base", true),
+            rec(Method::HumanOnly, "base", false),
+            rec(Method::HumanOnly, "new", true),
+        ];
+        let variants = vec!["base".to_string(), "new".to_string()];
+        let table = |methods: &[Method]| task_table("t", "base", &variants, methods, &records);
+        let mut report = Report {
+            name: "r".into(),
+            tables: vec![table(&[Method::Ours])],
+            diagnostics: vec![],
+            labels: vec![],
+            loss_curves: vec![],
+            gifs: vec![],
+            seconds: 0.0,
+        };
+        let plain = markdown(&report);
+        assert!(!plain.contains(DIAGNOSTICS_TITLE), "{plain}");
+        report.diagnostics.push(table(&[Method::HumanOnly]));
+        let md = markdown(&report);
+        let (paper, diagnostics) = md
+            .split_once(DIAGNOSTICS_TITLE)
+            .expect("a diagnostics section");
+        assert!(!paper.contains(Method::HumanOnly.label()), "{md}");
+        assert!(paper.contains("![success rates](bar_plot.svg)"));
+        assert!(
+            diagnostics.contains("| *base (robot demos)* | 0.0 ± 0.0 |")
+                && diagnostics.contains("| new | **100.0 ± 0.0** |"),
+            "{md}"
+        );
+        let Marks::Bars(bars) = bar_chart(&report).marks else {
+            panic!("a bar chart")
+        };
+        assert_eq!(
+            bars.series.len(),
+            1,
+            "the bar chart shows the paper's methods"
+        );
+        let text = terminal_text(&report);
+        assert!(text.contains(&format!("{DIAGNOSTICS_TITLE}: t")), "{text}");
     }
 }
