@@ -6,28 +6,36 @@ use maud::{html, Markup};
 const WIDTH: f32 = 668.0;
 const LEFT: f32 = 56.0;
 const RIGHT: f32 = 12.0;
-const TOP: f32 = 24.0;
+/// Height of the title row and of each legend row.
+const ROW_H: f32 = 14.0;
 const PLOT_H: f32 = 160.0;
 const BOTTOM: f32 = 30.0;
-const HEIGHT: f32 = TOP + PLOT_H + BOTTOM;
+/// Estimated width of one character at the charts' 11 px sans-serif font (a little generous,
+/// so the estimate errs towards wrapping).
+const CHAR_W: f32 = 6.4;
+const LEGEND_GAP: f32 = 12.0;
 
 /// A chart as an inline `<svg>` element.
 pub fn chart(chart: &Chart) -> Markup {
+    let legend = legend_layout(&chart.title, &chart.legend());
+    let rows = legend.iter().map(|item| item.row + 1).max().unwrap_or(0);
     let frame = Frame {
         bounds: chart.bounds(),
+        top: ROW_H * (1.0 + rows.max(1) as f32) - 4.0,
     };
+    let height = frame.top + PLOT_H + BOTTOM;
     html! {
-        svg xmlns="http://www.w3.org/2000/svg" class="chart" width=(WIDTH) height=(HEIGHT)
-            viewBox={"0 0 " (WIDTH) " " (HEIGHT)} font-family="sans-serif" font-size="11" {
+        svg xmlns="http://www.w3.org/2000/svg" class="chart" width=(WIDTH) height=(num(height))
+            viewBox={"0 0 " (WIDTH) " " (num(height))} font-family="sans-serif" font-size="11" {
             title { (chart.title) }
             text x=(LEFT) y="14" font-weight="bold" { (chart.title) }
-            text x=(WIDTH - RIGHT) y="14" text-anchor="end" {
-                @for (label, color) in chart.legend() {
-                    tspan fill=(hex(color)) dx="12" { "■ " } tspan { (label) }
+            @for item in &legend {
+                text x=(num(item.x)) y=(num(ROW_H * (1.0 + item.row as f32))) {
+                    tspan fill=(hex(item.color)) { "■ " } tspan { (item.label) }
                 }
             }
             (grid(chart, &frame))
-            rect x=(LEFT) y=(TOP) width=(num(WIDTH - LEFT - RIGHT)) height=(PLOT_H)
+            rect x=(LEFT) y=(num(frame.top)) width=(num(WIDTH - LEFT - RIGHT)) height=(PLOT_H)
                 fill="none" stroke="#000" {}
             @match &chart.marks {
                 Marks::Lines(series) => {
@@ -45,9 +53,62 @@ pub fn standalone(c: &Chart) -> String {
     chart(c).into_string()
 }
 
+/// One legend entry placed on the chart.
+#[derive(Clone, Debug, PartialEq)]
+struct LegendItem<'a> {
+    label: &'a str,
+    color: [u8; 3],
+    /// Left edge, in SVG units.
+    x: f32,
+    /// 0: beside the title; 1, 2, …: rows below it.
+    row: usize,
+}
+
+/// Places the legend right-aligned beside the title when it fits there; otherwise in rows of
+/// their own under the title, left to right, wrapping at the chart's width.
+fn legend_layout<'a>(title: &str, entries: &[(&'a str, [u8; 3])]) -> Vec<LegendItem<'a>> {
+    let width = |label: &str| (label.chars().count() + 2) as f32 * CHAR_W;
+    let total: f32 = entries.iter().map(|(l, _)| width(l) + LEGEND_GAP).sum();
+    let title_end = LEFT + title.chars().count() as f32 * (CHAR_W + 0.6) + LEGEND_GAP;
+    let right = WIDTH - RIGHT;
+    if right - total >= title_end {
+        let mut x = right - total + LEGEND_GAP;
+        return entries
+            .iter()
+            .map(|&(label, color)| {
+                let item = LegendItem {
+                    label,
+                    color,
+                    x,
+                    row: 0,
+                };
+                x += width(label) + LEGEND_GAP;
+                item
+            })
+            .collect();
+    }
+    let (mut x, mut row) = (LEFT, 1);
+    let mut items = Vec::with_capacity(entries.len());
+    for &(label, color) in entries {
+        if x > LEFT && x + width(label) > right {
+            (x, row) = (LEFT, row + 1);
+        }
+        items.push(LegendItem {
+            label,
+            color,
+            x,
+            row,
+        });
+        x += width(label) + LEGEND_GAP;
+    }
+    items
+}
+
 /// Maps data coordinates to the SVG's.
 struct Frame {
     bounds: Bounds,
+    /// Top edge of the plot area (under the title and legend rows).
+    top: f32,
 }
 
 impl Frame {
@@ -56,7 +117,7 @@ impl Frame {
     }
 
     fn y(&self, y: f32) -> f32 {
-        TOP + (1.0 - self.bounds.y_fraction(y)) * PLOT_H
+        self.top + (1.0 - self.bounds.y_fraction(y)) * PLOT_H
     }
 }
 
@@ -119,7 +180,7 @@ fn bar_marks(bars: &Bars, frame: &Frame) -> Markup {
 
 fn x_axis(chart: &Chart, frame: &Frame) -> Markup {
     let b = frame.bounds;
-    let y = TOP + PLOT_H + 14.0;
+    let y = frame.top + PLOT_H + 14.0;
     html! {
         @match &chart.marks {
             Marks::Lines(_) => {
@@ -174,6 +235,36 @@ mod tests {
         );
         assert!(svg.contains("stroke=\"#d62728\""), "{svg}");
         assert!(!svg.contains("NaN"), "{svg}");
+    }
+
+    #[test]
+    fn a_legend_too_long_for_the_title_row_wraps_into_rows_below_it() {
+        let red = [255, 0, 0];
+        let short = legend_layout("loss", &[("train", red), ("validation", red)]);
+        assert!(short.iter().all(|i| i.row == 0), "{short:?}");
+        assert!(
+            short[0].x > LEFT + 40.0,
+            "right-aligned beside the title: {short:?}"
+        );
+        let long_names = [
+            "robot",
+            "robot + play",
+            "robot + human w/ mask (ours)",
+            "robot + human, no mask",
+            "robot + human w/ mask, no grasp state",
+        ];
+        let entries: Vec<_> = long_names.iter().map(|&n| (n, red)).collect();
+        let long = legend_layout("out-of-distribution success (%)", &entries);
+        assert!(long.iter().all(|i| i.row >= 1), "below the title: {long:?}");
+        assert!(long.iter().any(|i| i.row >= 2), "wrapped: {long:?}");
+        for pair in long.windows(2).filter(|p| p[0].row == p[1].row) {
+            let end = pair[0].x + (pair[0].label.len() + 2) as f32 * CHAR_W;
+            assert!(end <= pair[1].x, "entries overlap: {pair:?}");
+        }
+        for item in &long {
+            let end = item.x + (item.label.len() + 2) as f32 * CHAR_W;
+            assert!(end <= WIDTH - RIGHT || item.x == LEFT, "{item:?}");
+        }
     }
 
     #[test]
