@@ -9,7 +9,7 @@ PRESET="${2:-both}"
 PYTHON="${PYTHON:-python3}"
 out=$(mktemp -d)
 if [ "$PRESET" = both ]; then BP=""; else BP="$PRESET"; fi
-BENCH_STEPS="$STEPS" BENCH_PRESET="$BP" cargo bench --profile dev -p handoff_learn --bench train_speed 2>/dev/null | tee "$out/handoff.txt"
+BENCH_STEPS="$STEPS" BENCH_PRESET="$BP" cargo bench --profile dev -p handoff_learn --bench train_speed --features mimalloc 2>/dev/null | tee "$out/handoff.txt"
 "$PYTHON" scripts/bench_torch.py --steps "$STEPS" --preset "$PRESET" | tee "$out/torch.txt"
 echo "# ratio handoff / torch (train: samples/s ratio, >1 = handoff faster; infer: latency ratio, >1 = handoff slower)"
 awk '

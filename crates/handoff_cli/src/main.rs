@@ -11,6 +11,11 @@ mod train;
 
 use clap::{Parser, Subcommand};
 
+/// mimalloc reuses the large per-call buffers of the networks that glibc hands out as fresh
+/// mmap'd pages; training the cpu presets runs 11–15 % faster with it (`scripts/bench_train.sh`).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// handoff: learn manipulation from eye-in-hand robot demos and human videos.
 #[derive(Parser)]
 #[command(name = "handoff", version, about)]

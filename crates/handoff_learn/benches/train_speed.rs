@@ -1,7 +1,8 @@
 //! Training throughput (forward + backward + Adam at batch 64) of the paper-size inverse model
 //! and BC policy, plus batch-1 policy inference latency, on the Flex CPU backend.
 //!
-//! `cargo bench --profile dev -p handoff_learn --bench train_speed`
+//! `cargo bench --profile dev -p handoff_learn --bench train_speed --features mimalloc` (the allocator
+//! the `handoff` binary ships with; leave the feature out to measure glibc malloc).
 //! Environment: `BENCH_STEPS` (timed steps, default 3), `BENCH_PRESET` (`paper` or `cpu`, default both).
 //! The PyTorch side is `scripts/bench_torch.py`; `scripts/bench_train.sh` runs both.
 use burn::module::Module;
@@ -16,6 +17,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::marker::PhantomData;
 use std::time::Instant;
+
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 const BATCH: usize = 64;
 
