@@ -58,16 +58,12 @@ pub fn train_bc(
     out_dir: &Path,
     opts: RunOptions,
 ) -> Result<RunOutcome> {
-    let config = run::resolved_config(config, &opts)?;
-    run::check_inputs(datasets, out_dir)?;
-    let borrowed = run::datasets(datasets);
-    let (splits, shape) = bc_samples(
-        &borrowed,
-        config.train.validation_fraction,
-        config.train.seed,
-    )?;
-    let network = config.resolve(shape.image_size, shape.action_space.dim())?;
-    run::check_batch(&config.train, splits.train.len(), &network.encoder)?;
+    let run::Prepared {
+        config,
+        splits,
+        shape,
+        network,
+    } = run::prepare(config, datasets, out_dir, &opts, bc_samples)?;
     let card = ModelCard {
         kind: ModelKind::BcPolicy,
         action_space: shape.action_space,

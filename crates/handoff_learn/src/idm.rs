@@ -57,16 +57,12 @@ pub fn train_idm(
     out_dir: &Path,
     opts: RunOptions,
 ) -> Result<RunOutcome> {
-    let config = run::resolved_config(config, &opts)?;
-    run::check_inputs(play, out_dir)?;
-    let datasets = run::datasets(play);
-    let (splits, shape) = idm_samples(
-        &datasets,
-        config.train.validation_fraction,
-        config.train.seed,
-    )?;
-    let network = config.resolve(shape.image_size, shape.action_space.dim())?;
-    run::check_batch(&config.train, splits.train.len(), &network.encoder)?;
+    let run::Prepared {
+        config,
+        splits,
+        shape,
+        network,
+    } = run::prepare(config, play, out_dir, &opts, idm_samples)?;
     let card = ModelCard {
         kind: ModelKind::InverseModel,
         action_space: shape.action_space,

@@ -2,7 +2,7 @@
 //! replaced or resumed ([`RunDir::claim`]), and what a run reports. The folder's layout is
 //! [`crate::run_dir`]'s.
 use crate::config::{NetworkSizes, TrainConfig, TrainFileConfig};
-use crate::data::{SplitKind, Splits};
+use crate::data::{DataShape, SplitKind, Splits};
 use crate::error::{LearnError, Result};
 use crate::json::{read_json, write_json};
 use crate::nets::bc::BcPolicyConfig;
@@ -202,6 +202,43 @@ fn input_paths(data: &[InputDataset]) -> Vec<&Path> {
 /// The datasets of `data`, borrowed.
 pub fn datasets(data: &[InputDataset]) -> Vec<&Dataset> {
     data.iter().map(|d| &d.dataset).collect()
+}
+
+/// A run checked and ready to train: the resolved config, the samples split into training and
+/// validation, the data's shape and the resolved network.
+pub struct Prepared<N: NetworkSizes, S> {
+    /// The file config with the steps override applied.
+    pub config: TrainFileConfig<N>,
+    /// Training and validation samples.
+    pub splits: Splits<S>,
+    /// Image size and action space of the data.
+    pub shape: DataShape,
+    /// The network resolved for that shape.
+    pub network: N::Network,
+}
+
+/// Everything a training run checks before it writes anything: the config with the steps
+/// override, inputs distinct and apart from `out_dir`, the samples (built by `samples`), the
+/// network's layer sizes and the batch size against the data and memory.
+pub fn prepare<'a, N: NetworkSizes, S>(
+    config: &TrainFileConfig<N>,
+    data: &'a [InputDataset],
+    out_dir: &Path,
+    opts: &RunOptions,
+    samples: impl FnOnce(&[&'a Dataset], f32, u64) -> Result<(Splits<S>, DataShape)>,
+) -> Result<Prepared<N, S>> {
+    let config = resolved_config(config, opts)?;
+    check_inputs(data, out_dir)?;
+    let train = &config.train;
+    let (splits, shape) = samples(&datasets(data), train.validation_fraction, train.seed)?;
+    let network = config.resolve(shape.image_size, shape.action_space.dim())?;
+    check_batch(&config.train, splits.train.len(), N::encoder(&network))?;
+    Ok(Prepared {
+        config,
+        splits,
+        shape,
+        network,
+    })
 }
 
 /// What training is estimated to hold in memory at once above this many bytes is refused when
