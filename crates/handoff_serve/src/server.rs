@@ -605,13 +605,15 @@ async fn session(mut ws: WebSocketStream<Replayed>, peer: SocketAddr, shared: &S
     }
     let mut shutdown = shared.shutdown.clone();
     let closing = loop {
+        // Biased: once shutdown has begun, a message already waiting is not taken up.
         let message = tokio::select! {
-            m = ws.next() => m,
+            biased;
             _ = shutdown.wait_for(|stop| *stop) => break Some(Closing {
                 code: CloseCode::Away,
                 text: None,
                 reason: "the server is shutting down",
             }),
+            m = ws.next() => m,
         };
         match step(message, &mut state, shared).await {
             Step::Reply(bytes) => {

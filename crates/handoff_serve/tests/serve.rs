@@ -355,10 +355,11 @@ fn shutdown_answers_the_request_in_flight_then_closes_with_going_away() {
     let dir = tempfile::tempdir().unwrap();
     let (run, data) = tiny_run(dir.path());
     let mut config = config();
-    // Two connections open and a long batching wait: a request sits in the batcher for 400 ms.
+    // Two connections open and a long batching wait: a request sits in the batcher for 1 s,
+    // long enough that the stop 100 ms in lands while it waits even on a loaded machine.
     config.batching = BatchConfig {
         max_batch: 8,
-        max_wait: Duration::from_millis(400),
+        max_wait: Duration::from_millis(1000),
     };
     let (server, addr) = start(&run, config);
     let _idle = Client::connect(&addr, None).unwrap();
