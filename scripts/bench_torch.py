@@ -5,7 +5,7 @@ Builds the SAME two networks as handoff_learn (paper sizes from configs/*/paper.
 presets): conv(k3, p0, strides [2,1,1,1]) + BatchNorm(momentum 0.1) + ReLU blocks, two
 feed-forward layers with BatchNorm + ReLU, the inverse model's linear output (L1 loss) and the
 policy's grasp-state concat + two 64-wide head layers + Gaussian (mean, clamped log-std, NLL).
-Adam with eps 1e-8. Times forward+backward+Adam at batch 64 (fp32, CPU) and batch-1 policy
+Adam with eps 1e-8. Times forward+backward+Adam at batch 64 (--batch) (fp32, CPU) and batch-1 policy
 inference. Random-shift augmentation is not timed on either side's critical path here: the
 handoff bench includes its batch preparation (mask, shift, normalize), this one includes a
 torch replicate-pad + crop of the batch, so both time a full training step.
@@ -107,7 +107,7 @@ def random_shift(x, pad=4):
     return out
 
 
-def time_train(model, make_loss, steps):
+def time_train(model, make_loss, steps, batch):
     opt = torch.optim.Adam(model.parameters(), lr=1e-3, eps=1e-8)
     model.train()
 
@@ -121,12 +121,11 @@ def time_train(model, make_loss, steps):
     start = time.perf_counter()
     for _ in range(steps):
         step()
-    return steps * 64 / (time.perf_counter() - start)
+    return steps * batch / (time.perf_counter() - start)
 
 
-def bench(preset, steps):
+def bench(preset, steps, batch):
     (fi, si, hi, li), (fb, sb, hb, lb, head) = PRESETS[preset]
-    batch = 64
     frames = torch.randint(0, 256, (batch + 1, 3, 100, 100), dtype=torch.uint8)
     mask_rows = round(0.36 * 100)
 
@@ -137,12 +136,12 @@ def bench(preset, steps):
 
     actions = torch.tensor([[0.1, -0.2, 0.3, 1.0]]).repeat(batch, 1)
     idm = InverseModel(fi, si, hi, li)
-    rate = time_train(idm, lambda: (idm(prep(torch.cat([frames[:-1], frames[1:]], 1))) - actions).abs().mean(), steps)
+    rate = time_train(idm, lambda: (idm(prep(torch.cat([frames[:-1], frames[1:]], 1))) - actions).abs().mean(), steps, batch)
     print(f"torch {preset} idm train samples_per_s {rate:.2f}")
 
     bc = BcPolicy(fb, sb, hb, lb, head)
     grasp = torch.ones(batch, 1)
-    rate = time_train(bc, lambda: nll(*bc(prep(frames[:-1]), grasp), actions), steps)
+    rate = time_train(bc, lambda: nll(*bc(prep(frames[:-1]), grasp), actions), steps, batch)
     print(f"torch {preset} bc train samples_per_s {rate:.2f}")
 
     bc.eval()
@@ -160,6 +159,7 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--steps", type=int, default=3)
     p.add_argument("--preset", default="both", choices=["paper", "cpu", "both"])
+    p.add_argument("--batch", type=int, default=64)
     p.add_argument("--threads", type=int, default=0, help="torch.set_num_threads (0: torch default)")
     a = p.parse_args()
     if a.threads:
@@ -167,7 +167,7 @@ def main():
     torch.manual_seed(0)
     print(f"# torch {torch.__version__}, threads {torch.get_num_threads()}")
     for preset in (["cpu", "paper"] if a.preset == "both" else [a.preset]):
-        bench(preset, a.steps)
+        bench(preset, a.steps, a.batch)
 
 
 if __name__ == "__main__":

@@ -1,19 +1,45 @@
 #!/usr/bin/env bash
-# Runs the handoff (burn Flex) and PyTorch training benchmarks in turn on this machine and prints
-# the ratio handoff / PyTorch for each network and preset.
-#   scripts/bench_train.sh [steps] [preset: paper|cpu|both]
+# handoff (burn Flex, the features and allocator the `handoff` binary ships with) against the same
+# networks in PyTorch, in one invocation: for each thread count and batch size, `rounds` rounds
+# that alternate handoff and PyTorch; each side keeps its best round. Prints ratios.
+#   scripts/bench_train.sh [steps] [preset: paper|cpu|both] [rounds]
+#   env: THREADS (default "1 2"), BATCHES (default "64 32": the bench batch and the presets' own),
+#        PYTHON (a python3 with torch)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 STEPS="${1:-3}"
 PRESET="${2:-both}"
+ROUNDS="${3:-2}"
+THREADS="${THREADS:-1 2}"
+BATCHES="${BATCHES:-64 32}"
 PYTHON="${PYTHON:-python3}"
 out=$(mktemp -d)
 if [ "$PRESET" = both ]; then BP=""; else BP="$PRESET"; fi
-BENCH_STEPS="$STEPS" BENCH_PRESET="$BP" cargo bench --profile dev -p handoff_learn --bench train_speed --features mimalloc 2>/dev/null | tee "$out/handoff.txt"
-"$PYTHON" scripts/bench_torch.py --steps "$STEPS" --preset "$PRESET" | tee "$out/torch.txt"
-echo "# ratio handoff / torch (train: samples/s ratio, >1 = handoff faster; infer: latency ratio, >1 = handoff slower)"
+cargo bench --profile dev -p handoff_learn --bench train_speed --features mimalloc --no-run 2>/dev/null
+"$PYTHON" -c "import torch; print('# torch', torch.__version__)"
+for t in $THREADS; do
+  for b in $BATCHES; do
+    for r in $(seq "$ROUNDS"); do
+      RAYON_NUM_THREADS="$t" BENCH_BATCH="$b" BENCH_STEPS="$STEPS" BENCH_PRESET="$BP" \
+        cargo bench --profile dev -p handoff_learn --bench train_speed --features mimalloc 2>/dev/null \
+        | awk -v t="$t" -v b="$b" '$1 == "handoff" { print "handoff", "threads=" t, "batch=" b, $2, $3, $4, $NF }' \
+        | tee -a "$out/all.txt"
+      "$PYTHON" scripts/bench_torch.py --steps "$STEPS" --preset "$PRESET" --threads "$t" --batch "$b" \
+        | awk -v t="$t" -v b="$b" '$1 == "torch" { print "torch", "threads=" t, "batch=" b, $2, $3, $4, $NF }' \
+        | tee -a "$out/all.txt"
+    done
+  done
+done
+echo "# best of $ROUNDS rounds; ratio handoff / torch (train: samples/s, >1 = handoff faster; infer: latency, <1 = handoff faster)"
 awk '
-  FNR == NR && $1 == "handoff" { h[$2" "$3" "$4] = $NF; next }
-  $1 == "torch" { t[$2" "$3" "$4] = $NF }
-  END { for (k in h) if (k in t && t[k] > 0) printf "%-28s handoff %10.2f torch %10.2f ratio %.3f\n", k, h[k], t[k], h[k] / t[k] }
-' "$out/handoff.txt" "$out/torch.txt" | sort
+  {
+    k = $2 " " $3 " " $4 " " $5 " " $6; v = $NF
+    lower = ($6 ~ /_ms$/)
+    if ($1 == "handoff") { if (!(k in h) || (lower ? v < h[k] : v > h[k])) h[k] = v }
+    else { if (!(k in tt) || (lower ? v < tt[k] : v > tt[k])) tt[k] = v }
+  }
+  END {
+    for (k in h) if (k in tt && tt[k] > 0)
+      printf "%-48s handoff %9.2f torch %9.2f ratio %.3f\n", k, h[k], tt[k], h[k] / tt[k]
+  }
+' "$out/all.txt" | sort

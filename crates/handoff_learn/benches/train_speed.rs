@@ -1,9 +1,10 @@
-//! Training throughput (forward + backward + Adam at batch 64) of the paper-size inverse model
+//! Training throughput (forward + backward + Adam, batch 64 unless `BENCH_BATCH` says otherwise) of the paper-size inverse model
 //! and BC policy, plus batch-1 policy inference latency, on the Flex CPU backend.
 //!
 //! `cargo bench --profile dev -p handoff_learn --bench train_speed --features mimalloc` (the allocator
 //! the `handoff` binary ships with; leave the feature out to measure glibc malloc).
-//! Environment: `BENCH_STEPS` (timed steps, default 3), `BENCH_PRESET` (`paper` or `cpu`, default both).
+//! Environment: `BENCH_STEPS` (timed steps, default 3), `BENCH_PRESET` (`paper` or `cpu`, default
+//! both), `BENCH_BATCH` (batch size, default 64), `RAYON_NUM_THREADS` (threads of the Flex kernels).
 //! The PyTorch side is `scripts/bench_torch.py`; `scripts/bench_train.sh` runs both.
 use burn::module::Module;
 use burn::optim::GradientsParams;
@@ -22,7 +23,13 @@ use std::time::Instant;
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-const BATCH: usize = 64;
+/// Batch size of the timed training steps (`BENCH_BATCH`, default 64).
+fn batch_size() -> usize {
+    std::env::var("BENCH_BATCH")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(64)
+}
 
 fn frames(n: usize, rng: &mut ChaCha8Rng) -> Vec<Frame> {
     (0..n)
@@ -58,8 +65,9 @@ fn time_steps<T: TrainTask>(
 }
 
 fn bench_preset(preset: Preset, name: &str, steps: usize) {
+    let batch = batch_size();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let images = frames(BATCH + 1, &mut rng);
+    let images = frames(batch + 1, &mut rng);
     let action = vec![0.1, -0.2, 0.3, 1.0];
     let Ok(idm) = IdmTrainConfig::preset(preset) else {
         return eprintln!("idm preset {name} failed to load");
@@ -69,7 +77,7 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
     };
     let device = training_device();
 
-    let pairs: Vec<IdmSample> = (0..BATCH)
+    let pairs: Vec<IdmSample> = (0..batch)
         .map(|i| IdmSample {
             first: &images[i],
             second: &images[i + 1],
@@ -88,7 +96,7 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
     let rate = time_steps(&task, net.init(&device), &pair_refs, steps, &mut rng);
     println!("handoff {name} idm train samples_per_s {rate:.2}");
 
-    let samples: Vec<BcSample> = (0..BATCH)
+    let samples: Vec<BcSample> = (0..batch)
         .map(|i| BcSample {
             image: &images[i],
             grasp_state: 1.0,
