@@ -218,7 +218,7 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
     let Some(ours) = table.methods.iter().position(|m| *m == Method::Ours) else {
         return vec![];
     };
-    let o = table.out_of_distribution[ours].mean_pct;
+    let o = table.out_of_distribution[ours];
     table
         .methods
         .iter()
@@ -226,10 +226,10 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
         .filter(|(m, _)| **m != Method::Ours)
         .map(|(m, r)| {
             format!(
-                "ours − {}: {:+.1} points ({:.1} vs {:.1})",
+                "ours − {}: {} ({:.1} vs {:.1})",
                 m.label(),
-                o - r.mean_pct,
-                o,
+                o.minus(r).text(),
+                o.mean_pct,
                 r.mean_pct
             )
         })
