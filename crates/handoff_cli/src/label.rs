@@ -82,8 +82,12 @@ pub fn run(args: Args) -> Result<()> {
                 .agreement
                 .map(|v| format!("{:.1}%", 100.0 * v))
                 .unwrap_or_else(|| "n/a".into());
+            let slope = a
+                .slope
+                .map(|v| format!("{v:.2}"))
+                .unwrap_or_else(|| "n/a".into());
             println!(
-                "  sign agreement {:<8} {pct} over {} steps with |true| >= 0.2",
+                "  sign agreement {:<8} {pct} over {} steps with |true| >= 0.2; slope of labels on truth {slope}",
                 a.axis, a.steps
             );
         }

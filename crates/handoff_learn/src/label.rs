@@ -191,6 +191,11 @@ pub struct AxisAgreement {
     pub agreement: Option<f32>,
     /// Steps whose true command has magnitude ≥ [`SIGN_THRESHOLD`].
     pub steps: usize,
+    /// Least-squares slope of the predicted on the true command over every labeled pair: 1 when
+    /// the labels keep the true magnitudes, below 1 when they shrink them (sign agreement alone
+    /// hides that). None when the true command never varies (absent in older reports).
+    #[serde(default)]
+    pub slope: Option<f32>,
 }
 
 /// Label quality against the simulator's true actions (`label_report.json`).
@@ -322,7 +327,20 @@ fn axis_agreement(space: ActionSpace, d: usize, pairs: &[(Vec<f32>, Vec<f32>)]) 
         axis: space.names()[d].to_string(),
         agreement: (!counted.is_empty()).then(|| agree as f32 / counted.len() as f32),
         steps: counted.len(),
+        slope: slope(pairs.iter().map(|(p, t)| (t[d] as f64, p[d] as f64))),
     }
+}
+
+/// Least-squares slope of `y` on `x` over `(x, y)` points; none when `x` does not vary.
+fn slope(points: impl Iterator<Item = (f64, f64)> + Clone) -> Option<f32> {
+    let n = points.clone().count() as f64;
+    let (mx, my) = points
+        .clone()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let (sxy, sxx) = points.fold((0.0, 0.0), |(sxy, sxx), (x, y)| {
+        (sxy + (x - mx) * (y - my), sxx + (x - mx) * (x - mx))
+    });
+    (sxx > 1e-12).then(|| (sxy / sxx) as f32)
 }
 
 /// Episodes drawn in trace plots.
@@ -381,6 +399,19 @@ pub fn write_label_report(
 mod tests {
     use super::*;
     use handoff_core::{Observation, Step};
+
+    #[test]
+    fn slope_of_labels_on_truth_has_the_known_answer() {
+        // Labels at 0.8 × the truth plus a constant: slope 0.8 whatever the offset.
+        let pts = [(-1.0, -0.7), (0.0, 0.1), (0.5, 0.5), (1.0, 0.9)];
+        let got = slope(pts.iter().copied()).unwrap();
+        assert!((got - 0.8).abs() < 1e-6, "{got}");
+        // y = 2x - 1 exactly.
+        let got = slope([(0.0, -1.0), (1.0, 1.0), (3.0, 5.0)].into_iter()).unwrap();
+        assert!((got - 2.0).abs() < 1e-6, "{got}");
+        assert_eq!(slope([(0.3, 1.0), (0.3, -1.0)].into_iter()), None);
+        assert_eq!(slope(std::iter::empty()), None);
+    }
 
     #[test]
     fn grasp_state_is_previous_predicted_gripper_binarized() {

@@ -135,13 +135,14 @@ fn labels(page: &Page) -> Markup {
             tr {
                 th { "task" } th { "images" } th { "gripper accuracy %" }
                 th { "first close, steps late" } th { "sign agreement % (x, y, z)" }
-                th { "L1 per dimension" }
+                th { "slope of labels on truth (x, y, z)" } th { "L1 per dimension" }
             }
             @for l in &page.report.labels {
                 tr {
                     td { (l.task) } td { (l.images.name()) }
                     td { (format!("{:.1}", l.gripper_accuracy_pct)) } td { (lag_text(l)) }
-                    td { (l.sign_agreement_text()) } td { (format!("{:?}", round(&l.l1))) }
+                    td { (l.sign_agreement_text()) } td { (l.slope_text()) }
+                    td { (format!("{:?}", round(&l.l1))) }
                 }
             }
         }
@@ -208,6 +209,7 @@ mod tests {
                 l1: vec![0.5],
                 gripper_accuracy_pct: 90.0,
                 sign_agreement_pct: vec![Some(50.0), None],
+                slopes: vec![Some(0.91), None],
                 close_lag_steps: None,
                 traces_png: None,
             }],
@@ -249,5 +251,6 @@ mod tests {
         assert!(html.contains("<svg") && html.contains("out-of-distribution success (%)"));
         assert!(html.contains("<tr class=\"robot\"><td>white</td><td><b>100.0 ± 0.0</b></td>"));
         assert!(html.contains("<td>[50.0, NaN]</td>"), "{html}");
+        assert!(html.contains("<td>[0.91, n/a]</td>"), "{html}");
     }
 }

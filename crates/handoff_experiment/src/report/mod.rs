@@ -119,6 +119,8 @@ pub struct LabelQuality {
     pub gripper_accuracy_pct: f64,
     /// Sign agreement per translation axis on moving steps, %; none for an axis without any.
     pub sign_agreement_pct: Vec<Option<f64>>,
+    /// Slope of the labels on the true command per translation axis (1: magnitudes kept).
+    pub slopes: Vec<Option<f64>>,
     /// Mean steps from the true first close to the first labeled close (positive: labels lag).
     pub close_lag_steps: Option<f64>,
     /// The traces plot, relative to the experiment folder.
@@ -144,6 +146,11 @@ impl LabelQuality {
                 .iter()
                 .map(|a| a.agreement.map(|f| 100.0 * f as f64))
                 .collect(),
+            slopes: r
+                .sign_agreement
+                .iter()
+                .map(|a| a.slope.map(f64::from))
+                .collect(),
             close_lag_steps: r.mean_close_lag_steps.map(f64::from),
             traces_png,
         }
@@ -157,6 +164,16 @@ impl LabelQuality {
             .map(|a| a.unwrap_or(f64::NAN))
             .collect();
         format!("{:?}", round(&pct))
+    }
+
+    /// Label-on-truth slopes with two decimals (`n/a` for an axis whose truth never varies).
+    fn slope_text(&self) -> String {
+        let parts: Vec<String> = self
+            .slopes
+            .iter()
+            .map(|s| s.map_or("n/a".into(), |v| format!("{v:.2}")))
+            .collect();
+        format!("[{}]", parts.join(", "))
     }
 }
 
@@ -249,8 +266,8 @@ pub fn terminal_text(report: &Report) -> String {
         terminal_table(&mut s, t, &format!("{DIAGNOSTICS_TITLE}: "));
     }
     for l in &report.labels {
-        let _ = writeln!(s, "\ninverse model ({}, {}): gripper accuracy {:.1}%, first close {} steps late, sign agreement {}%, L1 {:?}",
-            l.task, l.images.name(), l.gripper_accuracy_pct, lag_text(l), l.sign_agreement_text(), round(&l.l1));
+        let _ = writeln!(s, "\ninverse model ({}, {}): gripper accuracy {:.1}%, first close {} steps late, sign agreement {}%, slope of labels on truth {}, L1 {:?}",
+            l.task, l.images.name(), l.gripper_accuracy_pct, lag_text(l), l.sign_agreement_text(), l.slope_text(), round(&l.l1));
     }
     s
 }
@@ -367,16 +384,17 @@ pub fn markdown(report: &Report) -> String {
         s,
         "\n## Inverse-model label quality (held-out human demos)\n"
     );
-    let _ = writeln!(s, "| task | images | gripper accuracy % | first close, steps late | sign agreement % (x, y, z) | L1 per dimension |\n|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| task | images | gripper accuracy % | first close, steps late | sign agreement % (x, y, z) | slope of labels on truth (x, y, z) | L1 per dimension |\n|---|---|---|---|---|---|---|");
     for l in &report.labels {
         let _ = writeln!(
             s,
-            "| {} | {} | {:.1} | {} | {} | {:?} |",
+            "| {} | {} | {:.1} | {} | {} | {} | {:?} |",
             l.task,
             l.images.name(),
             l.gripper_accuracy_pct,
             lag_text(l),
             l.sign_agreement_text(),
+            l.slope_text(),
             round(&l.l1)
         );
     }
