@@ -106,6 +106,7 @@ pub fn run(args: Args) -> Result<()> {
     bar.finish_and_clear();
     let simulated = started.elapsed();
     let info = DatasetInfo {
+        provenance: None,
         fps: handoff_sim::CONTROL_HZ as u32,
         action_space: task.action_space,
         embodiment,

@@ -4,6 +4,7 @@
 mod collect;
 mod eval;
 mod experiment;
+mod import;
 mod label;
 mod serve;
 mod show;
@@ -40,6 +41,10 @@ enum Command {
     Eval(eval::Args),
     /// Run a whole experiment from a spec file (collect, inverse model, label, BC methods, eval, report).
     Experiment(experiment::Args),
+    /// Import real recordings: human videos, LeRobot v3.0 datasets, robomimic HDF5.
+    Import(import::Args),
+    /// Export a dataset for other tools (LeRobot with mp4 video features).
+    Export(import::ExportArgs),
     /// Serve a trained BC policy to a robot (OpenPI websocket protocol, GET /healthz).
     Serve(serve::Args),
 }
@@ -55,6 +60,8 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Experiment(args) => experiment::run(args),
         Command::Serve(args) => serve::run(args),
+        Command::Import(args) => import::run(args),
+        Command::Export(args) => import::run_export(args),
     }
 }
 

@@ -24,5 +24,8 @@ pub use data::{
     Frame, Observation, Step, GRIPPER_CLOSE, GRIPPER_OPEN, IMAGE_SIZE,
 };
 pub use error::{CoreError, Result};
-pub use format::{Dataset, DatasetInfo, WriteMode, FORMAT_VERSION, IMAGE_KEY, TRUE_ACTION_KEY};
+pub use format::{
+    Dataset, DatasetInfo, EpisodeSource, Provenance, WriteMode, FORMAT_VERSION, IMAGE_KEY,
+    TRUE_ACTION_KEY,
+};
 pub use traits::{Env, Policy, StepOutcome};

@@ -291,6 +291,23 @@ pub fn pid_alive(pid: u32) -> bool {
     }
 }
 
+/// Moves the finished folder `tmp` (a sibling of `root`) to `root`; an existing `root` is
+/// moved aside first and removed only once the new one is in place (and moved back if that
+/// fails). Call it while holding `root`'s [`OutputLock`].
+pub fn replace_folder(tmp: &Path, root: &Path) -> Result<()> {
+    if std::fs::symlink_metadata(root).is_err() {
+        return std::fs::rename(tmp, root).map_err(|e| CoreError::io(root, e));
+    }
+    let old = sibling(root, &format!("old-{}", std::process::id()))?;
+    std::fs::rename(root, &old).map_err(|e| CoreError::io(root, e))?;
+    if let Err(e) = std::fs::rename(tmp, root) {
+        let _ = std::fs::rename(&old, root);
+        let _ = std::fs::remove_dir_all(tmp);
+        return Err(CoreError::io(root, e));
+    }
+    std::fs::remove_dir_all(&old).map_err(|e| CoreError::io(&old, e))
+}
+
 /// `parent/.NAME.KIND`, a sibling of `out` on the same file system.
 pub fn sibling(out: &Path, kind: &str) -> Result<PathBuf> {
     let name = out

@@ -234,6 +234,7 @@ fn collect(catalog: &Catalog, c: &Collection, dir: &Path) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let info = DatasetInfo {
+        provenance: None,
         fps: handoff_sim::CONTROL_HZ as u32,
         action_space: task.action_space,
         embodiment: c.embodiment,

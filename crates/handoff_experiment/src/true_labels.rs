@@ -64,6 +64,7 @@ mod tests {
         let episodes = handoff_sim::collect(&catalog, &request, &|_| {}).unwrap();
         let task = catalog.task("cube_grasping").unwrap();
         let info = handoff_core::DatasetInfo {
+            provenance: None,
             fps: handoff_sim::CONTROL_HZ as u32,
             action_space: task.action_space,
             embodiment: Embodiment::Human,

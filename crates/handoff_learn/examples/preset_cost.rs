@@ -109,6 +109,7 @@ fn dataset(episodes: usize, steps: usize, seed: u64) -> Dataset {
     let w = world(&mut rng);
     Dataset {
         info: DatasetInfo {
+            provenance: None,
             fps: 10,
             action_space: ActionSpace::Position,
             embodiment: Embodiment::Robot,

@@ -46,6 +46,7 @@ fn dataset() -> Dataset {
     };
     Dataset {
         info: DatasetInfo {
+            provenance: None,
             fps: 10,
             action_space: ActionSpace::Position,
             embodiment: Embodiment::Robot,

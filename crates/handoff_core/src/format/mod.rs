@@ -101,6 +101,37 @@ pub struct DatasetInfo {
     pub variants: Vec<String>,
     /// The camera.
     pub camera: CameraInfo,
+    /// Where imported episodes came from (absent for simulator data).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
+}
+
+/// Where an imported dataset's episodes came from: the recordings it was converted from, so a
+/// person can trace every episode back to a file and a time range.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    /// The command that converted it (`handoff import video`, ...).
+    pub importer: String,
+    /// One entry per episode, in episode order.
+    pub episodes: Vec<EpisodeSource>,
+}
+
+/// The recording one imported episode was cut from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeSource {
+    /// The source file or folder, as given on the command line.
+    pub file: String,
+    /// The episode, demo or stream inside it, where the file holds several.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub key: Option<String>,
+    /// Start of the episode in the source, in seconds of the source's own clock.
+    pub start_s: f64,
+    /// End of the episode in the source (exclusive), in seconds.
+    pub end_s: f64,
+    /// The source's frame rate in frames per second (its average where it varies).
+    pub source_fps: f64,
 }
 
 /// A whole dataset in memory.

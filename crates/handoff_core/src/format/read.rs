@@ -60,10 +60,20 @@ fn check_info(info: &Info, path: &Path) -> Result<DatasetInfo> {
         let reason = format!("expected {FORMAT_VERSION}, found {}", info.codebase_version);
         return Err(CoreError::field(path, "codebase_version", reason));
     }
-    let meta = info
-        .handoff
-        .clone()
-        .ok_or_else(|| CoreError::field(path, "handoff", "handoff metadata is missing"))?;
+    if info
+        .features
+        .get(IMAGE_KEY)
+        .is_some_and(|f| f.dtype == "video")
+    {
+        let reason = "the frames are in video files (a LeRobot video dataset, or one \
+                      `handoff export lerobot` wrote); convert it with `handoff import lerobot`";
+        return Err(CoreError::field(path, IMAGE_KEY, reason));
+    }
+    let meta = info.handoff.clone().ok_or_else(|| {
+        let reason = "handoff metadata is missing: not a handoff dataset \
+                      (convert a LeRobot dataset with `handoff import lerobot`)";
+        CoreError::field(path, "handoff", reason)
+    })?;
     if info.fps == 0 {
         return Err(CoreError::field(path, "fps", "must be at least 1"));
     }

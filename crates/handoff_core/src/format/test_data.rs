@@ -11,6 +11,7 @@ pub fn tiny(episodes: usize, len: usize, actions: bool, truths: bool) -> Dataset
         height: 100,
     };
     let info = DatasetInfo {
+        provenance: None,
         fps: 5,
         action_space: ActionSpace::Position,
         embodiment: if actions {

@@ -39,7 +39,7 @@ pub fn write_dataset(ds: &Dataset, root: &Path, mode: WriteMode, inputs: &[&Path
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(e);
     }
-    replace(&tmp, root)
+    crate::output::replace_folder(&tmp, root)
 }
 
 /// Refuses an output that is one of the inputs, a missing one whose only copy a killed writer
@@ -82,22 +82,6 @@ fn is_unmarked_handoff_dataset(root: &Path) -> Result<bool> {
 /// `parent/.name.KIND-pid`: a sibling on the same file system, so rename is atomic.
 fn temporary(root: &Path, kind: &str) -> Result<PathBuf> {
     sibling(root, &format!("{kind}-{}", std::process::id()))
-}
-
-/// Moves the finished `tmp` to `root`; an existing `root` is moved aside first and removed
-/// only once the new one is in place (and moved back if that fails).
-fn replace(tmp: &Path, root: &Path) -> Result<()> {
-    if std::fs::symlink_metadata(root).is_err() {
-        return std::fs::rename(tmp, root).map_err(|e| CoreError::io(root, e));
-    }
-    let old = temporary(root, "old")?;
-    std::fs::rename(root, &old).map_err(|e| CoreError::io(root, e))?;
-    if let Err(e) = std::fs::rename(tmp, root) {
-        let _ = std::fs::rename(&old, root);
-        let _ = std::fs::remove_dir_all(tmp);
-        return Err(CoreError::io(root, e));
-    }
-    std::fs::remove_dir_all(&old).map_err(|e| CoreError::io(&old, e))
 }
 
 fn validate(ds: &Dataset) -> Result<()> {

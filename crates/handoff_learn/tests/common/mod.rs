@@ -84,6 +84,7 @@ pub fn dataset(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let human = embodiment == Embodiment::Human;
     let info = DatasetInfo {
+        provenance: None,
         fps: 10,
         action_space: ActionSpace::Position,
         embodiment,

@@ -75,6 +75,7 @@ fn episode(rng: &mut ChaCha8Rng, steps: usize) -> Episode {
 pub fn demos(episodes: usize, steps: usize, seed: u64) -> Dataset {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let info = DatasetInfo {
+        provenance: None,
         fps: 10,
         action_space: ActionSpace::Position,
         embodiment: Embodiment::Robot,

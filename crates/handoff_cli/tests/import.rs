@@ -1,0 +1,239 @@
+//! The real-data path through the shipped binary, at toy size: a forearm video encoded by
+//! FFmpeg and a LeRobot v3.0 dataset written by LeRobot itself are imported, then the inverse
+//! model trains on the imported robot play, labels the imported human video, and BC trains on
+//! the imported robot demos plus the labeled video. Also the CLI's bad-input answers.
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn handoff(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_handoff"))
+        .args(args)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .expect("the handoff binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = handoff(args);
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "handoff {args:?} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn refused(args: &[&str], expected: &str) {
+    let out = handoff(args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "handoff {args:?} should fail");
+    assert!(
+        stderr.contains(expected),
+        "expected `{expected}` in:\n{stderr}"
+    );
+}
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A 4 s, 30 fps forearm clip of a texture sliding left (libx264).
+fn forearm_clip(path: &Path) {
+    let (w, h, frames) = (160u32, 120u32, 120usize);
+    let mut raw = Vec::new();
+    for n in 0..frames {
+        for y in 0..h {
+            for x in 0..w {
+                let u = (x as usize + 2 * n) as u32;
+                raw.extend_from_slice(&[
+                    ((u * 7) % 256) as u8,
+                    ((y * 5) % 256) as u8,
+                    (((u / 8 + y / 8) % 2) * 200) as u8,
+                ]);
+            }
+        }
+    }
+    let mut child = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            &format!("{w}x{h}"),
+            "-r",
+            "30",
+            "-i",
+            "pipe:0",
+        ])
+        .args([
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-preset",
+            "ultrafast",
+        ])
+        .arg(path)
+        .stdin(Stdio::piped())
+        .spawn()
+        .expect("ffmpeg is installed (README set-up)");
+    child.stdin.take().unwrap().write_all(&raw).unwrap();
+    assert!(child.wait().unwrap().success());
+}
+
+const MAPPING: &str = r#"
+camera = "observation.images.wrist"
+task = "cube_grasping"
+kind = "KIND"
+fps = 5
+[action]
+form = "delta"
+position = [0, 1, 2]
+max_step_m = 0.1
+[gripper]
+index = 6
+range = [0.0, 1.0]
+close_below = 0.5
+"#;
+
+#[test]
+fn imported_video_and_lerobot_data_train_label_and_train_bc() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name);
+    forearm_clip(&d("clip.mp4"));
+    let out = ok(&[
+        "import",
+        "video",
+        s(&d("clip.mp4")),
+        "--task",
+        "cube_grasping",
+        "--out",
+        s(&d("human")),
+    ]);
+    assert!(out.contains("1 episodes, 20 steps at 5 Hz"), "{out}");
+    let lerobot = repo("handoff_import/tests/fixtures/lerobot_v3_video");
+    for kind in ["play", "demo"] {
+        std::fs::write(d(&format!("{kind}.toml")), MAPPING.replace("KIND", kind)).unwrap();
+        ok(&[
+            "import",
+            "lerobot",
+            s(&lerobot),
+            "--mapping",
+            s(&d(&format!("{kind}.toml"))),
+            "--out",
+            s(&d(kind)),
+        ]);
+    }
+    let idm_config = repo("handoff_experiment/tests/toy_idm.toml");
+    let bc_config = repo("handoff_experiment/tests/toy_bc.toml");
+    ok(&[
+        "train-idm",
+        "--config",
+        s(&idm_config),
+        "--data",
+        s(&d("play")),
+        "--out",
+        s(&d("idm")),
+    ]);
+    let label = ok(&[
+        "label",
+        "--idm",
+        s(&d("idm")),
+        "--human",
+        s(&d("human")),
+        "--out",
+        s(&d("labeled")),
+    ]);
+    assert!(label.contains("20"), "{label}");
+    let labeled = handoff_core::Dataset::read(&d("labeled")).unwrap();
+    assert!(labeled.has_actions() && labeled.info.provenance.is_some());
+    ok(&[
+        "train-bc",
+        "--config",
+        s(&bc_config),
+        "--data",
+        &format!("{},{}", s(&d("demo")), s(&d("labeled"))),
+        "--out",
+        s(&d("bc")),
+    ]);
+    assert!(d("bc/model.safetensors").exists());
+}
+
+#[test]
+fn import_and_export_refuse_bad_input_and_leave_nothing_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name);
+    refused(
+        &[
+            "import",
+            "video",
+            s(&d("missing.mp4")),
+            "--task",
+            "t",
+            "--out",
+            s(&d("out")),
+        ],
+        "missing.mp4: no such file",
+    );
+    std::fs::write(d("bad.mp4"), b"garbage").unwrap();
+    refused(
+        &[
+            "import",
+            "video",
+            s(&d("bad.mp4")),
+            "--task",
+            "t",
+            "--out",
+            s(&d("out")),
+        ],
+        "bad.mp4",
+    );
+    std::fs::write(d("m.toml"), "camera = \"observation.images.nope\"\n[action]\nform = \"delta\"\nposition = [0, 1, 2]\nmax_step_m = 0.1\n[gripper]\nindex = 6\nrange = [0.0, 1.0]\nclose_below = 0.5\n").unwrap();
+    let lerobot = repo("handoff_import/tests/fixtures/lerobot_v3_video");
+    refused(
+        &[
+            "import",
+            "lerobot",
+            s(&lerobot),
+            "--mapping",
+            s(&d("m.toml")),
+            "--out",
+            s(&d("out")),
+        ],
+        "no feature `observation.images.nope`",
+    );
+    refused(
+        &[
+            "import",
+            "robomimic",
+            s(&d("missing.hdf5")),
+            "--out",
+            s(&d("out")),
+        ],
+        "missing.hdf5",
+    );
+    refused(
+        &["export", "lerobot", s(&lerobot), "--out", s(&d("out"))],
+        "convert it with `handoff import lerobot`",
+    );
+    assert!(!d("out").exists(), "nothing written");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert!(
+        left.iter()
+            .all(|n| !n.to_string_lossy().starts_with(".out")),
+        "no temporaries: {left:?}"
+    );
+}
