@@ -4,15 +4,18 @@
 # B-frames at ~16 Mbit/s) of MINUTES minutes, looped to an hour by stream copy, so making it
 # costs one short encode. Also times plain `ffmpeg` decoding of the same file, the floor.
 #
-# usage: scripts/bench_import.sh [MINUTES (default 2)] [HOURS (default 1)]
+# usage: scripts/bench_import.sh [CLIP_MINUTES (default 2)] [TOTAL_MINUTES (default 60)]
+# Measured on the 2-core development machine (16 Mbit/s noisy 1080p30): FFmpeg's decoder alone
+# needs ~15 s per minute of video (1.8 cores busy), handoff's import 1.04× that, so an hour
+# takes ~16 min: the decoder, not handoff, sets the pace.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 minutes=${1:-2}
-hours=${2:-1}
+total=${2:-60}
 work=${WORK:-/tmp/handoff_bench_import}
 mkdir -p "$work"
 clip="$work/clip_${minutes}min.mp4"
-long="$work/long_${hours}h.mp4"
+long="$work/long_${total}min.mp4"
 if [ ! -f "$clip" ]; then
   echo "encoding a ${minutes}-minute 1080p30 clip ..."
   ffmpeg -v error -y -f lavfi -i "testsrc2=size=1920x1080:rate=30,noise=alls=12:allf=t" \
@@ -20,8 +23,8 @@ if [ ! -f "$clip" ]; then
     -pix_fmt yuv420p "$clip"
 fi
 if [ ! -f "$long" ]; then
-  loops=$(( (hours * 60 + minutes - 1) / minutes - 1 ))
-  ffmpeg -v error -y -stream_loop "$loops" -i "$clip" -c copy -t $((hours * 3600)) "$long"
+  loops=$(( (total + minutes - 1) / minutes - 1 ))
+  ffmpeg -v error -y -stream_loop "$loops" -i "$clip" -c copy -t $((total * 60)) "$long"
 fi
 ffprobe -v error -select_streams v:0 -show_entries stream=codec_name,profile,width,height,r_frame_rate,nb_frames,bit_rate \
   -of default=nw=1 "$long" | tr '\n' ' '; echo

@@ -1,6 +1,9 @@
 //! `handoff experiment`: the paper's comparison, from one spec file, cached stage by stage.
 use anyhow::Result;
-use handoff_experiment::{report::terminal_text, run_experiment, ExperimentDir, ExperimentSpec};
+use handoff_experiment::{
+    recordings, report::terminal_text, run_experiment, ExperimentDir, ExperimentSpec,
+    RecordingsSpec,
+};
 use handoff_sim::Catalog;
 use std::path::PathBuf;
 
@@ -16,6 +19,9 @@ pub struct Args {
 
 /// Plans (validating everything before any work), runs or resumes, and prints the report.
 pub fn run(args: Args) -> Result<()> {
+    if RecordingsSpec::is_recordings_spec(&args.spec)? {
+        return run_recordings(args);
+    }
     let catalog = Catalog::builtin()?;
     let spec = ExperimentSpec::from_file(&args.spec)?;
     let out = args
@@ -32,6 +38,26 @@ pub fn run(args: Args) -> Result<()> {
         outcome.report.seconds,
         dir.file("report.md").display(),
         dir.file("report.html").display()
+    );
+    Ok(())
+}
+
+/// An experiment on imported recordings (`[[recordings]]` instead of `[[tasks]]`): trained,
+/// labeled and judged offline, no simulator.
+fn run_recordings(args: Args) -> Result<()> {
+    let spec = RecordingsSpec::from_file(&args.spec)?;
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("experiments").join(&spec.name));
+    let outcome = handoff_experiment::run_recordings(&spec, &args.spec, &out)?;
+    let dir = ExperimentDir::new(&out);
+    println!("{}", recordings::markdown(&outcome.report));
+    println!(
+        "{} stages ran, {} came from the cache, in {:.0} s. Report: {}",
+        outcome.ran.len(),
+        outcome.cached.len(),
+        outcome.report.seconds,
+        dir.file("report.md").display()
     );
     Ok(())
 }

@@ -106,10 +106,9 @@ range = [0.0, 1.0]
 close_below = 0.5
 "#;
 
-#[test]
-fn imported_video_and_lerobot_data_train_label_and_train_bc() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = |name: &str| dir.path().join(name);
+/// Imports the forearm clip as `human` and the LeRobot fixture as `play` and `demo`.
+fn import_all(dir: &Path) {
+    let d = |name: &str| dir.join(name);
     forearm_clip(&d("clip.mp4"));
     let out = ok(&[
         "import",
@@ -134,6 +133,13 @@ fn imported_video_and_lerobot_data_train_label_and_train_bc() {
             s(&d(kind)),
         ]);
     }
+}
+
+#[test]
+fn imported_video_and_lerobot_data_train_label_and_train_bc() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name);
+    import_all(dir.path());
     let idm_config = repo("handoff_experiment/tests/toy_idm.toml");
     let bc_config = repo("handoff_experiment/tests/toy_bc.toml");
     ok(&[
@@ -145,7 +151,7 @@ fn imported_video_and_lerobot_data_train_label_and_train_bc() {
         "--out",
         s(&d("idm")),
     ]);
-    let label = ok(&[
+    ok(&[
         "label",
         "--idm",
         s(&d("idm")),
@@ -154,9 +160,9 @@ fn imported_video_and_lerobot_data_train_label_and_train_bc() {
         "--out",
         s(&d("labeled")),
     ]);
-    assert!(label.contains("20"), "{label}");
     let labeled = handoff_core::Dataset::read(&d("labeled")).unwrap();
     assert!(labeled.has_actions() && labeled.info.provenance.is_some());
+    assert_eq!(labeled.num_frames(), 20);
     ok(&[
         "train-bc",
         "--config",
@@ -167,6 +173,48 @@ fn imported_video_and_lerobot_data_train_label_and_train_bc() {
         s(&d("bc")),
     ]);
     assert!(d("bc/model.safetensors").exists());
+}
+
+#[test]
+fn a_recordings_experiment_trains_labels_and_judges_offline_then_caches() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name);
+    import_all(dir.path());
+    let spec = format!(
+        "name = \"real\"\nseed = 1\nmethods = [\"robot\", \"robot_play\", \"ours\", \"no_mask\", \"no_grasp_state\"]\n[idm]\nconfig = \"{}\"\n[bc]\nconfig = \"{}\"\n[[recordings]]\ntask = \"cube_grasping\"\nrobot_demos = \"demo\"\nhuman_demos = \"human\"\nplay = \"play\"\nheld_out_fraction = 0.34\n",
+        s(&repo("handoff_experiment/tests/toy_idm.toml")),
+        s(&repo("handoff_experiment/tests/toy_bc.toml"))
+    );
+    std::fs::write(d("real.toml"), &spec).unwrap();
+    let out = ok(&["experiment", s(&d("real.toml")), "--out", s(&d("exp"))]);
+    assert!(
+        out.contains("2 robot demo episodes trained on, 1 held out"),
+        "{out}"
+    );
+    for label in [
+        "| robot |",
+        "| robot + play |",
+        "(ours) |",
+        "no mask |",
+        "no grasp state |",
+    ] {
+        assert!(out.contains(label), "{label} in {out}");
+    }
+    assert!(
+        out.contains("| masked | 20 |") && out.contains("| unmasked | 20 |"),
+        "{out}"
+    );
+    let again = ok(&["experiment", s(&d("real.toml")), "--out", s(&d("exp"))]);
+    assert!(again.contains("0 stages ran"), "{again}");
+    std::fs::write(
+        d("sim_only.toml"),
+        spec.replace("\"robot\", ", "\"ours_true_labels\", "),
+    )
+    .unwrap();
+    refused(
+        &["experiment", s(&d("sim_only.toml")), "--out", s(&d("exp2"))],
+        "ours_true_labels needs the simulator",
+    );
 }
 
 #[test]

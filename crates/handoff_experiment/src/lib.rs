@@ -29,6 +29,7 @@ mod method;
 mod pipeline;
 mod progress;
 pub mod rate;
+pub mod recordings;
 pub mod report;
 mod spec;
 pub mod stage;
@@ -38,6 +39,7 @@ pub use error::{ExperimentError, Result};
 pub use layout::ExperimentDir;
 pub use method::{Images, Method, Recipe, Source};
 pub use pipeline::{run_experiment, Outcome};
+pub use recordings::{run_recordings, RecordingsSpec};
 pub use spec::{
     CollectAmount, Collection, DataKind, ExperimentSpec, NetworkSpec, Plan, TaskPlan, TaskSpec,
 };

@@ -426,7 +426,7 @@ fn robot_and_human_variants(t: &TaskSpec) -> Vec<String> {
 }
 
 /// Reads a training config relative to the spec, applies the steps override and validates it.
-fn read_network<C>(
+pub(crate) fn read_network<C>(
     base: &Path,
     field: &str,
     spec: &NetworkSpec,

@@ -1,5 +1,6 @@
-//! The experiment presets shipped in `configs/experiments/` parse and pass planning.
-use handoff_experiment::ExperimentSpec;
+//! The experiment presets shipped in `configs/experiments/` parse and pass planning (the
+//! recordings spec: its checks before any work).
+use handoff_experiment::{ExperimentSpec, RecordingsSpec};
 use std::path::Path;
 
 #[test]
@@ -9,6 +10,12 @@ fn shipped_experiment_presets_plan() {
     let mut seen = vec![];
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
+        if RecordingsSpec::is_recordings_spec(&path).unwrap() {
+            let spec = RecordingsSpec::from_file(&path).unwrap();
+            spec.check(&path).unwrap_or_else(|e| panic!("{e}"));
+            seen.push(spec.name);
+            continue;
+        }
         let plan = ExperimentSpec::from_file(&path)
             .unwrap()
             .plan(&path, &catalog)
@@ -16,5 +23,5 @@ fn shipped_experiment_presets_plan() {
         seen.push(plan.name);
     }
     seen.sort();
-    assert_eq!(seen, ["paper", "quick"]);
+    assert_eq!(seen, ["paper", "quick", "recordings"]);
 }
