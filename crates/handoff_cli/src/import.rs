@@ -21,7 +21,7 @@ enum Source {
     /// Video files (mp4/mov/mkv: H.264, HEVC, AV1) or folders of numbered images from a forearm
     /// camera → a human-demo dataset (no actions; `handoff label` adds them).
     Video(VideoArgs),
-    /// A LeRobot v3.0 dataset (video or image features) → a handoff dataset, through a mapping file.
+    /// A LeRobot v3.0 or v2.1 dataset (video or image features) → a handoff dataset, through a mapping file.
     Lerobot(LerobotArgs),
     /// robomimic / robosuite HDF5 → a handoff robot dataset.
     Robomimic(RobomimicArgs),

@@ -1,4 +1,4 @@
-//! `handoff import lerobot`: a LeRobot v3.0 dataset as LeRobot writes it (video or image
+//! `handoff import lerobot`: a LeRobot v3.0 (or v2.1 / v2.0) dataset as LeRobot writes it (video or image
 //! features, any number of cameras, `action` and `observation.state` vectors of any width)
 //! into a handoff dataset, through a [`Mapping`] file.
 //!
@@ -11,6 +11,10 @@
 //! data/chunk-*/file-*.parquet              per frame: vectors, episode_index, frame_index
 //! videos/<key>/chunk-*/file-*.mp4          several episodes per file, one after the other
 //! ```
+//!
+//! v2.1 and v2.0 list episodes in `meta/episodes.jsonl` and give each episode its own data file
+//! (`data/chunk-*/episode_*.parquet`) and video (`videos/chunk-*/<key>/episode_*.mp4`); the
+//! paths come from the same `data_path` / `video_path` templates of `meta/info.json`.
 use crate::error::{ImportError, Result};
 use crate::ffmpeg::{self, Decode};
 use crate::mapping::{self, Mapping, SourceRows};
@@ -26,11 +30,24 @@ use std::path::{Path, PathBuf};
 /// The parts of `meta/info.json` the import reads.
 #[derive(Clone, Debug)]
 struct SourceInfo {
+    /// v3.0 (episodes share files) or v2.x (one file per episode).
+    layout: Layout,
+    /// Episodes per chunk folder (v2.x paths).
+    chunks_size: usize,
     fps: f64,
     data_path: String,
     video_path: Option<String>,
     /// Feature key → (dtype, shape).
     features: BTreeMap<String, (String, Vec<usize>)>,
+}
+
+/// The two on-disk layouts LeRobot has written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Layout {
+    /// v3.0: `meta/episodes/*.parquet`; several episodes per data file and per video file.
+    V3,
+    /// v2.0 / v2.1: `meta/episodes.jsonl`; one data file and one video per episode.
+    V2,
 }
 
 /// One row of `meta/episodes`.
@@ -39,9 +56,10 @@ struct SourceEpisode {
     index: usize,
     length: usize,
     task: String,
-    data_file: (usize, usize),
-    /// The camera's video file (chunk, file) and the episode's time range in it.
-    video: Option<((usize, usize), f64, f64)>,
+    /// The data file holding its rows (relative to the root).
+    data_file: PathBuf,
+    /// The camera's video file (relative to the root) and the episode's time range in it.
+    video: Option<(PathBuf, f64, f64)>,
 }
 
 /// One episode's per-frame values from the data files, in frame order.
@@ -70,11 +88,7 @@ pub fn import_lerobot(
 ) -> Result<(Dataset, ImportStats)> {
     let info = read_info(root)?;
     check_mapping(&info, mapping, mapping_path)?;
-    let episodes = read_episodes(
-        root,
-        &mapping.camera,
-        info.video_path.is_some() && is_video(&info, &mapping.camera),
-    )?;
+    let episodes = read_episodes(root, &info, &mapping.camera)?;
     let rows = read_rows(root, &info, mapping, &episodes)?;
     let mut stats = ImportStats::default();
     let (mut out, mut sources) = (Vec::new(), Vec::new());
@@ -103,11 +117,14 @@ fn read_info(root: &Path) -> Result<SourceInfo> {
     let text = std::fs::read_to_string(&path).map_err(|e| ImportError::io(&path, e))?;
     let json: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| ImportError::field(&path, "info.json", format!("not JSON: {e}")))?;
-    let version = json["codebase_version"].as_str().unwrap_or("");
-    if version != "v3.0" {
-        let reason = format!("is {version:?}; handoff reads LeRobot v3.0 (convert older datasets with LeRobot's `convert_dataset_v21_to_v30`)");
-        return Err(ImportError::field(&path, "codebase_version", reason));
-    }
+    let layout = match json["codebase_version"].as_str().unwrap_or("") {
+        "v3.0" => Layout::V3,
+        "v2.0" | "v2.1" => Layout::V2,
+        other => {
+            let reason = format!("is {other:?}; handoff reads LeRobot v3.0, v2.1 and v2.0");
+            return Err(ImportError::field(&path, "codebase_version", reason));
+        }
+    };
     let fps = json["fps"]
         .as_f64()
         .filter(|f| *f > 0.0)
@@ -135,6 +152,11 @@ fn read_info(root: &Path) -> Result<SourceInfo> {
         })
         .collect();
     Ok(SourceInfo {
+        layout,
+        chunks_size: json["chunks_size"]
+            .as_u64()
+            .filter(|c| *c > 0)
+            .unwrap_or(1000) as usize,
         fps,
         data_path: data_path.to_string(),
         video_path: json["video_path"].as_str().map(String::from),
@@ -210,16 +232,26 @@ fn parquet_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn read_episodes(root: &Path, camera: &str, video: bool) -> Result<Vec<SourceEpisode>> {
+fn read_episodes(root: &Path, info: &SourceInfo, camera: &str) -> Result<Vec<SourceEpisode>> {
+    let video = info.video_path.is_some() && is_video(info, camera);
     let mut episodes = Vec::new();
-    for path in parquet_files(&root.join("meta/episodes"))? {
-        for batch in read_parquet(&path)? {
-            episodes.extend(episodes_of(&batch, &path, camera, video)?);
+    let listed = match info.layout {
+        Layout::V3 => root.join("meta/episodes"),
+        Layout::V2 => root.join("meta/episodes.jsonl"),
+    };
+    match info.layout {
+        Layout::V3 => {
+            for path in parquet_files(&listed)? {
+                for batch in read_parquet(&path)? {
+                    episodes.extend(episodes_of(&batch, &path, info, camera, video)?);
+                }
+            }
         }
+        Layout::V2 => episodes = episodes_jsonl(&listed, info, camera, video)?,
     }
     if episodes.is_empty() {
         return Err(ImportError::field(
-            root.join("meta/episodes"),
+            listed,
             "episodes",
             "the dataset lists no episodes",
         ));
@@ -228,9 +260,56 @@ fn read_episodes(root: &Path, camera: &str, video: bool) -> Result<Vec<SourceEpi
     Ok(episodes)
 }
 
+/// v2.x: one JSON object per line (`episode_index`, `tasks`, `length`); each episode has its
+/// own data file and its own video, which starts at time 0.
+fn episodes_jsonl(
+    path: &Path,
+    info: &SourceInfo,
+    camera: &str,
+    video: bool,
+) -> Result<Vec<SourceEpisode>> {
+    let text = std::fs::read_to_string(path).map_err(|e| ImportError::io(path, e))?;
+    let mut episodes = Vec::new();
+    for (n, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let bad = |reason: String| ImportError::field(path, &format!("line {}", n + 1), reason);
+        let json: serde_json::Value =
+            serde_json::from_str(line).map_err(|e| bad(format!("not JSON: {e}")))?;
+        let int = |key: &str| {
+            json[key]
+                .as_u64()
+                .map(|v| v as usize)
+                .ok_or_else(|| bad(format!("no `{key}`")))
+        };
+        let (index, length) = (int("episode_index")?, int("length")?);
+        let chunk = (index / info.chunks_size).to_string();
+        let names = [
+            ("episode_chunk", chunk),
+            ("episode_index", index.to_string()),
+            ("video_key", camera.to_string()),
+        ];
+        let video_file = video.then(|| {
+            let rel = format_template(info.video_path.as_deref().unwrap_or_default(), &names);
+            (PathBuf::from(rel), 0.0, length as f64 / info.fps)
+        });
+        episodes.push(SourceEpisode {
+            index,
+            length,
+            task: json["tasks"][0].as_str().unwrap_or("").to_string(),
+            data_file: PathBuf::from(format_template(&info.data_path, &names)),
+            video: video_file,
+        });
+    }
+    Ok(episodes)
+}
+
 fn episodes_of(
     batch: &arrow::array::RecordBatch,
     path: &Path,
+    info: &SourceInfo,
     camera: &str,
     video: bool,
 ) -> Result<Vec<SourceEpisode>> {
@@ -263,15 +342,24 @@ fn episodes_of(
     } else {
         None
     };
+    let file_path = |template: &str, chunk: usize, file: usize| {
+        let names = [
+            ("chunk_index", chunk.to_string()),
+            ("file_index", file.to_string()),
+            ("video_key", camera.to_string()),
+        ];
+        PathBuf::from(format_template(template, &names))
+    };
+    let video_template = info.video_path.as_deref().unwrap_or_default();
     Ok((0..batch.num_rows())
         .map(|r| SourceEpisode {
             index: index[r],
             length: length[r],
             task: tasks[r].clone(),
-            data_file: (chunk[r], file[r]),
+            data_file: file_path(&info.data_path, chunk[r], file[r]),
             video: video_cols
                 .as_ref()
-                .map(|(c, f, from, to)| ((c[r], f[r]), from[r], to[r])),
+                .map(|(c, f, from, to)| (file_path(video_template, c[r], f[r]), from[r], to[r])),
         })
         .collect())
 }
@@ -311,18 +399,11 @@ fn read_rows(
     mapping: &Mapping,
     episodes: &[SourceEpisode],
 ) -> Result<BTreeMap<usize, EpisodeRows>> {
-    let mut files: Vec<(usize, usize)> = episodes.iter().map(|e| e.data_file).collect();
+    let mut files: Vec<&PathBuf> = episodes.iter().map(|e| &e.data_file).collect();
     files.sort();
     files.dedup();
     let mut rows: BTreeMap<usize, Vec<(usize, EpisodeRow)>> = BTreeMap::new();
-    for (chunk, file) in files {
-        let rel = format_template(
-            &info.data_path,
-            &[
-                ("chunk_index", chunk.to_string()),
-                ("file_index", file.to_string()),
-            ],
-        );
+    for rel in files {
         let path = root.join(rel);
         for batch in read_parquet(&path)? {
             for (episode, frame, row) in rows_of(&batch, &path, info, mapping)? {
@@ -432,7 +513,8 @@ fn convert_episode(
     };
     let (start_s, end_s) = ep
         .video
-        .map_or((0.0, n as f64 / info.fps), |(_, from, to)| (from, to));
+        .as_ref()
+        .map_or((0.0, n as f64 / info.fps), |(_, from, to)| (*from, *to));
     let source = EpisodeSource {
         file: root.display().to_string(),
         key: Some(format!("episode_index={}", ep.index)),
@@ -474,7 +556,7 @@ fn episode_frames(
     rows: &EpisodeRows,
     picked: &[usize],
 ) -> Result<Vec<Frame>> {
-    let Some(((chunk, file), from, to)) = ep.video else {
+    let Some((video, from, to)) = &ep.video else {
         return picked
             .iter()
             .map(|&j| {
@@ -488,16 +570,8 @@ fn episode_frames(
             })
             .collect();
     };
-    let template = info.video_path.as_deref().unwrap_or_default();
-    let rel = format_template(
-        template,
-        &[
-            ("video_key", mapping.camera.clone()),
-            ("chunk_index", chunk.to_string()),
-            ("file_index", file.to_string()),
-        ],
-    );
-    let path = root.join(rel);
+    let (from, to) = (*from, *to);
+    let path = root.join(video);
     let frames = ffmpeg::decode(&Decode {
         path: &path,
         start_s: from,

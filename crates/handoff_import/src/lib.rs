@@ -4,7 +4,7 @@
 //!   webcams write them) or folders of numbered images from a forearm camera → a human-demo
 //!   dataset, resampled to the dataset rate by timestamp, centre-cropped and area-resized to
 //!   100 × 100, one episode per file or per entry of a cut list.
-//! - [`lerobot::import_lerobot`]: a LeRobot v3.0 dataset (video or image features, any camera
+//! - [`lerobot::import_lerobot`]: a LeRobot v3.0 (or v2.1 / v2.0) dataset (video or image features, any camera
 //!   count, vectors of any width) → a handoff dataset, through a [`Mapping`] file that names
 //!   the wrist camera and how the action maps to handoff's action space.
 //! - `robomimic::import_robomimic` (feature `robomimic`, on by default; needs the HDF5 C

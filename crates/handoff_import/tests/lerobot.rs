@@ -47,8 +47,20 @@ fn source_action(i: usize, e: usize) -> [f64; 3] {
 
 #[test]
 fn a_lerobot_video_dataset_becomes_a_robot_dataset_at_five_hz() {
+    converts_the_fixture("lerobot_v3_video", 20.0 / 30.0);
+}
+
+/// The same content written by LeRobot 0.3.3 in the v2.1 layout (one file per episode).
+#[test]
+fn a_lerobot_v21_video_dataset_converts_the_same() {
+    converts_the_fixture("lerobot_v21_video", 0.0);
+}
+
+/// Checks the conversion of a fixture; `episode_1_start_s` is where episode 1 starts in its
+/// video file (v3.0 concatenates episodes, v2.1 gives each its own file).
+fn converts_the_fixture(name: &str, episode_1_start_s: f64) {
     let dir = tempfile::tempdir().unwrap();
-    let root = fixture("lerobot_v3_video");
+    let root = fixture(name);
     let (m, path) = mapping(dir.path(), DELTA);
     let (ds, stats) = import_lerobot(&root, &m, &path, &mut |_, _| {}).unwrap();
     assert_eq!(stats.source_frames, 20 + 31 + 15);
@@ -92,7 +104,11 @@ fn a_lerobot_video_dataset_becomes_a_robot_dataset_at_five_hz() {
     }
     assert_eq!(ds.episodes[1].task, "cube_grasping");
     let src = &ds.info.provenance.as_ref().unwrap().episodes[1];
-    assert!((src.start_s - 20.0 / 30.0).abs() < 1e-6 && (src.end_s - 1.7).abs() < 1e-6);
+    assert!((src.start_s - episode_1_start_s).abs() < 1e-6, "{src:?}");
+    assert!(
+        (src.end_s - src.start_s - 31.0 / 30.0).abs() < 1e-6,
+        "{src:?}"
+    );
     // And it writes as an ordinary handoff dataset.
     ds.write(
         &dir.path().join("robot"),
@@ -240,11 +256,11 @@ fn truncated_data_and_video_files_are_errors_naming_the_file() {
     let info = root.join("meta/info.json");
     let text = std::fs::read_to_string(&info)
         .unwrap()
-        .replace("\"v3.0\"", "\"v2.1\"");
+        .replace("\"v3.0\"", "\"v1.6\"");
     std::fs::write(&info, text).unwrap();
     let err = import(&root, dir.path(), DELTA).unwrap_err().to_string();
     assert!(
-        err.contains("codebase_version") && err.contains("v2.1"),
+        err.contains("codebase_version") && err.contains("v1.6"),
         "{err}"
     );
 }
