@@ -171,9 +171,18 @@ fn run_video(a: VideoArgs) -> Result<()> {
         variable_rate: a.variable_rate,
     };
     let started = Instant::now();
-    let ds = with_progress("decoding", |p| {
-        handoff_import::video::import_video(&opts, p)
-    })?;
+    let bar = ProgressBar::new(0);
+    let style = "{spinner} decoding {msg} [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta})";
+    bar.set_style(
+        ProgressStyle::with_template(style).unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let ds = handoff_import::video::import_video(&opts, &mut |p| {
+        bar.set_message(format!("episode {}/{}", p.episode + 1, p.episodes));
+        bar.set_length(p.steps as u64);
+        bar.set_position(p.step as u64);
+    });
+    bar.finish_and_clear();
+    let ds = ds?;
     finish(&ds, &a.output, &inputs, started, "")
 }
 

@@ -4,11 +4,12 @@
 //! <out>/handoff_output.json                            marker: an experiment folder
 //! <out>/data/<task>/{robot_demos,human_demos,play}/   collected datasets (LeRobot v3.0)
 //! <out>/data/<task>/robot_all_variants/                diagnostic robot demos in every variant
+//! <out>/data/<task>/robot_demos_split/{train,held_out}/ recordings: imported robot demos, split
 //! <out>/idm/<task>/{masked,unmasked}/                  inverse-model run folders
 //! <out>/labeled/<task>/{masked,unmasked}/              labeled human data (dataset/) + label report
 //! <out>/labeled/<task>/true_labels/dataset/            human data with the simulator's true labels
 //! <out>/bc/<task>/<method>/                            BC run folders
-//! <out>/bc/<task>/<method>/eval/                       rollouts.json and rollout GIFs
+//! <out>/bc/<task>/<method>/eval/                       rollouts.json and rollout GIFs (recordings: offline.json)
 //! <out>/rollouts.json                                  every rollout of the experiment
 //! <out>/report.{md,html,json}, bar_plot.svg            the report
 //! ```
@@ -88,6 +89,12 @@ impl ExperimentDir {
     /// A collected dataset.
     pub fn data(&self, task: &str, data: DataKind) -> PathBuf {
         self.root.join("data").join(task).join(data.name())
+    }
+
+    /// The imported robot demos of a recordings experiment, split into `train/` and
+    /// `held_out/` (the offline evaluation's episodes).
+    pub fn robot_split(&self, task: &str) -> PathBuf {
+        self.root.join("data").join(task).join("robot_demos_split")
     }
 
     /// An inverse-model run folder.

@@ -326,7 +326,13 @@ fn run_stage(
     Ok(stage)
 }
 
-const DATASET_OUTPUTS: &[&str] = &["meta/info.json", "data"];
+/// The split stage's folder holds `train/` and `held_out/`.
+const SPLIT_OUTPUTS: &[&str] = &[
+    "train/meta/info.json",
+    "train/data",
+    "held_out/meta/info.json",
+    "held_out/data",
+];
 const LABEL_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data", LABEL_STATS_FILE];
 const OFFLINE_OUTPUTS: &[&str] = &[OFFLINE_FILE];
 const LABEL_STATS_FILE: &str = "label_stats.json";
@@ -344,13 +350,13 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
     let task = r.task.as_str();
     let robot_key = dataset_key(&r.robot_demos)?;
     let split_inputs = (&robot_key, r.held_out_fraction);
-    let train_dir = dir.root().join("data").join(task).join("robot_demos");
-    let held_dir = dir.root().join("data").join(task).join("robot_held_out");
+    let split_dir = dir.robot_split(task);
+    let (train_dir, held_dir) = (split_dir.join("train"), split_dir.join("held_out"));
     let split = run_stage(
         log,
         format!("{task}: split robot demos"),
-        Stage::new(train_dir.clone(), &split_inputs, DATASET_OUTPUTS)?,
-        |out| split_robot_demos(&r.robot_demos, r.held_out_fraction, out, &held_dir),
+        Stage::new(split_dir.clone(), &split_inputs, SPLIT_OUTPUTS)?,
+        |_| split_robot_demos(&r.robot_demos, r.held_out_fraction, &train_dir, &held_dir),
     )?;
     let play_key = r.play.as_deref().map(dataset_key).transpose()?;
     let human_key = r.human_demos.as_deref().map(dataset_key).transpose()?;

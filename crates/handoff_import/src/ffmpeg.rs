@@ -47,13 +47,28 @@ impl VideoProbe {
 
 /// Reads the stream header and every packet's timestamp (demuxing only, no decoding).
 pub fn probe(path: &Path) -> Result<VideoProbe> {
+    let json = ffprobe(
+        path,
+        "stream=width,height,codec_name,r_frame_rate:packet=pts_time,dts_time",
+    )?;
+    parse_probe(path, &json)
+}
+
+/// ffprobe's JSON answer about the first video stream: the `entries` asked for.
+fn ffprobe(path: &Path, entries: &str) -> Result<Vec<u8>> {
     if !path.is_file() {
         return Err(ImportError::video(path, "no such file"));
     }
     let output = run_to_end(
         Command::new("ffprobe")
-            .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
-            .arg("stream=width,height,codec_name,r_frame_rate:packet=pts_time,dts_time")
+            .args([
+                "-v",
+                "error",
+                "-select_streams",
+                "v:0",
+                "-show_entries",
+                entries,
+            ])
             .args(["-of", "json"])
             .arg(path),
         "ffprobe",
@@ -62,7 +77,36 @@ pub fn probe(path: &Path) -> Result<VideoProbe> {
     if !output.status.success() {
         return Err(ImportError::video(path, last_lines(&output.stderr)));
     }
-    parse_probe(path, &output.stdout)
+    Ok(output.stdout)
+}
+
+/// What the container's header says, read without touching the packets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Header {
+    /// The stream's nominal frame rate.
+    pub nominal_fps: f64,
+    /// The container's duration in seconds (0 when it does not say).
+    pub duration_s: f64,
+}
+
+/// Reads the first video stream's nominal rate and the duration from the header (instant,
+/// whatever the file's length), for decoding to start while [`probe`] reads every packet.
+pub fn probe_header(path: &Path) -> Result<Header> {
+    let json = ffprobe(path, "stream=r_frame_rate:format=duration")?;
+    let value: serde_json::Value = serde_json::from_slice(&json)
+        .map_err(|e| ImportError::video(path, format!("ffprobe printed invalid JSON: {e}")))?;
+    let nominal_fps = value["streams"][0]["r_frame_rate"]
+        .as_str()
+        .and_then(parse_rate)
+        .ok_or_else(|| ImportError::video(path, "it has no video stream with a frame rate"))?;
+    let duration_s = value["format"]["duration"]
+        .as_str()
+        .and_then(|d| d.parse::<f64>().ok())
+        .unwrap_or(0.0);
+    Ok(Header {
+        nominal_fps,
+        duration_s,
+    })
 }
 
 fn parse_probe(path: &Path, json: &[u8]) -> Result<VideoProbe> {
@@ -126,9 +170,10 @@ pub struct Decode<'a> {
     pub size: u32,
 }
 
-/// Decodes `request` into square RGB frames. Decoding stops at the first corrupt packet
-/// (`-xerror`): a truncated or damaged file is an error naming the file, not a shorter episode.
-pub fn decode(request: &Decode) -> Result<Vec<Frame>> {
+/// Decodes `request` into square RGB frames, calling `on_frame(frames so far)` as they arrive.
+/// Decoding stops at the first corrupt packet (`-xerror`): a truncated or damaged file is an
+/// error naming the file, not a shorter episode.
+pub fn decode(request: &Decode, on_frame: &mut dyn FnMut(usize)) -> Result<Vec<Frame>> {
     let mut command = Command::new("ffmpeg");
     command.args(["-nostdin", "-hide_banner", "-v", "error", "-xerror"]);
     if request.start_s > 0.0 {
@@ -152,7 +197,7 @@ pub fn decode(request: &Decode) -> Result<Vec<Frame>> {
         .args(["-f", "rawvideo", "pipe:1"]);
     let mut child = spawn(&mut command, "ffmpeg", "decode video", false)?;
     let stderr = drain_stderr(&mut child);
-    let frames = read_frames(&mut child, request.size);
+    let frames = read_frames(&mut child, request.size, on_frame);
     let (status, stderr) = finish(child, stderr, "ffmpeg")?;
     let frames = frames.map_err(|e| ImportError::io(request.path, e))?;
     if !status.success() {
@@ -174,7 +219,11 @@ fn nearest_shift_s(fps: f64, source_fps: f64) -> f64 {
     (0.5 / fps - 0.5 / source_fps).max(0.0)
 }
 
-fn read_frames(child: &mut Child, size: u32) -> std::io::Result<Vec<Frame>> {
+fn read_frames(
+    child: &mut Child,
+    size: u32,
+    on_frame: &mut dyn FnMut(usize),
+) -> std::io::Result<Vec<Frame>> {
     let Some(stdout) = child.stdout.as_mut() else {
         return Ok(Vec::new());
     };
@@ -193,6 +242,7 @@ fn read_frames(child: &mut Child, size: u32) -> std::io::Result<Vec<Frame>> {
             _ => {
                 let frame = Frame::new(size, size, pixels).map_err(std::io::Error::other)?;
                 frames.push(frame);
+                on_frame(frames.len());
             }
         }
     }

@@ -572,14 +572,17 @@ fn episode_frames(
     };
     let (from, to) = (*from, *to);
     let path = root.join(video);
-    let frames = ffmpeg::decode(&Decode {
-        path: &path,
-        start_s: from,
-        duration_s: Some(to - from),
-        fps: mapping.fps as f64,
-        source_fps: info.fps,
-        size: IMAGE_SIZE,
-    })?;
+    let frames = ffmpeg::decode(
+        &Decode {
+            path: &path,
+            start_s: from,
+            duration_s: Some(to - from),
+            fps: mapping.fps as f64,
+            source_fps: info.fps,
+            size: IMAGE_SIZE,
+        },
+        &mut |_| {},
+    )?;
     if frames.len() + 1 < picked.len() {
         let reason = format!("episode {} ({from:.3}–{to:.3} s) decoded to {} frames where its {} data rows promise {}: truncated?", ep.index, frames.len(), ep.length, picked.len());
         return Err(ImportError::video(&path, reason));

@@ -138,11 +138,21 @@ fn cut_of(path: &Path, base: &Path, i: usize, entry: &CutEntry) -> Result<Cut> {
     })
 }
 
-/// Converts the sources into a human-demo dataset; `on_episode(done, total)` reports progress.
-pub fn import_video(
-    opts: &VideoImport,
-    on_episode: &mut dyn FnMut(usize, usize),
-) -> Result<Dataset> {
+/// Where an import is: episode `episode` of `episodes` (from 0), step `step` of its `steps`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Progress {
+    /// The episode being decoded.
+    pub episode: usize,
+    /// Episodes in all.
+    pub episodes: usize,
+    /// Steps decoded of this episode.
+    pub step: usize,
+    /// Steps this episode will have.
+    pub steps: usize,
+}
+
+/// Converts the sources into a human-demo dataset; `on_progress` reports every decoded step.
+pub fn import_video(opts: &VideoImport, on_progress: &mut dyn FnMut(Progress)) -> Result<Dataset> {
     if opts.fps == 0 {
         return Err(ImportError::field("--fps", "fps", "must be at least 1"));
     }
@@ -150,11 +160,18 @@ pub fn import_video(
     let mut episodes = Vec::with_capacity(cuts.len());
     let mut sources = Vec::with_capacity(cuts.len());
     for (i, cut) in cuts.iter().enumerate() {
-        let (frames, source) = import_cut(opts, cut)?;
+        let mut report = |step, steps| {
+            on_progress(Progress {
+                episode: i,
+                episodes: cuts.len(),
+                step,
+                steps,
+            })
+        };
+        let (frames, source) = import_cut(opts, cut, &mut report)?;
         let variant = cut.variant.clone().unwrap_or_else(|| opts.variant.clone());
         episodes.push(episode(&opts.task, &variant, frames));
         sources.push(source);
-        on_episode(i + 1, cuts.len());
     }
     Ok(Dataset {
         info: dataset_info(opts, &episodes, sources),
@@ -186,22 +203,42 @@ fn plan(opts: &VideoImport) -> Result<Vec<Cut>> {
     Ok(cuts)
 }
 
-/// The frames of one cut at the dataset rate, and where they came from.
-fn import_cut(opts: &VideoImport, cut: &Cut) -> Result<(Vec<Frame>, EpisodeSource)> {
+/// The frames of one cut at the dataset rate, and where they came from; `report(step, steps)`
+/// follows the decoding.
+fn import_cut(
+    opts: &VideoImport,
+    cut: &Cut,
+    report: &mut dyn FnMut(usize, usize),
+) -> Result<(Vec<Frame>, EpisodeSource)> {
     if cut.source.is_dir() {
-        return import_image_folder(opts, cut);
+        let (frames, source) = import_image_folder(opts, cut)?;
+        report(frames.len(), frames.len());
+        return Ok((frames, source));
     }
-    let probe = ffmpeg::probe(&cut.source)?;
-    let end_s = check_video(opts, cut, &probe)?;
-    let steps = expected_steps(cut.start_s, end_s, opts.fps);
-    let frames = ffmpeg::decode(&Decode {
+    // Decoding starts at once; every packet's timestamp is read beside it and checked after.
+    let header = ffmpeg::probe_header(&cut.source)?;
+    let guess_end = cut
+        .end_s
+        .unwrap_or(header.duration_s)
+        .min(header.duration_s);
+    let guess = expected_steps(cut.start_s, guess_end, opts.fps);
+    let request = Decode {
         path: &cut.source,
         start_s: cut.start_s,
-        duration_s: Some(end_s - cut.start_s),
+        duration_s: cut.end_s.map(|end| end - cut.start_s),
         fps: opts.fps as f64,
-        source_fps: probe.nominal_fps,
+        source_fps: header.nominal_fps,
         size: IMAGE_SIZE,
-    })?;
+    };
+    let (probe, frames) = std::thread::scope(|s| {
+        let probe = s.spawn(|| ffmpeg::probe(&cut.source));
+        let frames = ffmpeg::decode(&request, &mut |k| report(k.min(guess), guess));
+        (probe.join().expect("the probe thread panicked"), frames)
+    });
+    let probe = probe?;
+    let end_s = check_video(opts, cut, &probe)?;
+    let steps = expected_steps(cut.start_s, end_s, opts.fps);
+    let frames = frames?;
     let frames = check_count(&cut.source, frames, steps)?;
     let source = EpisodeSource {
         file: cut.source.display().to_string(),

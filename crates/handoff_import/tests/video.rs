@@ -22,7 +22,7 @@ fn opts(sources: Vec<PathBuf>) -> VideoImport {
 }
 
 fn import(o: &VideoImport) -> handoff_import::Result<Dataset> {
-    import_video(o, &mut |_, _| {})
+    import_video(o, &mut |_| {})
 }
 
 /// Step `k` of an episode starting at source frame `first` must show source frame
