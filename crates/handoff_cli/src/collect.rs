@@ -10,7 +10,8 @@ use std::time::Instant;
 /// Arguments of `handoff collect`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Task name (see `configs/tasks/`), e.g. `cube_grasping`.
+    /// Task name (see `configs/tasks/`), e.g. `cube_grasping`, or the path of a task file
+    /// (`my_task.toml`): tasks are data, so a new one needs no rebuild.
     #[arg(long)]
     task: String,
     /// Variant(s) to collect in, comma-separated; episodes cycle through them. Default: all of the task's variants.
@@ -69,14 +70,18 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         WriteMode::CreateNew
     };
-    let inputs: Vec<&Path> = args.task_files.iter().map(PathBuf::as_path).collect();
+    let mut inputs: Vec<&Path> = args.task_files.iter().map(PathBuf::as_path).collect();
+    if handoff_sim::is_task_file(&args.task) {
+        inputs.push(Path::new(&args.task));
+    }
     // Checked again under the output lock when writing; here to fail before simulating.
     Dataset::check_target(&args.out, mode, &inputs)?;
     let mut catalog = Catalog::builtin()?;
     for file in &args.task_files {
         catalog.load_file(file)?;
     }
-    let task = catalog.task(&args.task)?;
+    let task_name = catalog.resolve(&args.task, Path::new(""))?;
+    let task = catalog.task(&task_name)?;
     let variants: Vec<String> = if args.variants.is_empty() {
         task.variant_names().into_iter().map(String::from).collect()
     } else {
@@ -96,7 +101,7 @@ pub fn run(args: Args) -> Result<()> {
         (None, None) => bail!("say how much to collect: --episodes N or --steps N"),
     };
     let names: Vec<&str> = variants.iter().map(String::as_str).collect();
-    let request = CollectRequest::new(&args.task, &names, embodiment, kind, amount, args.seed);
+    let request = CollectRequest::new(&task_name, &names, embodiment, kind, amount, args.seed);
     let started = Instant::now();
     let bar = progress(amount);
     let episodes = handoff_sim::collect(&catalog, &request, &|ep: &Episode| match amount {
@@ -111,7 +116,7 @@ pub fn run(args: Args) -> Result<()> {
         action_space: task.action_space,
         embodiment,
         kind,
-        task: args.task.clone(),
+        task: task_name.clone(),
         variants,
         camera: handoff_sim::camera_info(embodiment),
     };

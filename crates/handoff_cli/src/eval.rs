@@ -2,7 +2,7 @@
 use anyhow::Result;
 use handoff_experiment::eval::{run_eval, EvalSpec};
 use handoff_sim::Catalog;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `handoff eval`.
 #[derive(clap::Args)]
@@ -10,7 +10,7 @@ pub struct Args {
     /// The BC run folder (from `handoff train-bc`).
     #[arg(long)]
     policy: PathBuf,
-    /// Task name.
+    /// Task name, or the path of a task file (`my_task.toml`).
     #[arg(long)]
     task: String,
     /// Variants to evaluate in (comma-separated; default: all of the task's).
@@ -32,15 +32,16 @@ pub struct Args {
 
 /// Rolls out, writes records and GIFs, prints success rate ± standard error per variant.
 pub fn run(args: Args) -> Result<()> {
-    let catalog = Catalog::builtin()?;
+    let mut catalog = Catalog::builtin()?;
+    let task_name = catalog.resolve(&args.task, Path::new(""))?;
     let variants = if args.variants.is_empty() {
-        let task = catalog.task(&args.task)?;
+        let task = catalog.task(&task_name)?;
         task.variant_names().into_iter().map(String::from).collect()
     } else {
         args.variants
     };
     let spec = EvalSpec {
-        task: args.task,
+        task: task_name,
         variants,
         trials: args.trials,
         seed: args.seed,

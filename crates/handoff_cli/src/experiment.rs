@@ -22,12 +22,12 @@ pub fn run(args: Args) -> Result<()> {
     if RecordingsSpec::is_recordings_spec(&args.spec)? {
         return run_recordings(args);
     }
-    let catalog = Catalog::builtin()?;
+    let mut catalog = Catalog::builtin()?;
     let spec = ExperimentSpec::from_file(&args.spec)?;
     let out = args
         .out
         .unwrap_or_else(|| PathBuf::from("experiments").join(&spec.name));
-    let plan = spec.plan(&args.spec, &catalog)?;
+    let plan = spec.plan(&args.spec, &mut catalog)?;
     let outcome = run_experiment(&plan, &catalog, &out)?;
     let dir = ExperimentDir::new(&out);
     println!("{}", terminal_text(&outcome.report));

@@ -1,7 +1,10 @@
 //! The real `handoff` binary on broken or dangerous input: each case must fail with a clear
 //! error (exit code ≠ 0, a distinctive message, no panic) and leave every file that was there
 //! before byte for byte as it was. Datasets are toy-sized (a few play steps).
+mod common;
+
 use arrow::array::{Array, ArrayRef, BinaryArray, FixedSizeListArray, Float32Array, StructArray};
+use common::handoff;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use std::collections::BTreeMap;
@@ -10,14 +13,6 @@ use std::process::{Command, Output};
 use std::sync::Arc;
 
 const DATA_FILE: &str = "data/chunk-000/file-000.parquet";
-
-fn handoff(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_handoff"))
-        .args(args)
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .expect("the handoff binary runs")
-}
 
 fn text(path: &Path) -> &str {
     path.to_str().expect("temporary paths are UTF-8")

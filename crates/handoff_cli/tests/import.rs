@@ -2,46 +2,12 @@
 //! FFmpeg and a LeRobot v3.0 dataset written by LeRobot itself are imported, then the inverse
 //! model trains on the imported robot play, labels the imported human video, and BC trains on
 //! the imported robot demos plus the labeled video. Also the CLI's bad-input answers.
+mod common;
+
+use common::{ok, refused, repo, s};
 use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-
-fn handoff(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_handoff"))
-        .args(args)
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .expect("the handoff binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = handoff(args);
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(
-        out.status.success(),
-        "handoff {args:?} failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
-
-fn refused(args: &[&str], expected: &str) {
-    let out = handoff(args);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "handoff {args:?} should fail");
-    assert!(
-        stderr.contains(expected),
-        "expected `{expected}` in:\n{stderr}"
-    );
-}
-
-fn repo(path: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use std::path::Path;
+use std::process::{Command, Stdio};
 
 /// A 4 s, 30 fps forearm clip of a texture sliding left (libx264).
 fn forearm_clip(path: &Path) {

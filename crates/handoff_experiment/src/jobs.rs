@@ -65,6 +65,8 @@ enum Inputs<'a> {
         collection: &'a Collection,
         play_episode_steps: usize,
         sim_revision: u32,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        task_file: Option<&'a str>,
     },
     TrainIdm {
         config: &'a IdmTrainConfig,
@@ -85,6 +87,8 @@ enum Inputs<'a> {
     Evaluate {
         bc: &'a str,
         eval: &'a EvalSpec,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        task_file: Option<&'a str>,
     },
 }
 
@@ -388,6 +392,7 @@ impl TaskJobs<'_> {
             collection,
             play_episode_steps: handoff_sim::PLAY_EPISODE_STEPS,
             sim_revision: handoff_sim::SIM_REVISION,
+            task_file: self.task.task_file.as_deref(),
         };
         let dir = self.dir.data(&self.task.task, data);
         let stage = Stage::new(dir, &inputs, DATASET_OUTPUTS)?;
@@ -461,6 +466,7 @@ impl TaskJobs<'_> {
         let inputs = Inputs::Evaluate {
             bc: &bc.key,
             eval: spec,
+            task_file: self.task.task_file.as_deref(),
         };
         let dir = self.dir.eval(&self.task.task, method);
         let stage = Stage::new(dir, &inputs, EVAL_OUTPUTS)?;
@@ -543,11 +549,11 @@ mod tests {
     use crate::spec::ExperimentSpec;
 
     fn toy_jobs() -> Vec<Job> {
-        let catalog = Catalog::builtin().unwrap();
+        let mut catalog = Catalog::builtin().unwrap();
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/toy.toml");
         let plan = ExperimentSpec::from_file(&path)
             .unwrap()
-            .plan(&path, &catalog)
+            .plan(&path, &mut catalog)
             .unwrap();
         plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap()
     }
@@ -654,11 +660,11 @@ mod tests {
 
     #[test]
     fn the_paper_methods_plan_the_stages_they_planned_before_the_diagnostics() {
-        let catalog = Catalog::builtin().unwrap();
+        let mut catalog = Catalog::builtin().unwrap();
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/toy.toml");
         let mut plan = ExperimentSpec::from_file(&path)
             .unwrap()
-            .plan(&path, &catalog)
+            .plan(&path, &mut catalog)
             .unwrap();
         let all = plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap();
         plan.methods.retain(|m| !m.is_diagnostic());
@@ -678,11 +684,11 @@ mod tests {
 
     #[test]
     fn a_spec_without_human_methods_collects_no_human_data() {
-        let catalog = Catalog::builtin().unwrap();
+        let mut catalog = Catalog::builtin().unwrap();
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/toy.toml");
         let mut plan = ExperimentSpec::from_file(&path)
             .unwrap()
-            .plan(&path, &catalog)
+            .plan(&path, &mut catalog)
             .unwrap();
         plan.methods = vec![Method::Robot];
         let jobs = plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap();

@@ -12,9 +12,9 @@
 //! ```no_run
 //! use handoff_experiment::{run_experiment, ExperimentSpec};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! let catalog = handoff_sim::Catalog::builtin()?;
+//! let mut catalog = handoff_sim::Catalog::builtin()?;
 //! let path = std::path::Path::new("configs/experiments/quick.toml");
-//! let plan = ExperimentSpec::from_file(path)?.plan(path, &catalog)?;
+//! let plan = ExperimentSpec::from_file(path)?.plan(path, &mut catalog)?;
 //! let outcome = run_experiment(&plan, &catalog, std::path::Path::new("experiments/quick"))?;
 //! println!("{}", handoff_experiment::report::terminal_text(&outcome.report));
 //! # Ok(()) }

@@ -24,7 +24,8 @@ pub struct NetworkSpec {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TaskSpec {
-    /// Task name from the catalog.
+    /// Task name from the catalog, or the path of a task file (ending in `.toml`, relative to
+    /// the spec file).
     pub task: String,
     /// The one variant the robot demos are collected in.
     pub robot_variant: String,
@@ -176,6 +177,9 @@ pub struct Collection {
 pub struct TaskPlan {
     /// Task name.
     pub task: String,
+    /// For a task loaded from a file, the FNV-1a hash of the file's text (hex): collection and
+    /// evaluation stages key on it, so editing the file reruns them. `None` for builtin tasks.
+    pub task_file: Option<String>,
     /// The variant of the robot demos.
     pub robot_variant: String,
     /// Every dataset it may collect, in [`DataKind::ALL`] order.
@@ -256,7 +260,8 @@ impl ExperimentSpec {
 
     /// Checks every name against the catalog, reads and validates both training configs (with
     /// the steps overrides) against every task's images and actions, before any work is done.
-    pub fn plan(self, path: &Path, catalog: &Catalog) -> Result<Plan> {
+    /// Task files named by `task` are loaded into `catalog` (the stages then key on their text).
+    pub fn plan(self, path: &Path, catalog: &mut Catalog) -> Result<Plan> {
         let bad = |reason: String| ExperimentError::Spec {
             path: path.into(),
             reason,
@@ -294,7 +299,14 @@ impl ExperimentSpec {
             tasks: vec![],
         };
         for t in &self.tasks {
-            let task = self.task_plan(t, &plan, catalog).map_err(bad)?;
+            let name = catalog
+                .resolve(&t.task, base)
+                .map_err(|e| bad(format!("tasks: {e}")))?;
+            let t = TaskSpec {
+                task: name,
+                ..t.clone()
+            };
+            let task = self.task_plan(&t, &plan, catalog).map_err(bad)?;
             plan.tasks.push(task);
         }
         if plan.tasks.is_empty() {
@@ -363,6 +375,9 @@ impl ExperimentSpec {
         check_networks(plan, &t.task, task.action_space.dim())?;
         Ok(TaskPlan {
             task: t.task.clone(),
+            task_file: catalog
+                .file_text(&t.task)
+                .map(|text| format!("{:016x}", crate::stage::fnv1a(text.as_bytes()))),
             robot_variant: t.robot_variant.clone(),
             collections: DataKind::ALL.map(|data| collection(t, data, self.seed)),
             eval: EvalSpec {

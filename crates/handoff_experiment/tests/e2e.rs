@@ -11,11 +11,11 @@ fn spec_path() -> std::path::PathBuf {
 
 #[test]
 fn toy_experiment_runs_end_to_end_and_caches() {
-    let catalog = handoff_sim::Catalog::builtin().unwrap();
+    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
     let path = spec_path();
     let plan = ExperimentSpec::from_file(&path)
         .unwrap()
-        .plan(&path, &catalog)
+        .plan(&path, &mut catalog)
         .unwrap();
     let out = tempfile::tempdir().unwrap();
     let first = run_experiment(&plan, &catalog, out.path()).unwrap();
@@ -137,9 +137,9 @@ fn write_spec(dir: &Path, text: &str) -> std::path::PathBuf {
 
 fn plan_error(text: &str) -> String {
     let dir = tempfile::tempdir().unwrap();
-    let catalog = handoff_sim::Catalog::builtin().unwrap();
+    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
     let path = write_spec(dir.path(), text);
-    match ExperimentSpec::from_file(&path).and_then(|s| s.plan(&path, &catalog)) {
+    match ExperimentSpec::from_file(&path).and_then(|s| s.plan(&path, &mut catalog)) {
         Ok(_) => panic!("spec was accepted:\n{text}"),
         Err(e) => e.to_string(),
     }
@@ -192,11 +192,11 @@ fn zero_training_steps_fail_before_any_work() {
 
 #[test]
 fn a_folder_that_is_no_experiment_is_refused_before_any_work() {
-    let catalog = handoff_sim::Catalog::builtin().unwrap();
+    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
     let path = spec_path();
     let plan = ExperimentSpec::from_file(&path)
         .unwrap()
-        .plan(&path, &catalog)
+        .plan(&path, &mut catalog)
         .unwrap();
     let out = tempfile::tempdir().unwrap();
     std::fs::write(out.path().join("thesis.tex"), "mine").unwrap();
@@ -204,4 +204,50 @@ fn a_folder_that_is_no_experiment_is_refused_before_any_work() {
     assert!(e.to_string().contains("thesis.tex"), "{e}");
     let entries = std::fs::read_dir(out.path()).unwrap().count();
     assert_eq!(entries, 1, "nothing was written");
+}
+
+#[test]
+fn a_spec_names_a_task_file_and_its_stages_key_on_the_file_text() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read_to_string(spec_path()).unwrap();
+    let builtin =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks/cube_grasping.toml");
+    let task_text = std::fs::read_to_string(builtin).unwrap().replacen(
+        "name = \"cube_grasping\"",
+        "name = \"my_grasping\"",
+        1,
+    );
+    std::fs::write(dir.path().join("my_grasping.toml"), &task_text).unwrap();
+    let spec = good.replace("task = \"cube_grasping\"", "task = \"my_grasping.toml\"");
+    let path = write_spec(dir.path(), &spec);
+    let plan_of = |path: &Path| {
+        let mut catalog = handoff_sim::Catalog::builtin().unwrap();
+        let plan = ExperimentSpec::from_file(path)
+            .unwrap()
+            .plan(path, &mut catalog)
+            .unwrap();
+        (plan, catalog)
+    };
+    let (plan, catalog) = plan_of(&path);
+    assert_eq!(plan.tasks[0].task, "my_grasping");
+    assert!(catalog.task("my_grasping").is_ok());
+    let key = plan.tasks[0]
+        .task_file
+        .clone()
+        .expect("a file task has a key");
+    // The builtin task's plan carries none, so its stage keys are what they always were.
+    let (builtin_plan, _) = plan_of(&spec_path());
+    assert_eq!(builtin_plan.tasks[0].task_file, None);
+    // Editing the file changes the key: its collections and evaluations run again.
+    std::fs::write(
+        dir.path().join("my_grasping.toml"),
+        task_text.replacen("min_lift_m = 0.05", "min_lift_m = 0.06", 1),
+    )
+    .unwrap();
+    let (edited, _) = plan_of(&path);
+    assert_ne!(edited.tasks[0].task_file.as_ref(), Some(&key));
+    // A task file that does not exist is named.
+    std::fs::remove_file(dir.path().join("my_grasping.toml")).unwrap();
+    let e = plan_error(&spec);
+    assert!(e.contains("my_grasping.toml"), "{e}");
 }

@@ -6,7 +6,7 @@ use std::path::Path;
 #[test]
 fn shipped_experiment_presets_plan() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/experiments");
-    let catalog = handoff_sim::Catalog::builtin().unwrap();
+    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
     let mut seen = vec![];
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
@@ -18,7 +18,7 @@ fn shipped_experiment_presets_plan() {
         }
         let plan = ExperimentSpec::from_file(&path)
             .unwrap()
-            .plan(&path, &catalog)
+            .plan(&path, &mut catalog)
             .unwrap_or_else(|e| panic!("{e}"));
         seen.push(plan.name);
     }

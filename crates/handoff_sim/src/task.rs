@@ -3,7 +3,7 @@
 //! A task file declares the instruction, action space, horizon, success criterion, the range of
 //! the initial end-effector placement and a list of variants (background and objects). Builtin
 //! task files live in `configs/tasks/` and are embedded with `include_str!`; others load with
-//! [`Catalog::load_file`]. Unknown fields are errors, and every value is range-checked, with the
+//! [`Catalog::load_file`], or [`Catalog::resolve`] where a task name or a file path may be given. Unknown fields are errors, and every value is range-checked, with the
 //! file and the dotted field path in the message. Lengths are metres, angles degrees, colours
 //! display RGB in [0, 1].
 //!
@@ -226,14 +226,10 @@ impl Background {
             } => {
                 validate_color("background.table_color", *table_color)?;
                 validate_color("background.color", *color)?;
-                validate_range("background.radius_m", [*radius_m, *radius_m], 0.03, 0.4)?;
-                validate_range(
-                    "background.thickness_m",
-                    [*thickness_m, *thickness_m],
-                    0.002,
-                    0.05,
-                )?;
-                validate_range("background.center_m", *center_m, -0.3, 0.3).map(|_| ())
+                validate_value("background.radius_m", *radius_m, 0.03, 0.4)?;
+                validate_value("background.thickness_m", *thickness_m, 0.002, 0.05)?;
+                validate_value("background.center_m[0]", center_m[0], -0.3, 0.3)?;
+                validate_value("background.center_m[1]", center_m[1], -0.3, 0.3)
             }
         }
     }
@@ -522,6 +518,22 @@ impl ObjectSpec {
     }
 }
 
+/// One number (a size, a point's coordinate) inside `[lo, hi]`.
+fn validate_value(
+    field: &str,
+    value: f32,
+    lo: f32,
+    hi: f32,
+) -> std::result::Result<(), FieldError> {
+    if !(value.is_finite() && (lo..=hi).contains(&value)) {
+        return Err((
+            field.into(),
+            format!("must be in [{lo}, {hi}], got {value}"),
+        ));
+    }
+    Ok(())
+}
+
 fn validate_range(
     field: &str,
     range: Interval,
@@ -548,10 +560,17 @@ fn validate_color(field: &str, color: Rgb) -> std::result::Result<(), FieldError
     Ok(())
 }
 
+/// Whether a task argument is a file path rather than a task name.
+pub fn is_task_file(task: &str) -> bool {
+    task.ends_with(".toml") || task.contains(std::path::MAIN_SEPARATOR) || task.contains('/')
+}
+
 /// The tasks the simulator knows: the builtins, plus any loaded from files.
 #[derive(Clone, Debug)]
 pub struct Catalog {
     tasks: Vec<TaskSpec>,
+    /// The TOML text of each task loaded from a file, by task name.
+    file_texts: Vec<(String, String)>,
 }
 
 impl Catalog {
@@ -563,16 +582,43 @@ impl Catalog {
                 TaskSpec::from_toml_str(text, &PathBuf::from(format!("builtin:{name}.toml")))
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(Catalog { tasks })
+        Ok(Catalog {
+            tasks,
+            file_texts: Vec::new(),
+        })
     }
 
     /// Adds (or replaces, by name) a task read from `path`; returns its name.
     pub fn load_file(&mut self, path: &Path) -> Result<String> {
-        let spec = TaskSpec::from_file(path)?;
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let spec = TaskSpec::from_toml_str(&text, path)?;
         let name = spec.name.clone();
         self.tasks.retain(|t| t.name != name);
         self.tasks.push(spec);
+        self.file_texts.retain(|(n, _)| *n != name);
+        self.file_texts.push((name.clone(), text));
         Ok(name)
+    }
+
+    /// The TOML text of a task loaded from a file; `None` for a builtin task, whose text is
+    /// compiled in and covered by [`crate::SIM_REVISION`]. Cached experiment stages key on it.
+    pub fn file_text(&self, name: &str) -> Option<&str> {
+        self.file_texts
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, text)| text.as_str())
+    }
+
+    /// What a `--task` argument or a spec's `task` names: a task file (a path ending in `.toml`,
+    /// relative to `base`), which is loaded, or a known task's name. Returns the task's name.
+    pub fn resolve(&mut self, task: &str, base: &Path) -> Result<String> {
+        if is_task_file(task) {
+            return self.load_file(&base.join(task));
+        }
+        self.task(task).map(|t| t.name.clone())
     }
 
     /// The task called `name`.
@@ -734,6 +780,51 @@ mod tests {
         assert!(white.plate().is_none());
         assert_eq!(white.support_height_m(), 0.0);
         assert_eq!(white.support_height_at_m(0.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn a_plate_centre_is_a_point() {
+        let text =
+            BUILTIN_TASKS[1]
+                .1
+                .replacen("center_m = [0.0, 0.0]", "center_m = [0.03, -0.02]", 1);
+        let task = TaskSpec::from_toml_str(&text, Path::new("off.toml")).unwrap();
+        let plate = task.variants.iter().find_map(|v| v.background.plate());
+        assert_eq!(plate.unwrap().center_m, [0.03, -0.02]);
+        let far = BUILTIN_TASKS[1]
+            .1
+            .replacen("center_m = [0.0, 0.0]", "center_m = [0.5, 0.0]", 1);
+        let err = TaskSpec::from_toml_str(&far, Path::new("far.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("background.center_m[0]") && err.contains("0.5"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn resolve_takes_a_name_or_a_task_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = BUILTIN_TASKS[0]
+            .1
+            .replacen("name = \"reaching\"", "name = \"file_reach\"", 1);
+        std::fs::write(dir.path().join("reach2.toml"), text).unwrap();
+        let mut catalog = Catalog::builtin().unwrap();
+        assert_eq!(catalog.resolve("reaching", dir.path()).unwrap(), "reaching");
+        assert_eq!(
+            catalog.resolve("reach2.toml", dir.path()).unwrap(),
+            "file_reach"
+        );
+        assert!(catalog.task("file_reach").is_ok());
+        assert!(catalog
+            .file_text("file_reach")
+            .unwrap()
+            .contains("file_reach"));
+        assert!(catalog.file_text("reaching").is_none());
+        let err = catalog.resolve("nope.toml", dir.path()).unwrap_err();
+        assert!(err.to_string().contains("nope.toml"), "{err}");
+        assert!(catalog.resolve("juggling", dir.path()).is_err());
     }
 
     #[test]

@@ -1,0 +1,88 @@
+//! Tasks are data: a task defined only in a temporary TOML file (never compiled in) is
+//! collected, trained on and evaluated through the shipped binary, named by its path.
+mod common;
+
+use common::{handoff, ok, repo, s};
+use std::path::PathBuf;
+
+/// A lift task of a yellow block on an off-centre plate: nothing like it is built in.
+const TASK: &str = r#"
+name = "yellow_block_lift"
+instruction = "Grasp the yellow block and lift it."
+action_space = "position"
+horizon = 40
+
+[success]
+kind = "lift"
+object = "yellow_block"
+min_lift_m = 0.05
+
+[start]
+x_m = [-0.04, 0.04]
+y_m = [-0.04, 0.04]
+z_m = [0.20, 0.24]
+
+[[variants]]
+name = "teal_plate"
+background = { kind = "plate", table_color = [0.85, 0.85, 0.9], color = [0.1, 0.55, 0.55], radius_m = 0.24, thickness_m = 0.01, center_m = [0.03, -0.02] }
+objects = [
+  { name = "yellow_block", shape = "box", size_m = [0.045, 0.045, 0.045], color = [0.9, 0.8, 0.1], placement = { x_m = [-0.1, 0.1], y_m = [-0.1, 0.1] }, yaw_deg = [-30.0, 30.0] },
+]
+"#;
+
+fn toy_bc() -> PathBuf {
+    repo("handoff_experiment/tests/toy_bc.toml")
+}
+
+#[test]
+fn a_task_file_is_collected_trained_on_and_evaluated_without_a_rebuild() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name);
+    std::fs::write(d("yellow.toml"), TASK).unwrap();
+    let out = ok(&[
+        "collect",
+        "--task",
+        s(&d("yellow.toml")),
+        "--episodes",
+        "2",
+        "--out",
+        s(&d("demos")),
+    ]);
+    assert!(out.contains("teal_plate"), "{out}");
+    let demos = handoff_core::Dataset::read(&d("demos")).unwrap();
+    assert_eq!(demos.episodes.len(), 2);
+    assert!(demos
+        .episodes
+        .iter()
+        .all(|e| e.task == "yellow_block_lift" && e.variant == "teal_plate"));
+    ok(&[
+        "train-bc",
+        "--config",
+        s(&toy_bc()),
+        "--data",
+        s(&d("demos")),
+        "--out",
+        s(&d("bc")),
+    ]);
+    let out = ok(&[
+        "eval",
+        "--policy",
+        s(&d("bc")),
+        "--task",
+        s(&d("yellow.toml")),
+        "--trials",
+        "2",
+        "--out",
+        s(&d("eval")),
+    ]);
+    assert!(out.contains("teal_plate"), "{out}");
+    let rollouts = std::fs::read_to_string(d("eval/rollouts.json")).unwrap();
+    assert!(rollouts.contains("yellow_block_lift"), "{rollouts}");
+    // A name that is neither builtin nor a file is refused, naming the known tasks.
+    let out = handoff(&["eval", "--policy", s(&d("bc")), "--task", "juggling"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("cube_grasping"),
+        "{stderr}"
+    );
+}
