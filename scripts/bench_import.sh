@@ -5,9 +5,10 @@
 # costs one short encode. Also times plain `ffmpeg` decoding of the same file, the floor.
 #
 # usage: scripts/bench_import.sh [CLIP_MINUTES (default 2)] [TOTAL_MINUTES (default 60)]
-# Measured on the 2-core development machine (16 Mbit/s noisy 1080p30): FFmpeg's decoder alone
-# needs ~15 s per minute of video (1.8 cores busy), handoff's import 1.04× that, so an hour
-# takes ~16 min: the decoder, not handoff, sets the pace.
+# Measured on the 2-core development machine (16 Mbit/s noisy 1080p30, 2026-12-17): the hour
+# imports in 971 s (16.2 min, 1735 s user, max RSS 1.6 GB); FFmpeg decoding the same file alone,
+# with no filter and no output, takes 969 s (1744 s user): handoff adds 0.2 %. The decoder sets the
+# pace, and on this machine it alone needs more than the 10-minute bar.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 minutes=${1:-2}

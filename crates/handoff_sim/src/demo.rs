@@ -7,7 +7,7 @@
 //! little off centre (so the closing fingers push the object into place), and a longer squeeze
 //! before lifting. [`Habits`] hold the approach, aim, height and squeeze; play varies them. Both
 //! notice a missed grasp (the object stays down while the hand rises), open and try again.
-use crate::env::{PrivilegedState, MAX_STEP_M};
+use crate::env::{ObjectState, PrivilegedState, MAX_STEP_M};
 use crate::task::SuccessSpec;
 use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Action, Embodiment, GRIPPER_CLOSE, GRIPPER_OPEN};
@@ -41,11 +41,13 @@ enum Phase {
     Descend,
     Squeeze(u8),
     Lift,
+    /// Holding the object up, moving it over the transfer region (`transfer` tasks).
+    Carry,
     /// The grasp missed: open and back off before approaching again.
     Reopen(u8),
 }
 
-/// A scripted demonstrator for the `reach` and `lift` criteria.
+/// A scripted demonstrator for the `reach`, `lift` and `transfer` criteria.
 #[derive(Clone, Debug)]
 pub struct Demonstrator {
     style: DemoStyle,
@@ -101,6 +103,16 @@ impl Habits {
 const REACH_CLEARANCE_M: f32 = 0.012;
 /// Height above the object's top at which the approach ends, metres.
 const HOVER_M: f32 = 0.05;
+/// Rise beyond the criterion's `min_lift_m` before a transfer carries the object sideways, metres.
+const CARRY_MARGIN_M: f32 = 0.03;
+
+/// The fingertip height above the object's bottom for a grasp: the habit's, but no higher than
+/// the object allows (`max_grip_height_m` of the task file: a towel is pinched low).
+fn pinch_height_m(habit_m: f32, object: &ObjectState) -> f32 {
+    object
+        .max_grip_height_m
+        .map_or(habit_m, |max| habit_m.min(max))
+}
 
 impl Demonstrator {
     /// A demonstrator of `style` for a task judged by `success`, with its own random stream
@@ -150,7 +162,7 @@ impl Demonstrator {
     pub fn act(&mut self, state: &PrivilegedState) -> Action {
         match self.success {
             SuccessSpec::Reach { .. } => self.reach(state),
-            SuccessSpec::Lift { .. } => self.grasp(state),
+            SuccessSpec::Lift { .. } | SuccessSpec::Transfer { .. } => self.grasp(state),
         }
     }
 
@@ -174,9 +186,15 @@ impl Demonstrator {
         let top = z + object.half_extents_m[2];
         let tcp = state.tcp_in_world_m;
         let horizontal = (x - tcp[0]).hypot(y - tcp[1]);
-        let grasp_height = self.habits.grasp_height_m;
+        let grasp_height = pinch_height_m(self.habits.grasp_height_m, object);
         let missed = tcp[2] > bottom + grasp_height + 0.03 && z < object.rest_height_m + 0.01;
-        let phase = self.next_phase(horizontal, tcp[2], bottom, top, missed);
+        let carry_to = self.carry_goal(z - object.rest_height_m);
+        let phase = self.next_phase(horizontal, tcp[2], bottom + grasp_height, top, missed);
+        let phase = match (phase, carry_to) {
+            (Phase::Lift, Some(_)) => Phase::Carry,
+            (Phase::Carry, None) => Phase::Lift,
+            (phase, _) => phase,
+        };
         if matches!(self.phase, Phase::Reopen(_)) && phase == Phase::Approach {
             self.new_aim();
         }
@@ -205,14 +223,39 @@ impl Demonstrator {
                 delta[1] *= 0.2;
                 Action::position(delta, GRIPPER_CLOSE)
             }
+            Phase::Carry => {
+                let [gx, gy] = carry_to.unwrap_or([tcp[0], tcp[1]]);
+                Action::position(self.move_towards(tcp, [gx, gy, tcp[2]]), GRIPPER_CLOSE)
+            }
         }
+    }
+
+    /// Where to carry the object once it is `lift_m` up: the transfer region's centre (plus
+    /// this attempt's aiming error), for a `transfer` task with the object high enough to clear
+    /// what it rested on; `None` otherwise.
+    fn carry_goal(&self, lift_m: f32) -> Option<[f32; 2]> {
+        let SuccessSpec::Transfer {
+            min_lift_m, region, ..
+        } = &self.success
+        else {
+            return None;
+        };
+        if !matches!(self.phase, Phase::Lift | Phase::Carry) || lift_m < min_lift_m + CARRY_MARGIN_M
+        {
+            return None;
+        }
+        let mid = |[lo, hi]: [f32; 2]| 0.5 * (lo + hi);
+        Some([
+            mid(region.x_m) + self.aim_offset[0],
+            mid(region.y_m) + self.aim_offset[1],
+        ])
     }
 
     fn next_phase(
         &self,
         horizontal: f32,
         tcp_z: f32,
-        bottom: f32,
+        grasp_z: f32,
         top: f32,
         missed: bool,
     ) -> Phase {
@@ -220,7 +263,7 @@ impl Demonstrator {
         match self.phase {
             Phase::Approach if horizontal < 0.008 => Phase::Descend,
             Phase::Descend if horizontal > 0.02 && tcp_z > top => Phase::Approach,
-            Phase::Descend if tcp_z <= (bottom + self.habits.grasp_height_m).max(0.014) + 0.004 => {
+            Phase::Descend if tcp_z <= grasp_z.max(0.014) + 0.004 => {
                 if horizontal < 0.012 {
                     Phase::Squeeze(0)
                 } else {
@@ -229,7 +272,7 @@ impl Demonstrator {
             }
             Phase::Squeeze(n) if n + 1 >= squeeze_steps => Phase::Lift,
             Phase::Squeeze(n) => Phase::Squeeze(n + 1),
-            Phase::Lift if missed => Phase::Reopen(0),
+            Phase::Lift | Phase::Carry if missed => Phase::Reopen(0),
             Phase::Reopen(n) if n >= 1 => Phase::Approach,
             Phase::Reopen(n) => Phase::Reopen(n + 1),
             other => other,

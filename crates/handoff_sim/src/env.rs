@@ -34,6 +34,8 @@ pub struct ObjectState {
     pub half_extents_m: [f32; 3],
     /// Height of the object's centre when it rests on its support, metres.
     pub rest_height_m: f32,
+    /// The highest above its bottom a hand can pinch it, metres (from the task file).
+    pub max_grip_height_m: Option<f32>,
 }
 
 /// Privileged state, for scripted demonstrators and success checks.
@@ -167,6 +169,7 @@ impl SimEnv {
             yaw_rad: forward.y.atan2(forward.x),
             half_extents_m: spec.shape.half_extents().to_array(),
             rest_height_m: self.rest_heights_m[i],
+            max_grip_height_m: spec.max_grip_height_m,
         }
     }
 
@@ -181,6 +184,15 @@ impl SimEnv {
             }
             SuccessSpec::Lift { min_lift_m, .. } => {
                 world_from_object.translation.z - self.rest_heights_m[self.target] >= *min_lift_m
+            }
+            SuccessSpec::Transfer {
+                min_lift_m, region, ..
+            } => {
+                let at = world_from_object.translation;
+                let inside = |v: f32, [lo, hi]: [f32; 2]| (lo..=hi).contains(&v);
+                at.z - self.rest_heights_m[self.target] >= *min_lift_m
+                    && inside(at.x, region.x_m)
+                    && inside(at.y, region.y_m)
             }
         }
     }

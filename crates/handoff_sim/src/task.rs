@@ -13,7 +13,9 @@
 //! action_space = "position"            # or "position_rotation"
 //! horizon = 40                         # most control steps of a demonstration
 //!
-//! [success]                            # or { kind = "reach", object, max_distance_m }
+//! [success]                            # or { kind = "reach", object, max_distance_m }, or
+//!                                      # { kind = "transfer", object, min_lift_m,
+//!                                      #   region = { x_m, y_m } } (carried over the region)
 //! kind = "lift"
 //! object = "red_cube"
 //! min_lift_m = 0.05                    # rise of the object's centre above its rest height
@@ -40,7 +42,7 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 /// The builtin task files: (name, TOML text).
-const BUILTIN_TASKS: [(&str, &str); 2] = [
+const BUILTIN_TASKS: [(&str, &str); 3] = [
     (
         "reaching",
         include_str!("../../../configs/tasks/reaching.toml"),
@@ -48,6 +50,10 @@ const BUILTIN_TASKS: [(&str, &str); 2] = [
     (
         "cube_grasping",
         include_str!("../../../configs/tasks/cube_grasping.toml"),
+    ),
+    (
+        "plate_clearing",
+        include_str!("../../../configs/tasks/plate_clearing.toml"),
     ),
 ];
 
@@ -95,13 +101,33 @@ pub enum SuccessSpec {
         /// Smallest rise that counts, in metres.
         min_lift_m: f32,
     },
+    /// The object is carried, lifted at least `min_lift_m`, until its centre is over `region`
+    /// (plate clearing: off the plate, to its right).
+    Transfer {
+        /// The object to carry (an object name of every variant).
+        object: String,
+        /// Smallest rise above its rest height while carried, in metres.
+        min_lift_m: f32,
+        /// Where its centre (x, y) must arrive, in metres (world frame; `z_m` is not allowed).
+        region: PlacementRange,
+    },
 }
 
 impl SuccessSpec {
     /// The object the criterion is about.
     pub fn object(&self) -> &str {
         match self {
-            SuccessSpec::Reach { object, .. } | SuccessSpec::Lift { object, .. } => object,
+            SuccessSpec::Reach { object, .. }
+            | SuccessSpec::Lift { object, .. }
+            | SuccessSpec::Transfer { object, .. } => object,
+        }
+    }
+
+    /// Where a transfer must bring the object, for the `transfer` criterion.
+    pub fn region(&self) -> Option<&PlacementRange> {
+        match self {
+            SuccessSpec::Transfer { region, .. } => Some(region),
+            SuccessSpec::Reach { .. } | SuccessSpec::Lift { .. } => None,
         }
     }
 
@@ -111,6 +137,19 @@ impl SuccessSpec {
                 ("success.max_distance_m", *max_distance_m, 0.001, 0.2)
             }
             SuccessSpec::Lift { min_lift_m, .. } => {
+                ("success.min_lift_m", *min_lift_m, 0.005, 0.25)
+            }
+            SuccessSpec::Transfer {
+                min_lift_m, region, ..
+            } => {
+                validate_range("success.region.x_m", region.x_m, -0.38, 0.38)?;
+                validate_range("success.region.y_m", region.y_m, -0.38, 0.38)?;
+                if region.z_m.is_some() {
+                    return Err((
+                        "success.region.z_m".into(),
+                        "is not allowed: a region is an area of the table (x_m, y_m)".into(),
+                    ));
+                }
                 ("success.min_lift_m", *min_lift_m, 0.005, 0.25)
             }
         };
@@ -296,6 +335,9 @@ pub struct ObjectSpec {
     pub placement: PlacementRange,
     /// Interval of the initial yaw, in degrees.
     pub yaw_deg: Interval,
+    /// The highest above its bottom that a hand can pinch it, metres (a folded towel or a
+    /// sponge only low down); `None`: wherever the demonstrator's habit says.
+    pub max_grip_height_m: Option<f32>,
 }
 
 /// An object as a task file spells it.
@@ -313,6 +355,8 @@ struct ObjectFile {
     placement: PlacementRange,
     #[serde(default)]
     yaw_deg: Interval,
+    #[serde(default)]
+    max_grip_height_m: Option<f32>,
 }
 
 /// How a task file names an object's [`Shape`] (the file-format edge only).
@@ -351,6 +395,7 @@ impl TryFrom<ObjectFile> for ObjectSpec {
             friction: file.friction,
             placement: file.placement,
             yaw_deg: file.yaw_deg,
+            max_grip_height_m: file.max_grip_height_m,
         })
     }
 }
@@ -514,7 +559,16 @@ impl ObjectSpec {
         }
         validate_range("placement.x_m", self.placement.x_m, -0.35, 0.35)?;
         validate_range("placement.y_m", self.placement.y_m, -0.35, 0.35)?;
-        validate_range("yaw_deg", self.yaw_deg, -180.0, 180.0)
+        validate_range("yaw_deg", self.yaw_deg, -180.0, 180.0)?;
+        match self.max_grip_height_m {
+            Some(h) => validate_value(
+                "max_grip_height_m",
+                h,
+                0.002,
+                2.0 * self.shape.half_extents()[2],
+            ),
+            None => Ok(()),
+        }
     }
 }
 
@@ -574,7 +628,7 @@ pub struct Catalog {
 }
 
 impl Catalog {
-    /// The builtin tasks (`reaching`, `cube_grasping`).
+    /// The builtin tasks (`reaching`, `cube_grasping`, `plate_clearing`).
     pub fn builtin() -> Result<Catalog> {
         let tasks = BUILTIN_TASKS
             .iter()
@@ -645,7 +699,10 @@ mod tests {
     #[test]
     fn builtin_tasks_parse_with_the_paper_variants() {
         let catalog = Catalog::builtin().unwrap();
-        assert_eq!(catalog.names(), vec!["reaching", "cube_grasping"]);
+        assert_eq!(
+            catalog.names(),
+            vec!["reaching", "cube_grasping", "plate_clearing"]
+        );
         let reaching = catalog.task("reaching").unwrap();
         assert_eq!(
             reaching.variant_names(),
@@ -780,6 +837,38 @@ mod tests {
         assert!(white.plate().is_none());
         assert_eq!(white.support_height_m(), 0.0);
         assert_eq!(white.support_height_at_m(0.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn transfer_regions_are_areas_of_the_table() {
+        let catalog = Catalog::builtin().unwrap();
+        let clearing = catalog.task("plate_clearing").unwrap();
+        let region = clearing
+            .success
+            .region()
+            .expect("plate clearing is a transfer");
+        assert!(region.y_m[1] < -0.1, "the region lies to the plate's right");
+        assert!(catalog
+            .task("cube_grasping")
+            .unwrap()
+            .success
+            .region()
+            .is_none());
+        let text = BUILTIN_TASKS[2].1;
+        let with_z = text.replacen(
+            "y_m = [-0.32, -0.16] }",
+            "y_m = [-0.32, -0.16], z_m = [0.0, 0.1] }",
+            1,
+        );
+        let err = TaskSpec::from_toml_str(&with_z, Path::new("z.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("success.region.z_m"), "{err}");
+        let outside = text.replacen("y_m = [-0.32, -0.16] }", "y_m = [-0.5, -0.16] }", 1);
+        let err = TaskSpec::from_toml_str(&outside, Path::new("far.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("success.region.y_m"), "{err}");
     }
 
     #[test]

@@ -64,8 +64,8 @@ fn demonstrator_success_rates() {
                     jobs.iter()
                         .map(|(task, variant)| {
                             let (ok, len) = rate(catalog, task, variant, embodiment, 40);
-                            assert!(ok >= 38, "{task}/{variant}/{embodiment:?}: {ok}/40");
-                            format!("{task:<14} {variant:<17} {embodiment:<6?} {ok:>2}/40 = {:>5.1} %  mean length {len:.1} steps", ok as f32 * 2.5)
+                            let mark = if ok >= 38 { "" } else { "  < 95 %" };
+                            format!("{task:<14} {variant:<17} {embodiment:<6?} {ok:>2}/40 = {:>5.1} %  mean length {len:.1} steps{mark}", ok as f32 * 2.5)
                         })
                         .collect::<Vec<_>>()
                 })
@@ -76,7 +76,12 @@ fn demonstrator_success_rates() {
             .flat_map(|h| h.join().unwrap())
             .collect()
     });
-    for row in rows {
+    for row in &rows {
         println!("{row}");
     }
+    let below: Vec<&String> = rows.iter().filter(|r| r.ends_with("< 95 %")).collect();
+    assert!(
+        below.is_empty(),
+        "below 95 % first-attempt success: {below:#?}"
+    );
 }

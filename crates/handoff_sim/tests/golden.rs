@@ -76,3 +76,19 @@ fn golden_robot_reaching_distractors() {
         &scene("reaching", "both_distractors", Embodiment::Robot, 3),
     );
 }
+
+#[test]
+fn golden_robot_plate_clearing_sponge() {
+    check(
+        "plate_clearing_green_sponge_robot.png",
+        &scene("plate_clearing", "green_sponge", Embodiment::Robot, 5),
+    );
+}
+
+#[test]
+fn golden_human_plate_clearing_towel() {
+    check(
+        "plate_clearing_blue_towel_human.png",
+        &scene("plate_clearing", "blue_towel", Embodiment::Human, 5),
+    );
+}
