@@ -23,5 +23,5 @@ fn shipped_experiment_presets_plan() {
         seen.push(plan.name);
     }
     seen.sort();
-    assert_eq!(seen, ["paper", "quick", "recordings"]);
+    assert_eq!(seen, ["paper", "plate_clearing", "quick", "recordings"]);
 }
