@@ -27,13 +27,10 @@
 use crate::error::{ExperimentError, Result};
 use crate::layout::ExperimentDir;
 use crate::method::{Images, Method, Source};
-use crate::spec::{read_network, NetworkSpec, Plan};
+use crate::spec::{read_networks, NetworkSpec, Plan};
 use crate::stage::{fnv1a, read_json, write_json, Stage};
 use handoff_core::{Dataset, Embodiment, WriteMode};
-use handoff_learn::{
-    BcTrainConfig, IdmTrainConfig, InputDataset, OfflineError, OnExisting, RunDir, RunOptions,
-    TrainedPolicy,
-};
+use handoff_learn::{InputDataset, OfflineError, OnExisting, RunDir, RunOptions, TrainedPolicy};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -181,28 +178,7 @@ struct Resolved {
 fn resolve(spec: &RecordingsSpec, path: &Path) -> Result<Resolved> {
     let bad = |reason: String| spec_error(path, reason);
     let base = path.parent().unwrap_or(Path::new("."));
-    let idm = read_network(
-        base,
-        "idm",
-        &spec.idm,
-        IdmTrainConfig::from_toml_file,
-        |c, s| {
-            c.train.steps = s;
-            c.validate()
-        },
-    )
-    .map_err(bad)?;
-    let bc = read_network(
-        base,
-        "bc",
-        &spec.bc,
-        BcTrainConfig::from_toml_file,
-        |c, s| {
-            c.train.steps = s;
-            c.validate()
-        },
-    )
-    .map_err(bad)?;
+    let (idm, bc) = read_networks(base, &spec.idm, &spec.bc).map_err(bad)?;
     let methods: Vec<Method> = Method::ALL
         .into_iter()
         .filter(|m| spec.methods.contains(m))

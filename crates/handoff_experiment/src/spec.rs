@@ -268,28 +268,7 @@ impl ExperimentSpec {
         };
         let methods = self.methods().map_err(bad)?;
         let base = path.parent().unwrap_or(Path::new("."));
-        let idm = read_network(
-            base,
-            "idm",
-            &self.idm,
-            IdmTrainConfig::from_toml_file,
-            |c, s| {
-                c.train.steps = s;
-                c.validate()
-            },
-        )
-        .map_err(bad)?;
-        let bc = read_network(
-            base,
-            "bc",
-            &self.bc,
-            BcTrainConfig::from_toml_file,
-            |c, s| {
-                c.train.steps = s;
-                c.validate()
-            },
-        )
-        .map_err(bad)?;
+        let (idm, bc) = read_networks(base, &self.idm, &self.bc).map_err(bad)?;
         let mut plan = Plan {
             name: self.name.clone(),
             seed: self.seed,
@@ -441,7 +420,24 @@ fn robot_and_human_variants(t: &TaskSpec) -> Vec<String> {
 }
 
 /// Reads a training config relative to the spec, applies the steps override and validates it.
-pub(crate) fn read_network<C>(
+/// Both training configs of a spec, read relative to `base` with their steps overrides.
+pub(crate) fn read_networks(
+    base: &Path,
+    idm: &NetworkSpec,
+    bc: &NetworkSpec,
+) -> std::result::Result<(IdmTrainConfig, BcTrainConfig), String> {
+    let idm = read_network(base, "idm", idm, IdmTrainConfig::from_toml_file, |c, s| {
+        c.train.steps = s;
+        c.validate()
+    })?;
+    let bc = read_network(base, "bc", bc, BcTrainConfig::from_toml_file, |c, s| {
+        c.train.steps = s;
+        c.validate()
+    })?;
+    Ok((idm, bc))
+}
+
+fn read_network<C>(
     base: &Path,
     field: &str,
     spec: &NetworkSpec,
