@@ -9,6 +9,7 @@ mod label;
 mod serve;
 mod show;
 mod train;
+mod translate;
 
 use clap::{Parser, Subcommand};
 
@@ -37,6 +38,10 @@ enum Command {
     Label(label::Args),
     /// Train the grasp-conditioned BC policy on robot demos plus labeled human demos.
     TrainBc(train::Args),
+    /// Train a CycleGAN on unpaired robot and human frames (the CycleGAN baseline).
+    TrainCyclegan(train::Args),
+    /// Translate a human dataset into the robot domain with a trained CycleGAN (+ contact sheet).
+    Translate(translate::Args),
     /// Roll out a trained policy in simulated variants; success rate ± s.e. per variant, GIFs.
     Eval(eval::Args),
     /// Run a whole experiment from a spec file (collect, inverse model, label, BC methods, eval, report).
@@ -57,6 +62,8 @@ fn main() -> anyhow::Result<()> {
         Command::TrainIdm(args) => train::run_idm(args),
         Command::Label(args) => label::run(args),
         Command::TrainBc(args) => train::run_bc(args),
+        Command::TrainCyclegan(args) => train::run_cyclegan(args),
+        Command::Translate(args) => translate::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Experiment(args) => experiment::run(args),
         Command::Serve(args) => serve::run(args),

@@ -1,14 +1,15 @@
-//! `handoff train-idm` and `handoff train-bc`: one training loop, two networks.
+//! `handoff train-idm`, `handoff train-bc` and `handoff train-cyclegan`: one training loop.
 use anyhow::{bail, Context, Result};
 use handoff_learn::{
-    BcTrainConfig, IdmTrainConfig, InputDataset, OnExisting, Preset, RunOptions, RunOutcome,
+    BcTrainConfig, CycleGanTrainConfig, IdmTrainConfig, InputDataset, OnExisting, Preset,
+    RunOptions, RunOutcome,
 };
 use std::path::PathBuf;
 
 /// Arguments shared by both training commands.
 #[derive(clap::Args)]
 pub struct Args {
-    /// A training config TOML (see `configs/idm/`, `configs/bc/`).
+    /// A training config TOML (see `configs/idm/`, `configs/bc/`, `configs/cyclegan/`).
     #[arg(long, conflicts_with = "preset")]
     config: Option<PathBuf>,
     /// A preset shipped in `configs/`: `paper` or `cpu`.
@@ -76,6 +77,18 @@ pub fn run_bc(args: Args) -> Result<()> {
         None => BcTrainConfig::preset(Preset::from_name(&args.preset)?)?,
     };
     let outcome = handoff_learn::train_bc(&config, &args.datasets()?, &args.out, args.options())?;
+    print_outcome(&outcome);
+    Ok(())
+}
+
+/// Trains a CycleGAN on robot frames (robot datasets) and human frames (human datasets).
+pub fn run_cyclegan(args: Args) -> Result<()> {
+    let config = match &args.config {
+        Some(path) => CycleGanTrainConfig::from_toml_file(path)?,
+        None => CycleGanTrainConfig::preset(Preset::from_name(&args.preset)?)?,
+    };
+    let outcome =
+        handoff_learn::train_cyclegan(&config, &args.datasets()?, &args.out, args.options())?;
     print_outcome(&outcome);
     Ok(())
 }

@@ -55,6 +55,9 @@ pub enum SeedStream {
     /// The shuffle that holds out validation episodes; the base is the training seed.
     /// Formula: `base + 0x9E37_79B9_7F4A_7C15` (wrapping).
     ValidationSplit,
+    /// Which human frame each robot frame is paired with in CycleGAN's unpaired samples; the
+    /// base is the training seed. Formula: `base ^ 0xc1c1_e6a0`.
+    UnpairedFrames,
     /// The environment seed of evaluation trial `trial`; the base is the experiment seed.
     /// Formula: `1_000_000 + base * 10_000 + trial`, far from the seeds of collected data.
     EvaluationTrial {
@@ -83,6 +86,7 @@ pub fn derive_seed(base: u64, stream: SeedStream) -> u64 {
         SeedStream::PlayData => base + 2,
         SeedStream::RobotAllVariantsData => base + 3,
         SeedStream::ValidationSplit => base.wrapping_add(SPLIT_OFFSET),
+        SeedStream::UnpairedFrames => base ^ 0xc1c1_e6a0,
         SeedStream::EvaluationTrial { trial } => EVAL_BASE + base * EVAL_PER_SEED + trial,
     }
 }
@@ -151,6 +155,12 @@ mod tests {
     fn robot_all_variants_data_stream_is_pinned() {
         assert_eq!(derive_seed(0, SeedStream::RobotAllVariantsData), 3);
         assert_eq!(derive_seed(41, SeedStream::RobotAllVariantsData), 44);
+    }
+
+    #[test]
+    fn unpaired_frames_stream_is_pinned() {
+        assert_eq!(derive_seed(0, SeedStream::UnpairedFrames), 0xc1c1_e6a0);
+        assert_eq!(derive_seed(3, SeedStream::UnpairedFrames), 3 ^ 0xc1c1_e6a0);
     }
 
     #[test]

@@ -11,7 +11,8 @@ use crate::stage::{write_json, Stage};
 use handoff_core::output::OutputKind;
 use handoff_core::{Dataset, DatasetInfo, WriteMode};
 use handoff_learn::{
-    BcTrainConfig, IdmTrainConfig, InputDataset, OnExisting, RunDir, RunOptions, RunState,
+    BcTrainConfig, CycleGanTrainConfig, IdmTrainConfig, InputDataset, OnExisting, RunDir,
+    RunOptions, RunState,
 };
 use handoff_sim::{Catalog, CollectRequest};
 use rayon::prelude::*;
@@ -28,8 +29,10 @@ const WORKERS: usize = 2;
 pub enum Phase {
     /// Collect robot demos, human demos and robot play.
     Collect,
-    /// Train the inverse models on play.
+    /// Train the inverse models on play (and the CycleGAN on play and human frames).
     TrainIdm,
+    /// Translate the human demos into robot frames with the CycleGAN.
+    Translate,
     /// Label the human demos with the inverse models (and, for a diagnostic, with the truth).
     Label,
     /// Train every method's policy.
@@ -40,9 +43,10 @@ pub enum Phase {
 
 impl Phase {
     /// Every phase, in running order.
-    pub const ALL: [Phase; 5] = [
+    pub const ALL: [Phase; 6] = [
         Phase::Collect,
         Phase::TrainIdm,
+        Phase::Translate,
         Phase::Label,
         Phase::TrainBc,
         Phase::Evaluate,
@@ -51,7 +55,7 @@ impl Phase {
     /// Jobs of the phase run at once: collection and labeling use every core themselves.
     pub fn workers(self) -> usize {
         match self {
-            Phase::Collect | Phase::Label => 1,
+            Phase::Collect | Phase::Translate | Phase::Label => 1,
             Phase::TrainIdm | Phase::TrainBc | Phase::Evaluate => WORKERS,
         }
     }
@@ -74,6 +78,15 @@ enum Inputs<'a> {
     },
     Label {
         idm: &'a str,
+        human: &'a str,
+    },
+    TrainCycleGan {
+        config: &'a CycleGanTrainConfig,
+        play: &'a str,
+        human: &'a str,
+    },
+    Translate {
+        cyclegan: &'a str,
         human: &'a str,
     },
     TrueLabel {
@@ -101,6 +114,7 @@ const LABEL_OUTPUTS: &[&str] = &[
     "label_report.json",
 ];
 const TRUE_LABEL_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data"];
+const TRANSLATE_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data", "translations.png"];
 const EVAL_OUTPUTS: &[&str] = &[ROLLOUTS_FILE];
 
 /// What a job does.
@@ -120,6 +134,17 @@ enum Work {
         human: PathBuf,
         dataset: PathBuf,
     },
+    TrainCycleGan {
+        config: CycleGanTrainConfig,
+        play: PathBuf,
+        human: PathBuf,
+    },
+    Translate {
+        cyclegan: PathBuf,
+        human: PathBuf,
+        dataset: PathBuf,
+        sheet: PathBuf,
+    },
     TrainBc {
         config: BcTrainConfig,
         data: Vec<PathBuf>,
@@ -136,7 +161,8 @@ impl Work {
     fn phase(&self) -> Phase {
         match self {
             Work::Collect(_) => Phase::Collect,
-            Work::TrainIdm { .. } => Phase::TrainIdm,
+            Work::TrainIdm { .. } | Work::TrainCycleGan { .. } => Phase::TrainIdm,
+            Work::Translate { .. } => Phase::Translate,
             Work::Label { .. } | Work::TrueLabel { .. } => Phase::Label,
             Work::TrainBc { .. } => Phase::TrainBc,
             Work::Evaluate { .. } => Phase::Evaluate,
@@ -204,6 +230,22 @@ impl Work {
                 dataset,
             } => label(idm, human, &stage.dir, dataset),
             Work::TrueLabel { human, dataset } => true_label(human, dataset),
+            Work::TrainCycleGan {
+                config,
+                play,
+                human,
+            } => {
+                let data = [InputDataset::read(play)?, InputDataset::read(human)?];
+                let opts = train_options(stage, resumable);
+                handoff_learn::train_cyclegan(config, &data, &stage.dir, opts)?;
+                Ok(())
+            }
+            Work::Translate {
+                cyclegan,
+                human,
+                dataset,
+                sheet,
+            } => translate(cyclegan, human, dataset, sheet),
             Work::TrainBc { config, data } => {
                 let datasets = data
                     .iter()
@@ -263,6 +305,24 @@ fn label(idm: &Path, human: &Path, dir: &Path, dataset: &Path) -> Result<()> {
     }
     Ok(())
 }
+
+/// Translates the human demos of `human` into `dataset` and draws the contact sheet `sheet`.
+fn translate(cyclegan: &Path, human: &Path, dataset: &Path, sheet: &Path) -> Result<()> {
+    let human = Dataset::read(human)?;
+    let translated = handoff_learn::Translator::load(cyclegan)?.translate_dataset(&human)?;
+    translated.write(dataset, WriteMode::Overwrite)?;
+    let frame = handoff_learn::cyclegan::translation_sheet(
+        &human,
+        &translated,
+        &handoff_learn::MaskSpec::paper(),
+        TRANSLATION_SHEET_ROWS,
+    )?;
+    handoff_core::media::write_png(sheet, &frame)?;
+    Ok(())
+}
+
+/// Rows of the translation contact sheet.
+const TRANSLATION_SHEET_ROWS: usize = 8;
 
 /// Labels the human demos of `human` with their true actions into `dataset`.
 fn true_label(human: &Path, dataset: &Path) -> Result<()> {
@@ -348,6 +408,17 @@ impl TaskJobs<'_> {
             labeled.push((images, self.label(images, &idm, human)?));
         }
         let uses = |s: Source| self.plan.methods.iter().any(|m| m.uses(s));
+        let translated = match (&self.plan.cyclegan, uses(Source::TranslatedHuman)) {
+            (Some(config), true) => {
+                let (play, human) = (data_stage(DataKind::Play), data_stage(DataKind::HumanDemos));
+                let (play, human) = play.zip(human).expect("the CycleGAN's data is planned");
+                let cyclegan = self.cyclegan(config, play, human)?;
+                let translation = self.translate(&cyclegan, human)?;
+                let idm = self.idm_stage(Images::Unmasked);
+                Some(self.label_translated(&idm, &translation)?)
+            }
+            _ => None,
+        };
         let true_labeled = match uses(Source::TrueLabeledHuman) {
             true => {
                 let human = data_stage(DataKind::HumanDemos).expect("the human demos are planned");
@@ -364,6 +435,9 @@ impl TaskJobs<'_> {
                     .iter()
                     .find(|l| l.0 == i)
                     .map(|l| (&l.1, self.dir.labeled_dataset(task, i))),
+                Source::TranslatedHuman => translated
+                    .as_ref()
+                    .map(|l| (l, self.dir.translated_labeled_dataset(task))),
                 Source::TrueLabeledHuman => true_labeled
                     .as_ref()
                     .map(|l| (l, self.dir.true_labeled_dataset(task))),
@@ -433,6 +507,68 @@ impl TaskJobs<'_> {
         Ok(self.push(Job::new(name, stage, &[idm, human], work)))
     }
 
+    /// The stage of the task's inverse model on `images`, planned before.
+    fn idm_stage(&self, images: Images) -> Stage {
+        let dir = self.dir.idm(&self.task.task, images);
+        let job = self.jobs.iter().find(|j| j.stage.dir == dir);
+        job.expect("the inverse model is planned").stage.clone()
+    }
+
+    fn cyclegan(
+        &mut self,
+        config: &CycleGanTrainConfig,
+        play: &Stage,
+        human: &Stage,
+    ) -> Result<Stage> {
+        let inputs = Inputs::TrainCycleGan {
+            config,
+            play: &play.key,
+            human: &human.key,
+        };
+        let stage = Stage::new(self.dir.cyclegan(&self.task.task), &inputs, RUN_OUTPUTS)?;
+        let name = format!("train CycleGAN {}", self.task.task);
+        let work = Work::TrainCycleGan {
+            config: config.clone(),
+            play: play.dir.clone(),
+            human: human.dir.clone(),
+        };
+        Ok(self.push(Job::new(name, stage, &[play, human], work)))
+    }
+
+    fn translate(&mut self, cyclegan: &Stage, human: &Stage) -> Result<Stage> {
+        let inputs = Inputs::Translate {
+            cyclegan: &cyclegan.key,
+            human: &human.key,
+        };
+        let task = &self.task.task;
+        let stage = Stage::new(self.dir.translated(task), &inputs, TRANSLATE_OUTPUTS)?;
+        let name = format!("translate human demos {task} (CycleGAN)");
+        let work = Work::Translate {
+            cyclegan: cyclegan.dir.clone(),
+            human: human.dir.clone(),
+            dataset: self.dir.translated_dataset(task),
+            sheet: self.dir.translation_sheet(task),
+        };
+        Ok(self.push(Job::new(name, stage, &[cyclegan, human], work)))
+    }
+
+    /// The translations labeled by the unmasked inverse model.
+    fn label_translated(&mut self, idm: &Stage, translated: &Stage) -> Result<Stage> {
+        let inputs = Inputs::Label {
+            idm: &idm.key,
+            human: &translated.key,
+        };
+        let task = &self.task.task;
+        let stage = Stage::new(self.dir.translated_labels(task), &inputs, LABEL_OUTPUTS)?;
+        let name = format!("label translated human demos {task} (unmasked)");
+        let work = Work::Label {
+            idm: idm.dir.clone(),
+            human: self.dir.translated_dataset(task),
+            dataset: self.dir.translated_labeled_dataset(task),
+        };
+        Ok(self.push(Job::new(name, stage, &[idm, translated], work)))
+    }
+
     fn true_label(&mut self, human: &Stage) -> Result<Stage> {
         let inputs = Inputs::TrueLabel { human: &human.key };
         let dir = self.dir.true_labels(&self.task.task);
@@ -491,7 +627,7 @@ fn needs_data(method: Method, data: DataKind) -> bool {
                 | (Source::TrueLabeledHuman, DataKind::HumanDemos)
                 | (Source::RobotAllVariants, DataKind::RobotAllVariants)
                 | (
-                    Source::LabeledHuman(_),
+                    Source::LabeledHuman(_) | Source::TranslatedHuman,
                     DataKind::Play | DataKind::HumanDemos
                 )
         )
@@ -567,7 +703,11 @@ mod tests {
         assert_eq!(phases, sorted);
         let count = |p: Phase| phases.iter().filter(|&&q| q == p).count();
         let counts = Phase::ALL.map(count);
-        assert_eq!(counts, [4, 2, 3, 8, 8], "collect, idm, label, bc, eval");
+        assert_eq!(
+            counts,
+            [4, 3, 1, 4, 9, 9],
+            "collect, idm + cyclegan, translate, label, bc, eval"
+        );
         for job in &jobs {
             for need in &job.needs {
                 let upstream = jobs.iter().find(|j| j.stage.dir == *need).unwrap();

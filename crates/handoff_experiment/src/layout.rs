@@ -8,6 +8,9 @@
 //! <out>/idm/<task>/{masked,unmasked}/                  inverse-model run folders
 //! <out>/labeled/<task>/{masked,unmasked}/              labeled human data (dataset/) + label report
 //! <out>/labeled/<task>/true_labels/dataset/            human data with the simulator's true labels
+//! <out>/cyclegan/<task>/                               CycleGAN run folder (the cyclegan method)
+//! <out>/translated/<task>/{dataset/,translations.png}  human demos translated into robot frames
+//! <out>/labeled/<task>/cyclegan/                       the translations labeled (dataset/) + label report
 //! <out>/bc/<task>/<method>/                            BC run folders
 //! <out>/bc/<task>/<method>/eval/                       rollouts.json and rollout GIFs (recordings: offline.json)
 //! <out>/rollouts.json                                  every rollout of the experiment
@@ -20,10 +23,12 @@ use handoff_core::output::{OutputKind, OutputLock, MARKER_FILE};
 use std::path::{Path, PathBuf};
 
 /// Entries of an experiment folder written before folders carried a marker file.
-const LAYOUT_ENTRIES: [&str; 10] = [
+const LAYOUT_ENTRIES: [&str; 12] = [
     "data",
     "idm",
     "labeled",
+    "cyclegan",
+    "translated",
     "bc",
     "rollouts.json",
     "report.md",
@@ -120,6 +125,36 @@ impl ExperimentDir {
     /// The human dataset with true labels inside [`ExperimentDir::true_labels`].
     pub fn true_labeled_dataset(&self, task: &str) -> PathBuf {
         self.true_labels(task).join("dataset")
+    }
+
+    /// The CycleGAN run folder of a task.
+    pub fn cyclegan(&self, task: &str) -> PathBuf {
+        self.root.join("cyclegan").join(task)
+    }
+
+    /// The translation stage's folder (the contact sheet).
+    pub fn translated(&self, task: &str) -> PathBuf {
+        self.root.join("translated").join(task)
+    }
+
+    /// The translated human dataset inside [`ExperimentDir::translated`].
+    pub fn translated_dataset(&self, task: &str) -> PathBuf {
+        self.translated(task).join("dataset")
+    }
+
+    /// The contact sheet (human | translated | masked) inside [`ExperimentDir::translated`].
+    pub fn translation_sheet(&self, task: &str) -> PathBuf {
+        self.translated(task).join("translations.png")
+    }
+
+    /// The folder of the stage that labels the translations (label report and traces).
+    pub fn translated_labels(&self, task: &str) -> PathBuf {
+        self.root.join("labeled").join(task).join("cyclegan")
+    }
+
+    /// The labeled translations inside [`ExperimentDir::translated_labels`].
+    pub fn translated_labeled_dataset(&self, task: &str) -> PathBuf {
+        self.translated_labels(task).join("dataset")
     }
 
     /// A BC run folder.

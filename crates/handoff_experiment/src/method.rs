@@ -12,14 +12,16 @@ pub enum Method {
     Robot,
     /// Robot demos and robot play data.
     RobotPlay,
+    /// Robot demos and human demos translated into robot frames by a CycleGAN, labeled by the
+    /// unmasked inverse model; nothing masked (the paper's strongest baseline).
+    #[serde(rename = "cyclegan")]
+    CycleGan,
     /// Robot demos and masked human demos labeled by the inverse model (the paper's method).
     Ours,
     /// Ablation: inverse model and policy trained and run on unmasked images.
     NoMask,
     /// Ablation: masked images, but the policy is not conditioned on grasp state.
     NoGraspState,
-    // The CycleGAN baseline (robot + human w/ CycleGAN) takes its place here: one more variant,
-    // one more row in `Method::recipe`.
     /// Diagnostic: robot demos and masked human demos with the simulator's true actions and
     /// grasp states (an upper bound for the inverse model's labels).
     OursTrueLabels,
@@ -63,6 +65,9 @@ pub enum Source {
     Play,
     /// The human demos, labeled by the inverse model trained on play with these images.
     LabeledHuman(Images),
+    /// The human demos translated into robot frames by the CycleGAN, labeled by the unmasked
+    /// inverse model.
+    TranslatedHuman,
     /// The human demos labeled with the simulator's true actions and grasp states.
     TrueLabeledHuman,
     /// Robot demos spread over the robot variant and every human variant.
@@ -89,9 +94,10 @@ pub struct Recipe {
 
 impl Method {
     /// Every method, in the report's column order.
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 9] = [
         Method::Robot,
         Method::RobotPlay,
+        Method::CycleGan,
         Method::Ours,
         Method::NoMask,
         Method::NoGraspState,
@@ -103,7 +109,9 @@ impl Method {
     /// The method's data sources and policy overrides.
     pub fn recipe(self) -> Recipe {
         use Images::{Masked, Unmasked};
-        use Source::{LabeledHuman, Play, RobotAllVariants, RobotDemos, TrueLabeledHuman};
+        use Source::{
+            LabeledHuman, Play, RobotAllVariants, RobotDemos, TranslatedHuman, TrueLabeledHuman,
+        };
         let r = |key, label, sources, images, grasp_state| Recipe {
             key,
             label,
@@ -123,6 +131,13 @@ impl Method {
                 "robot + play",
                 &[RobotDemos, Play],
                 Masked,
+                true,
+            ),
+            Method::CycleGan => r(
+                "cyclegan",
+                "robot + human w/ CycleGAN",
+                &[RobotDemos, TranslatedHuman],
+                Unmasked,
                 true,
             ),
             Method::Ours => r(
@@ -213,6 +228,15 @@ mod tests {
             (ours.sources, ours.images)
         );
         assert!(ours.grasp_state && !no_grasp.grasp_state);
+        let cyclegan = Method::CycleGan.recipe();
+        assert_eq!(
+            cyclegan.sources,
+            [Source::RobotDemos, Source::TranslatedHuman]
+        );
+        assert_eq!(
+            (cyclegan.images, cyclegan.grasp_state),
+            (Images::Unmasked, true)
+        );
     }
 
     #[test]
@@ -221,9 +245,9 @@ mod tests {
             .into_iter()
             .filter(|m| !m.is_diagnostic())
             .collect();
-        assert_eq!(paper, Method::ALL[..5]);
+        assert_eq!(paper, Method::ALL[..6]);
         let ours = Method::Ours.recipe();
-        for m in &Method::ALL[5..] {
+        for m in &Method::ALL[6..] {
             let d = m.recipe();
             assert!(d.diagnostic, "{m:?}");
             assert_eq!((d.images, d.grasp_state), (ours.images, ours.grasp_state));

@@ -44,6 +44,7 @@ pub fn run_experiment(plan: &Plan, catalog: &Catalog, out: &Path) -> Result<Outc
         labels: vec![],
         loss_curves: vec![],
         gifs: vec![],
+        translations: vec![],
         seconds: 0.0,
     };
     let mut all_records = vec![];
@@ -98,6 +99,22 @@ fn add_task(
             dir,
         ));
     }
+    if plan.uses_cyclegan() {
+        let labels = dir.translated_labels(name);
+        report
+            .labels
+            .push(label_quality_at(name, Images::Unmasked, &labels, dir)?.of_translations());
+        let run = dir.cyclegan(name);
+        report.loss_curves.push(loss_curve(
+            format!("{name} CycleGAN (validation: cycle L1)"),
+            &run,
+            dir,
+        ));
+        report.translations.push(Figure {
+            title: format!("{name}: human | CycleGAN translation | masked"),
+            path: dir.rel(&dir.translation_sheet(name)),
+        });
+    }
     for &m in &plan.methods {
         let title = format!("{name} BC {}", m.label());
         report
@@ -112,8 +129,17 @@ fn add_task(
 }
 
 fn label_quality(task: &str, images: Images, dir: &ExperimentDir) -> Result<LabelQuality> {
-    let labels = dir.labels(task, images);
-    let files = handoff_learn::LabelReportFiles::new(&labels);
+    label_quality_at(task, images, &dir.labels(task, images), dir)
+}
+
+/// The label quality recorded in the labeling stage folder `labels`.
+fn label_quality_at(
+    task: &str,
+    images: Images,
+    labels: &Path,
+    dir: &ExperimentDir,
+) -> Result<LabelQuality> {
+    let files = handoff_learn::LabelReportFiles::new(labels);
     let r: handoff_learn::LabelReport = read_json(&files.report())?;
     let traces = files.traces(0);
     let traces_png = traces.is_file().then(|| dir.rel(&traces));

@@ -192,6 +192,13 @@ fn resolve(spec: &RecordingsSpec, path: &Path) -> Result<Resolved> {
             .sources
             .iter()
             .any(|s| matches!(s, Source::TrueLabeledHuman | Source::RobotAllVariants));
+        if m.uses(Source::TranslatedHuman) {
+            return Err(bad(format!(
+                "method {} is not part of recordings experiments yet; run `handoff \
+                 train-cyclegan`, `handoff translate` and `handoff label` on the recordings instead",
+                m.key()
+            )));
+        }
         if sim_only {
             return Err(bad(format!(
                 "method {} needs the simulator's ground truth or variants; recordings have neither",
@@ -210,6 +217,7 @@ fn resolve(spec: &RecordingsSpec, path: &Path) -> Result<Resolved> {
         methods,
         idm,
         bc,
+        cyclegan: None,
         tasks: vec![],
     };
     Ok(Resolved { plan, recordings })
@@ -384,7 +392,7 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
                         .1;
                     (stage.key.clone(), stage.dir.join("dataset"))
                 }
-                Source::TrueLabeledHuman | Source::RobotAllVariants => {
+                Source::TrueLabeledHuman | Source::RobotAllVariants | Source::TranslatedHuman => {
                     unreachable!("refused when resolving")
                 }
             };

@@ -5,7 +5,7 @@ use crate::eval::EvalSpec;
 use crate::method::{Images, Method, Source};
 use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Embodiment, EpisodeKind};
-use handoff_learn::{BcTrainConfig, IdmTrainConfig, LearnError, MaskSpec};
+use handoff_learn::{BcTrainConfig, CycleGanTrainConfig, IdmTrainConfig, LearnError, MaskSpec};
 use handoff_sim::Catalog;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -77,6 +77,9 @@ pub struct ExperimentSpec {
     pub idm: NetworkSpec,
     /// The BC policies.
     pub bc: NetworkSpec,
+    /// The CycleGAN of the `cyclegan` method (needed only with it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cyclegan: Option<NetworkSpec>,
     /// The tasks.
     pub tasks: Vec<TaskSpec>,
 }
@@ -208,17 +211,28 @@ pub struct Plan {
     pub idm: IdmTrainConfig,
     /// The BC config as read, steps override applied, validated.
     pub bc: BcTrainConfig,
+    /// The CycleGAN config as read, steps override applied, validated (with the `cyclegan` method).
+    pub cyclegan: Option<CycleGanTrainConfig>,
     /// The tasks, in spec order.
     pub tasks: Vec<TaskPlan>,
 }
 
 impl Plan {
-    /// The inverse models the methods need (masked first), each trained once per task.
+    /// The inverse models the methods need (masked first), each trained once per task; the
+    /// unmasked one also labels the CycleGAN's translations.
     pub fn idm_images(&self) -> Vec<Images> {
-        Images::ALL
-            .into_iter()
-            .filter(|&i| self.methods.iter().any(|m| m.uses(Source::LabeledHuman(i))))
-            .collect()
+        let needs = |i: Images| {
+            self.methods.iter().any(|m| {
+                m.uses(Source::LabeledHuman(i))
+                    || (i == Images::Unmasked && m.uses(Source::TranslatedHuman))
+            })
+        };
+        Images::ALL.into_iter().filter(|&i| needs(i)).collect()
+    }
+
+    /// Whether a method trains on CycleGAN translations.
+    pub fn uses_cyclegan(&self) -> bool {
+        self.methods.iter().any(|m| m.uses(Source::TranslatedHuman))
     }
 
     /// The inverse-model config for `images`.
@@ -269,12 +283,24 @@ impl ExperimentSpec {
         let methods = self.methods().map_err(bad)?;
         let base = path.parent().unwrap_or(Path::new("."));
         let (idm, bc) = read_networks(base, &self.idm, &self.bc).map_err(bad)?;
+        let cyclegan = match (&self.cyclegan, methods.contains(&Method::CycleGan)) {
+            (Some(spec), _) => Some(read_cyclegan(base, spec).map_err(bad)?),
+            (None, true) => {
+                return Err(bad(
+                    "method cyclegan needs a [cyclegan] section naming its \
+                     training config (e.g. config = \"../cyclegan/cpu.toml\")"
+                        .into(),
+                ))
+            }
+            (None, false) => None,
+        };
         let mut plan = Plan {
             name: self.name.clone(),
             seed: self.seed,
             methods,
             idm,
             bc,
+            cyclegan,
             tasks: vec![],
         };
         for t in &self.tasks {
@@ -339,11 +365,12 @@ impl ExperimentSpec {
             return Err(format!("task {}: robot_demos, trials, human_variants and human_demos_per_variant must be non-zero", t.task));
         }
         let needs_play = plan.methods.iter().any(|m| {
-            m.uses(Source::Play)
-                || m.recipe()
-                    .sources
-                    .iter()
-                    .any(|s| matches!(s, Source::LabeledHuman(_)))
+            m.recipe().sources.iter().any(|s| {
+                matches!(
+                    s,
+                    Source::Play | Source::LabeledHuman(_) | Source::TranslatedHuman
+                )
+            })
         });
         if needs_play && (t.play_steps == 0 || t.play_variants.is_empty()) {
             return Err(format!(
@@ -437,6 +464,23 @@ pub(crate) fn read_networks(
     Ok((idm, bc))
 }
 
+/// The CycleGAN config of a spec, read relative to `base` with its steps override.
+fn read_cyclegan(
+    base: &Path,
+    spec: &NetworkSpec,
+) -> std::result::Result<CycleGanTrainConfig, String> {
+    read_network(
+        base,
+        "cyclegan",
+        spec,
+        CycleGanTrainConfig::from_toml_file,
+        |c, s| {
+            c.train.steps = s;
+            c.validate()
+        },
+    )
+}
+
 fn read_network<C>(
     base: &Path,
     field: &str,
@@ -467,9 +511,19 @@ fn check_networks(plan: &Plan, task: &str, action_dim: usize) -> std::result::Re
     plan.bc
         .resolve(image_size, action_dim)
         .map_err(|e| fail("bc", e))?;
+    if let Some(cyclegan) = &plan.cyclegan {
+        cyclegan
+            .resolve(image_size, action_dim)
+            .map_err(|e| fail("cyclegan", e))?;
+    }
     for &m in &plan.methods {
         for &s in m.recipe().sources {
-            if let Source::LabeledHuman(images) = s {
+            let labeled_by = match s {
+                Source::LabeledHuman(images) => Some(images),
+                Source::TranslatedHuman => Some(Images::Unmasked),
+                _ => None,
+            };
+            if let Some(images) = labeled_by {
                 let (idm, bc) = (plan.idm_config(images).mask, plan.bc_config(m).mask);
                 if idm != bc {
                     return Err(format!(

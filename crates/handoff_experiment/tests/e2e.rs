@@ -51,6 +51,9 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     for stage in [
         "collect cube_grasping robot_all_variants",
         "label human demos cube_grasping (true labels)",
+        "train CycleGAN cube_grasping",
+        "translate human demos cube_grasping (CycleGAN)",
+        "label translated human demos cube_grasping (unmasked)",
     ] {
         assert!(
             first.ran.iter().any(|s| s == stage),
@@ -64,7 +67,7 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     let records: Vec<handoff_experiment::report::RolloutRecord> =
         serde_json::from_str(&std::fs::read_to_string(out.path().join("rollouts.json")).unwrap())
             .unwrap();
-    assert_eq!(records.len(), 8 * 3);
+    assert_eq!(records.len(), 9 * 3);
     let md = std::fs::read_to_string(out.path().join("report.md")).unwrap();
     let (paper, diagnostic) = md
         .split_once("## Diagnostics (simulator ground truth)")
@@ -80,13 +83,26 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     }
     let html = std::fs::read_to_string(out.path().join("report.html")).unwrap();
     assert!(html.contains("<h2>Diagnostics (simulator ground truth)</h2>"));
-    let charts = 1 + 10 + 2 * 4; // bar chart, 10 loss curves, 2 × 4 label-trace components
+    assert!(md.contains("## CycleGAN translations"));
+    assert!(md.contains("translated/cube_grasping/translations.png"));
+    assert!(md.contains("| cube_grasping | cyclegan-translated (unmasked) |"));
+    assert!(out
+        .path()
+        .join("translated/cube_grasping/translations.png")
+        .is_file());
+    // bar chart; 12 loss curves (2 inverse models, the CycleGAN, 9 policies); 3 × 4 label-trace
+    // components (masked, unmasked, translated)
+    let charts = 1 + 12 + 3 * 4;
     assert_eq!(
         html.matches("<svg").count(),
         charts,
         "one inline SVG per chart"
     );
     assert!(html.contains("data:image/gif;base64,"));
+    assert!(
+        html.contains("data:image/png;base64,"),
+        "the translation sheet is inlined"
+    );
     let kind = handoff_core::output::OutputKind::of(out.path()).unwrap();
     assert_eq!(kind, Some(handoff_core::output::OutputKind::Experiment));
 
@@ -123,7 +139,7 @@ fn toy_experiment_runs_end_to_end_and_caches() {
 }
 
 fn write_spec(dir: &Path, text: &str) -> std::path::PathBuf {
-    for f in ["toy_idm.toml", "toy_bc.toml"] {
+    for f in ["toy_idm.toml", "toy_bc.toml", "toy_cyclegan.toml"] {
         std::fs::copy(
             Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join(f),
             dir.join(f),

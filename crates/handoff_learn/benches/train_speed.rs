@@ -49,7 +49,9 @@ fn time_steps<T: TrainTask>(
     rng: &mut ChaCha8Rng,
 ) -> f64 {
     let device = training_device();
-    let mut optim = adam();
+    let defaults = handoff_learn::IdmTrainConfig::preset(handoff_learn::Preset::Cpu)
+        .expect("the cpu preset parses");
+    let mut optim = adam(&defaults.train);
     let mut run = |model: T::Model, rng: &mut ChaCha8Rng| {
         let loss = task.batch_loss(&model, batch, Some(rng), &device);
         let grads = GradientsParams::from_grads(loss.backward(), &model);

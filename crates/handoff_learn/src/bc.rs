@@ -71,6 +71,7 @@ pub fn train_bc(
         normalization: Normalization::handoff(),
         inverse_model: None,
         policy: Some(network.clone()),
+        cyclegan: None,
     };
     let task = BcTask {
         mask: config.mask,

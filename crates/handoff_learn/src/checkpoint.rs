@@ -62,12 +62,14 @@ impl LoopState {
     }
 }
 
-/// Writes the checkpoint into `checkpoint.tmp`, then swaps it in (a kill leaves the old one).
+/// Writes the checkpoint into `checkpoint.tmp`, then swaps it in (a kill leaves the old one);
+/// `extra` writes whatever else belongs to it into the staging folder.
 pub fn save<M: Module>(
     run: &RunDir,
     model: &M,
     optim: &ModuleOptimizer,
     state: &LoopState,
+    extra: &dyn Fn(&Path) -> Result<()>,
 ) -> Result<()> {
     let staging = run.checkpoint_staging();
     let tmp = staging.dir();
@@ -86,6 +88,7 @@ pub fn save<M: Module>(
         .save(&optim_path)
         .map_err(|e| LearnError::weights(&optim_path, e))?;
     write_json(&staging.state(), state)?;
+    extra(tmp)?;
     let current = run.checkpoint();
     let dir = current.dir();
     let _ = std::fs::remove_dir_all(&old);

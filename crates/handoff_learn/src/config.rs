@@ -31,20 +31,41 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     /// Seed of weight initialization, batch sampling, augmentation and the split.
     pub seed: u64,
+    /// Adam's first-moment decay β1 (none: PyTorch's 0.9; the CycleGAN reference uses 0.5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adam_beta1: Option<f64>,
+    /// Share of the steps, at the end, over which the learning rate falls linearly toward zero
+    /// (the CycleGAN reference: 0.5); none: constant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decay_fraction: Option<f32>,
 }
 
 impl TrainConfig {
-    fn validate(&self) -> Result<()> {
+    fn validate(&self, min_batch: usize) -> Result<()> {
         check(
             self.learning_rate.is_finite() && self.learning_rate > 0.0,
             "train.learning_rate",
             "must be > 0",
         )?;
         check(
-            self.batch_size >= 2,
+            self.batch_size >= min_batch,
             "train.batch_size",
-            "must be at least 2 (batch norm)",
+            format!("must be at least {min_batch} for this network"),
         )?;
+        if let Some(b) = self.adam_beta1 {
+            check(
+                b.is_finite() && (0.0..1.0).contains(&b),
+                "train.adam_beta1",
+                "must be within [0, 1)",
+            )?;
+        }
+        if let Some(f) = self.decay_fraction {
+            check(
+                f.is_finite() && (0.0..=1.0).contains(&f),
+                "train.decay_fraction",
+                "must be within [0, 1]",
+            )?;
+        }
         check(self.steps >= 1, "train.steps", "must be at least 1")?;
         let f = self.validation_fraction;
         check(
@@ -62,6 +83,19 @@ impl TrainConfig {
             "train.checkpoint_every",
             "must be at least 1",
         )
+    }
+
+    /// The learning rate of optimizer step `step` (0-based): constant, then, with
+    /// `decay_fraction`, falling linearly over the last steps as the CycleGAN reference's
+    /// `1 - max(0, step + 1 - start) / (decay_steps + 1)`.
+    pub fn learning_rate_at(&self, step: usize) -> f64 {
+        let Some(fraction) = self.decay_fraction else {
+            return self.learning_rate;
+        };
+        let decay_steps = (fraction as f64 * self.steps as f64).round() as usize;
+        let start = self.steps - decay_steps.min(self.steps);
+        let past = (step + 1).saturating_sub(start);
+        self.learning_rate * (1.0 - past as f64 / (decay_steps + 1) as f64).max(0.0)
     }
 }
 
@@ -198,8 +232,37 @@ pub trait NetworkSizes: Clone + std::fmt::Debug + PartialEq + Serialize + Deseri
     /// The resolved network for the data's image size and action dimension.
     fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<Self::Network>;
 
-    /// The resolved network's image encoder (for the memory estimate).
-    fn encoder(network: &Self::Network) -> &EncoderConfig;
+    /// What training holds per sample and in all (for the memory estimate).
+    fn memory(network: &Self::Network) -> Memory;
+
+    /// The smallest batch the network trains on (batch norm needs two samples).
+    fn min_batch() -> usize {
+        2
+    }
+
+    /// Initializes every weight as a pure function of `seed`.
+    fn initialize<M: burn::module::Module>(model: M, seed: u64) -> M {
+        crate::nets::seeded_init(model, seed)
+    }
+}
+
+/// A training run's size for the memory estimate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Memory {
+    /// Floats one sample keeps for the backward pass.
+    pub activation_floats_per_sample: usize,
+    /// Trainable parameters.
+    pub parameters: usize,
+}
+
+impl Memory {
+    /// The estimate of an image encoder.
+    pub fn of_encoder(encoder: &EncoderConfig) -> Self {
+        Memory {
+            activation_floats_per_sample: encoder.activation_floats_per_sample(),
+            parameters: encoder.parameter_count(),
+        }
+    }
 }
 
 impl NetworkSizes for EncoderSizes {
@@ -227,8 +290,8 @@ impl NetworkSizes for EncoderSizes {
         })
     }
 
-    fn encoder(network: &InverseModelConfig) -> &EncoderConfig {
-        &network.encoder
+    fn memory(network: &InverseModelConfig) -> Memory {
+        Memory::of_encoder(&network.encoder)
     }
 }
 
@@ -262,8 +325,8 @@ impl NetworkSizes for BcSizes {
         })
     }
 
-    fn encoder(network: &BcPolicyConfig) -> &EncoderConfig {
-        &network.encoder
+    fn memory(network: &BcPolicyConfig) -> Memory {
+        Memory::of_encoder(&network.encoder)
     }
 }
 
@@ -308,7 +371,7 @@ impl<N: NetworkSizes> TrainFileConfig<N> {
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
         self.network.validate()?;
-        self.train.validate()?;
+        self.train.validate(N::min_batch())?;
         self.mask.validated()?;
         self.shift.validated()?;
         Ok(())

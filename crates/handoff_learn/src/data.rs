@@ -82,9 +82,11 @@ fn split_rng(seed: u64) -> ChaCha8Rng {
 }
 
 /// The samples of one episode.
-struct EpisodeSamples<S> {
-    id: (usize, usize),
-    samples: Vec<S>,
+pub(crate) struct EpisodeSamples<S> {
+    /// (dataset, episode).
+    pub id: (usize, usize),
+    /// Its samples.
+    pub samples: Vec<S>,
 }
 
 /// The smallest share of the samples an episode split must leave for training: half of what
@@ -96,7 +98,7 @@ fn train_floor(total: usize, fraction: f32) -> usize {
 /// Splits by episode ([`held_out_episodes`] over the episodes that yield samples); when that
 /// holds out no episode, or leaves fewer than [`train_floor`] samples for training, splits by
 /// sample instead, with a warning. `what` names the samples in errors.
-fn split<S>(
+pub(crate) fn split<S>(
     episodes: Vec<EpisodeSamples<S>>,
     skipped: usize,
     fraction: f32,
@@ -209,7 +211,7 @@ pub fn data_shape(datasets: &[&Dataset]) -> Result<DataShape> {
     })
 }
 
-fn check_frames(d: usize, ds: &Dataset, size: (u32, u32)) -> Result<()> {
+pub(crate) fn check_frames(d: usize, ds: &Dataset, size: (u32, u32)) -> Result<()> {
     for (e, ep) in ds.episodes.iter().enumerate() {
         for (t, step) in ep.steps.iter().enumerate() {
             let img = &step.observation.image;
@@ -232,7 +234,12 @@ fn check_frames(d: usize, ds: &Dataset, size: (u32, u32)) -> Result<()> {
     Ok(())
 }
 
-fn data_error(dataset: usize, episode: usize, step: usize, reason: String) -> LearnError {
+pub(crate) fn data_error(
+    dataset: usize,
+    episode: usize,
+    step: usize,
+    reason: String,
+) -> LearnError {
     LearnError::Data {
         dataset,
         episode,

@@ -70,6 +70,7 @@ pub fn train_idm(
         normalization: Normalization::handoff(),
         inverse_model: Some(network.clone()),
         policy: None,
+        cyclegan: None,
     };
     let task = IdmTask {
         mask: config.mask,

@@ -34,6 +34,7 @@
 pub mod bc;
 pub mod checkpoint;
 pub mod config;
+pub mod cyclegan;
 pub mod data;
 mod error;
 pub mod eval;
@@ -54,9 +55,10 @@ pub mod weights;
 
 pub use bc::train_bc;
 pub use config::{
-    BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, NetworkSizes, Preset, TrainConfig,
-    TrainFileConfig,
+    BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, Memory, NetworkSizes, Preset,
+    TrainConfig, TrainFileConfig,
 };
+pub use cyclegan::{train_cyclegan, CycleGanSizes, CycleGanTrainConfig, Translator};
 pub use error::{LearnError, Result};
 pub use eval::{evaluate, Rollout};
 pub use handoff_core::output::OnExisting;

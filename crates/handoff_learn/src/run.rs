@@ -1,12 +1,11 @@
 //! Training runs: the checks made before anything is written, how a run folder is started,
 //! replaced or resumed ([`RunDir::claim`]), and what a run reports. The folder's layout is
 //! [`crate::run_dir`]'s.
-use crate::config::{NetworkSizes, TrainConfig, TrainFileConfig};
+use crate::config::{Memory, NetworkSizes, TrainConfig, TrainFileConfig};
 use crate::data::{DataShape, SplitKind, Splits};
 use crate::error::{LearnError, Result};
 use crate::json::{read_json, write_json};
 use crate::nets::bc::BcPolicyConfig;
-use crate::nets::encoder::EncoderConfig;
 use crate::nets::idm::InverseModelConfig;
 use crate::preprocessing::{Normalization, Preprocessing};
 use crate::run_dir::{RunDir, RunState};
@@ -115,6 +114,8 @@ pub enum ModelKind {
     InverseModel,
     /// A BC policy.
     BcPolicy,
+    /// A CycleGAN (human-to-robot frame translation).
+    CycleGan,
 }
 
 /// `model.toml`: everything needed to rebuild and feed the network of a run.
@@ -133,6 +134,9 @@ pub struct ModelCard {
     pub inverse_model: Option<InverseModelConfig>,
     /// The policy (when `kind = "bc_policy"`).
     pub policy: Option<BcPolicyConfig>,
+    /// The CycleGAN (when `kind = "cycle_gan"`; it takes the normalized frames times two, [-1, 1]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cyclegan: Option<crate::cyclegan::ResolvedCycleGan>,
 }
 
 impl ModelCard {
@@ -232,7 +236,7 @@ pub fn prepare<'a, N: NetworkSizes, S>(
     let train = &config.train;
     let (splits, shape) = samples(&datasets(data), train.validation_fraction, train.seed)?;
     let network = config.resolve(shape.image_size, shape.action_space.dim())?;
-    check_batch(&config.train, splits.train.len(), N::encoder(&network))?;
+    check_batch(&config.train, splits.train.len(), N::memory(&network))?;
     Ok(Prepared {
         config,
         splits,
@@ -248,11 +252,7 @@ const DEFAULT_MEMORY_BYTES: f64 = 64.0 * (1u64 << 30) as f64;
 /// Refuses a batch larger than the training set, or one whose estimated training memory
 /// (activations kept for the backward pass, twice over for their gradients, plus weights,
 /// gradients and Adam's two moments) exceeds the machine's memory.
-pub fn check_batch(
-    train: &TrainConfig,
-    train_samples: usize,
-    encoder: &EncoderConfig,
-) -> Result<()> {
+pub fn check_batch(train: &TrainConfig, train_samples: usize, memory: Memory) -> Result<()> {
     if train.batch_size > train_samples {
         return Err(LearnError::config(
             "train.batch_size",
@@ -262,8 +262,8 @@ pub fn check_batch(
             ),
         ));
     }
-    let activations = 2.0 * train.batch_size as f64 * encoder.activation_floats_per_sample() as f64;
-    let parameters = 4.0 * encoder.parameter_count() as f64;
+    let activations = 2.0 * train.batch_size as f64 * memory.activation_floats_per_sample as f64;
+    let parameters = 4.0 * memory.parameters as f64;
     let bytes = 4.0 * (activations + parameters);
     let limit = memory_bytes().unwrap_or(DEFAULT_MEMORY_BYTES);
     if bytes > limit {
@@ -336,7 +336,7 @@ where
         update_steps(&run, plan.config)?;
     }
     let device = crate::training_device();
-    let model = crate::nets::seeded_init(init(&device), plan.config.train.seed);
+    let model = N::initialize(init(&device), plan.config.train.seed);
     let settings = LoopSettings {
         run: &run,
         resume,

@@ -16,6 +16,7 @@ use burn::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::path::Path;
 use std::time::Instant;
 
 /// A network the loop can train: how to compute the loss of one batch.
@@ -34,6 +35,17 @@ pub trait TrainTask {
         augment: Option<&mut ChaCha8Rng>,
         device: &Device,
     ) -> Tensor<1>;
+
+    /// Writes what the task keeps between steps besides the model (e.g. CycleGAN's image
+    /// history) into the checkpoint folder being staged; nothing by default.
+    fn save_state(&self, _checkpoint_dir: &Path) -> Result<()> {
+        Ok(())
+    }
+
+    /// Restores what [`TrainTask::save_state`] wrote, on resume; nothing by default.
+    fn load_state(&self, _checkpoint_dir: &Path) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// Where and how a run is trained.
@@ -64,9 +76,13 @@ pub struct LoopReport {
     pub seconds: f64,
 }
 
-/// Adam with PyTorch's defaults (betas 0.9/0.999, epsilon 1e-8; burn's default epsilon is 1e-5).
-pub fn adam() -> ModuleOptimizer {
-    AdamConfig::new().with_epsilon(1e-8).init()
+/// Adam with PyTorch's defaults (betas 0.9/0.999, epsilon 1e-8; burn's default epsilon is
+/// 1e-5), β1 as the config sets it.
+pub fn adam(config: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_epsilon(1e-8)
+        .with_beta_1(config.adam_beta1.unwrap_or(0.9) as f32)
+        .init()
 }
 
 /// Trains `model` on `splits` and returns the trained model and what the loop reports.
@@ -78,7 +94,7 @@ pub fn train<T: TrainTask>(
     settings: &LoopSettings<'_>,
 ) -> Result<(T::Model, LoopReport)> {
     let started = Instant::now();
-    let (mut model, mut optim, state) = start(model, config, settings)?;
+    let (mut model, mut optim, state) = start(task, model, config, settings)?;
     let (mut step, mut rng) = (state.step, state.rng(&settings.run.checkpoint().state())?);
     let metrics = MetricsLog::open(settings.run, step)?;
     let bar = progress_bar(settings.progress, config.steps, step);
@@ -97,7 +113,7 @@ pub fn train<T: TrainTask>(
             &mut optim,
             &batch,
             &mut rng,
-            config.learning_rate,
+            config.learning_rate_at(step),
             step,
             last_checkpoint,
             &settings.device,
@@ -125,7 +141,9 @@ pub fn train<T: TrainTask>(
         }
         if step % config.checkpoint_every == 0 || step == config.steps {
             let state = LoopState::capture(step, &rng, window.loss_sum, window.steps);
-            checkpoint::save(settings.run, &model, &optim, &state)?;
+            checkpoint::save(settings.run, &model, &optim, &state, &|dir| {
+                task.save_state(dir)
+            })?;
             write_loss_plot(settings.run, &metrics)?;
             last_checkpoint = Some(step);
         }
@@ -186,16 +204,19 @@ impl Window {
 }
 
 /// A fresh start (seeded RNG, new Adam) or the state of the run's checkpoint.
-fn start<M: Module>(
-    model: M,
+fn start<T: TrainTask>(
+    task: &T,
+    model: T::Model,
     config: &TrainConfig,
     settings: &LoopSettings<'_>,
-) -> Result<(M, ModuleOptimizer, LoopState)> {
+) -> Result<(T::Model, ModuleOptimizer, LoopState)> {
     if settings.resume {
-        return checkpoint::load(settings.run, model, adam());
+        let loaded = checkpoint::load(settings.run, model, adam(config))?;
+        task.load_state(settings.run.checkpoint().dir())?;
+        return Ok(loaded);
     }
     let fresh = LoopState::capture(0, &ChaCha8Rng::seed_from_u64(config.seed), 0.0, 0);
-    Ok((model, adam(), fresh))
+    Ok((model, adam(config), fresh))
 }
 
 /// Uniform sampling with replacement (reproducible from the RNG state alone).

@@ -161,9 +161,9 @@ fn a_huge_batch_size_is_refused_before_any_file_is_written() {
     };
     let mut train = train_config(5);
     train.batch_size = 64;
-    handoff_learn::run::check_batch(&train, 10_000, &big).unwrap(); // the paper's sizes fit
+    handoff_learn::run::check_batch(&train, 10_000, Memory::of_encoder(&big)).unwrap(); // the paper's sizes fit
     big.filters = 1 << 16;
-    assert!(handoff_learn::run::check_batch(&train, 10_000, &big).is_err());
+    assert!(handoff_learn::run::check_batch(&train, 10_000, Memory::of_encoder(&big)).is_err());
     assert!(!out.exists());
 }
 

@@ -1,7 +1,8 @@
 //! `report.html`: one self-contained page, written with `maud` (every value escaped). Charts
 //! are inline SVG drawn from the runs' data; GIFs are data URIs.
 use super::{
-    bar_chart, comparisons, lag_text, round, Report, TaskTable, DIAGNOSTICS_NOTE, DIAGNOSTICS_TITLE,
+    bar_chart, comparisons, lag_text, round, Report, TaskTable, DIAGNOSTICS_NOTE,
+    DIAGNOSTICS_TITLE, TRANSLATIONS_NOTE, TRANSLATIONS_TITLE,
 };
 use crate::error::{ExperimentError, Result};
 use crate::layout::ExperimentDir;
@@ -31,6 +32,8 @@ pub struct Page<'a> {
     pub loss: Vec<(String, Chart)>,
     /// Rollout GIFs (caption, file bytes).
     pub gifs: Vec<(String, Vec<u8>)>,
+    /// CycleGAN contact sheets (caption, PNG bytes).
+    pub translations: Vec<(String, Vec<u8>)>,
 }
 
 impl<'a> Page<'a> {
@@ -48,7 +51,11 @@ impl<'a> Page<'a> {
         }
         let mut traces = vec![];
         for l in &report.labels {
-            let labeled = Dataset::read(&dir.labeled_dataset(&l.task, l.images))?;
+            let path = match l.translated {
+                true => dir.translated_labeled_dataset(&l.task),
+                false => dir.labeled_dataset(&l.task, l.images),
+            };
+            let labeled = Dataset::read(&path)?;
             let names = labeled.info.action_space.names();
             let first = labeled
                 .episodes
@@ -56,25 +63,32 @@ impl<'a> Page<'a> {
                 .enumerate()
                 .find(|(_, e)| e.steps.iter().any(|s| s.true_action.is_some()));
             if let Some((index, episode)) = first {
-                let title = format!("label traces {} ({})", l.task, l.images.name());
+                let title = format!("label traces {} ({})", l.task, l.name());
                 traces.push((title, label_trace_charts(index, episode, &names)));
             }
-        }
-        let mut gifs = vec![];
-        for g in &report.gifs {
-            let path = dir.root().join(&g.path);
-            let bytes =
-                std::fs::read(&path).map_err(|source| ExperimentError::Io { path, source })?;
-            gifs.push((g.title.clone(), bytes));
         }
         Ok(Page {
             report,
             bar_chart: bar_chart(report),
             traces,
             loss,
-            gifs,
+            gifs: read_figures(&report.gifs, dir)?,
+            translations: read_figures(&report.translations, dir)?,
         })
     }
+}
+
+/// The caption and bytes of each figure's file.
+fn read_figures(figures: &[super::Figure], dir: &ExperimentDir) -> Result<Vec<(String, Vec<u8>)>> {
+    figures
+        .iter()
+        .map(|f| {
+            let path = dir.root().join(&f.path);
+            let bytes =
+                std::fs::read(&path).map_err(|source| ExperimentError::Io { path, source })?;
+            Ok((f.title.clone(), bytes))
+        })
+        .collect()
 }
 
 /// The page as HTML.
@@ -111,6 +125,16 @@ pub fn html(page: &Page) -> String {
                     }
                 }
                 (labels(page))
+                @if !page.translations.is_empty() {
+                    h2 { (TRANSLATIONS_TITLE) }
+                    p { (TRANSLATIONS_NOTE) }
+                    @for (title, bytes) in &page.translations {
+                        figure {
+                            img title=(title) alt=(title) src=(data_uri("image/png", bytes));
+                            figcaption { (title) }
+                        }
+                    }
+                }
                 h2 { "Loss curves" }
                 @for (title, chart) in &page.loss {
                     figure { (super::svg::chart(chart)) figcaption { (title) } }
@@ -139,7 +163,7 @@ fn labels(page: &Page) -> Markup {
             }
             @for l in &page.report.labels {
                 tr {
-                    td { (l.task) } td { (l.images.name()) }
+                    td { (l.task) } td { (l.name()) }
                     td { (format!("{:.1}", l.gripper_accuracy_pct)) } td { (lag_text(l)) }
                     td { (l.sign_agreement_text()) } td { (l.slope_text()) }
                     td { (format!("{:?}", round(&l.l1))) }
@@ -206,6 +230,7 @@ mod tests {
             labels: vec![LabelQuality {
                 task: "t<1>".into(),
                 images: Images::Masked,
+                translated: false,
                 l1: vec![0.5],
                 gripper_accuracy_pct: 90.0,
                 sign_agreement_pct: vec![Some(50.0), None],
@@ -215,6 +240,7 @@ mod tests {
             }],
             loss_curves: vec![],
             gifs: vec![],
+            translations: vec![],
             seconds: 0.0,
         }
     }
@@ -226,6 +252,7 @@ mod tests {
             traces: vec![],
             loss: vec![],
             gifs: vec![("a \"gif\"".into(), b"GIF89a".to_vec())],
+            translations: vec![],
         }
     }
 

@@ -113,6 +113,8 @@ pub struct LabelQuality {
     pub task: String,
     /// The images the inverse model saw.
     pub images: Images,
+    /// Whether the labeled videos are the CycleGAN's translations (labeled unmasked).
+    pub translated: bool,
     /// Mean L1 error per action dimension.
     pub l1: Vec<f64>,
     /// Gripper accuracy, %.
@@ -139,6 +141,7 @@ impl LabelQuality {
         LabelQuality {
             task: task.into(),
             images,
+            translated: false,
             l1: r.l1_per_dim.iter().map(|&v| v as f64).collect(),
             gripper_accuracy_pct: 100.0 * r.gripper_accuracy as f64,
             sign_agreement_pct: r
@@ -153,6 +156,22 @@ impl LabelQuality {
                 .collect(),
             close_lag_steps: r.mean_close_lag_steps.map(f64::from),
             traces_png,
+        }
+    }
+
+    /// The same, for the CycleGAN's translations.
+    pub fn of_translations(self) -> Self {
+        LabelQuality {
+            translated: true,
+            ..self
+        }
+    }
+
+    /// What was labeled, for the tables: the images, or the CycleGAN's translations.
+    pub fn name(&self) -> &'static str {
+        match self.translated {
+            true => "cyclegan-translated (unmasked)",
+            false => self.images.name(),
         }
     }
 
@@ -213,6 +232,8 @@ pub struct Report {
     pub loss_curves: Vec<LossCurve>,
     /// Rollout GIFs.
     pub gifs: Vec<Figure>,
+    /// CycleGAN contact sheets (human | translated | masked), one per task with the method.
+    pub translations: Vec<Figure>,
     /// Wall-clock seconds the run took (stages skipped from cache take ~0).
     pub seconds: f64,
 }
@@ -363,6 +384,14 @@ pub const DIAGNOSTICS_NOTE: &str = "Methods only a simulator allows, kept out of
     bound for the inverse model's labels), as many robot demos spread over the robot and every \
     human variant (an upper bound for coverage), and the labeled human demos alone.";
 
+/// The heading of the CycleGAN contact sheets.
+pub const TRANSLATIONS_TITLE: &str = "CycleGAN translations";
+
+/// What the contact sheets show, under their heading.
+pub const TRANSLATIONS_NOTE: &str = "Each row: a human frame, its CycleGAN translation into the \
+    robot domain (what the unmasked inverse model labels and the cyclegan policy trains on), and \
+    the same human frame masked as the paper's method sees it.";
+
 /// `report.md`, with images referenced by relative path.
 pub fn markdown(report: &Report) -> String {
     let mut s = format!("# Experiment `{}`\n\nSuccess rate (%) ± standard error over closed-loop rollouts; rows are environment variants, \
@@ -390,7 +419,7 @@ pub fn markdown(report: &Report) -> String {
             s,
             "| {} | {} | {:.1} | {} | {} | {} | {:?} |",
             l.task,
-            l.images.name(),
+            l.name(),
             l.gripper_accuracy_pct,
             lag_text(l),
             l.sign_agreement_text(),
@@ -403,8 +432,13 @@ pub fn markdown(report: &Report) -> String {
         .iter()
         .filter_map(|l| l.traces_png.as_ref().map(|p| (l, p)))
     {
-        let masked = l.0.images == Images::Masked;
-        let _ = writeln!(s, "\n![label traces {} {}]({})", l.0.task, masked, l.1);
+        let _ = writeln!(s, "\n![label traces {} {}]({})", l.0.task, l.0.name(), l.1);
+    }
+    if !report.translations.is_empty() {
+        let _ = writeln!(s, "\n## {TRANSLATIONS_TITLE}\n\n{TRANSLATIONS_NOTE}\n");
+        for f in &report.translations {
+            let _ = writeln!(s, "![{0}]({1})", f.title, f.path);
+        }
     }
     let _ = writeln!(s, "\n## Loss curves\n");
     for c in &report.loss_curves {
@@ -547,6 +581,7 @@ mod tests {
             labels: vec![],
             loss_curves: vec![],
             gifs: vec![],
+            translations: vec![],
             seconds: 0.0,
         };
         let plain = markdown(&report);

@@ -1,6 +1,7 @@
 //! The networks: a PyTorch-compatible batch norm, the shared encoder, the inverse model and the policy.
 pub mod batch_norm;
 pub mod bc;
+pub mod cyclegan;
 pub mod encoder;
 pub mod idm;
 

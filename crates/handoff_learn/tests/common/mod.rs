@@ -113,6 +113,8 @@ pub fn train_config(steps: usize) -> TrainConfig {
         validate_every: 10,
         checkpoint_every: 10,
         seed: 3,
+        adam_beta1: None,
+        decay_fraction: None,
     }
 }
 

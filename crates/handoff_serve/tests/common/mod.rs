@@ -113,6 +113,8 @@ pub fn bc_config(steps: usize) -> BcTrainConfig {
             validate_every: 10,
             checkpoint_every: 10,
             seed: 3,
+            adam_beta1: None,
+            decay_fraction: None,
         },
         mask: MaskSpec { top_fraction: 0.25 },
         shift: ShiftSpec {
