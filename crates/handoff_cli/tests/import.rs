@@ -147,9 +147,10 @@ fn a_recordings_experiment_trains_labels_and_judges_offline_then_caches() {
     let d = |name: &str| dir.path().join(name);
     import_all(dir.path());
     let spec = format!(
-        "name = \"real\"\nseed = 1\nmethods = [\"robot\", \"robot_play\", \"ours\", \"no_mask\", \"no_grasp_state\"]\n[idm]\nconfig = \"{}\"\n[bc]\nconfig = \"{}\"\n[[recordings]]\ntask = \"cube_grasping\"\nrobot_demos = \"demo\"\nhuman_demos = \"human\"\nplay = \"play\"\nheld_out_fraction = 0.34\n",
+        "name = \"real\"\nseed = 1\nmethods = [\"robot\", \"robot_play\", \"cyclegan\", \"ours\", \"no_mask\", \"no_grasp_state\"]\n[idm]\nconfig = \"{}\"\n[bc]\nconfig = \"{}\"\n[cyclegan]\nconfig = \"{}\"\n[[recordings]]\ntask = \"cube_grasping\"\nrobot_demos = \"demo\"\nhuman_demos = \"human\"\nplay = \"play\"\nheld_out_fraction = 0.34\n",
         s(&repo("handoff_experiment/tests/toy_idm.toml")),
-        s(&repo("handoff_experiment/tests/toy_bc.toml"))
+        s(&repo("handoff_experiment/tests/toy_bc.toml")),
+        s(&repo("handoff_experiment/tests/toy_cyclegan.toml"))
     );
     std::fs::write(d("real.toml"), &spec).unwrap();
     let out = ok(&["experiment", s(&d("real.toml")), "--out", s(&d("exp"))]);
@@ -160,6 +161,7 @@ fn a_recordings_experiment_trains_labels_and_judges_offline_then_caches() {
     for label in [
         "| robot |",
         "| robot + play |",
+        "| robot + human w/ CycleGAN |",
         "(ours) |",
         "no mask |",
         "no grasp state |",
@@ -170,6 +172,11 @@ fn a_recordings_experiment_trains_labels_and_judges_offline_then_caches() {
         out.contains("| masked | 20 |") && out.contains("| unmasked | 20 |"),
         "{out}"
     );
+    assert!(
+        out.contains("| cyclegan-translated (unmasked) | 20 |"),
+        "{out}"
+    );
+    assert!(d("exp/translated/cube_grasping/translations.png").is_file());
     let again = ok(&["experiment", s(&d("real.toml")), "--out", s(&d("exp"))]);
     assert!(again.contains("0 stages ran"), "{again}");
     std::fs::write(

@@ -114,7 +114,8 @@ const LABEL_OUTPUTS: &[&str] = &[
     "label_report.json",
 ];
 const TRUE_LABEL_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data"];
-const TRANSLATE_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data", "translations.png"];
+pub(crate) const TRANSLATE_OUTPUTS: &[&str] =
+    &["dataset/meta/info.json", "dataset/data", "translations.png"];
 const EVAL_OUTPUTS: &[&str] = &[ROLLOUTS_FILE];
 
 /// What a job does.
@@ -307,7 +308,7 @@ fn label(idm: &Path, human: &Path, dir: &Path, dataset: &Path) -> Result<()> {
 }
 
 /// Translates the human demos of `human` into `dataset` and draws the contact sheet `sheet`.
-fn translate(cyclegan: &Path, human: &Path, dataset: &Path, sheet: &Path) -> Result<()> {
+pub(crate) fn translate(cyclegan: &Path, human: &Path, dataset: &Path, sheet: &Path) -> Result<()> {
     let human = Dataset::read(human)?;
     let translated = handoff_learn::Translator::load(cyclegan)?.translate_dataset(&human)?;
     translated.write(dataset, WriteMode::Overwrite)?;

@@ -111,7 +111,10 @@ fn add_task(
             dir,
         ));
         report.translations.push(Figure {
-            title: format!("{name}: human | CycleGAN translation | masked"),
+            title: format!(
+                "{name}: human | CycleGAN translation | masked ({})",
+                cyclegan_size(plan)
+            ),
             path: dir.rel(&dir.translation_sheet(name)),
         });
     }
@@ -126,6 +129,21 @@ fn add_task(
         .filter(|r| REPORT_GIF_METHODS.contains(&r.method));
     report.gifs.extend(shown.filter_map(gif_figure));
     Ok(records)
+}
+
+/// The CycleGAN's size and training length, as the report states them.
+fn cyclegan_size(plan: &Plan) -> String {
+    let Some(c) = &plan.cyclegan else {
+        return String::new();
+    };
+    format!(
+        "CycleGAN of {} generator filters, {} residual blocks, {} discriminator filters; {} steps of batch {}",
+        c.network.generator_filters,
+        c.network.residual_blocks,
+        c.network.discriminator_filters,
+        c.train.steps,
+        c.train.batch_size
+    )
 }
 
 fn label_quality(task: &str, images: Images, dir: &ExperimentDir) -> Result<LabelQuality> {

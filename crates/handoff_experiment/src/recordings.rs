@@ -8,11 +8,13 @@
 //! ```toml
 //! name = "kitchen"
 //! seed = 0
-//! methods = ["robot", "robot_play", "ours", "no_mask", "no_grasp_state"]
+//! methods = ["robot", "robot_play", "cyclegan", "ours", "no_mask", "no_grasp_state"]
 //! [idm]
 //! config = "../idm/cpu.toml"
 //! [bc]
 //! config = "../bc/cpu.toml"
+//! [cyclegan]                           # only with the cyclegan method
+//! config = "../cyclegan/cpu.toml"
 //! [[recordings]]                       # instead of [[tasks]]
 //! task = "cube_grasping"
 //! robot_demos = "data/robot_demos"     # paths relative to this file
@@ -49,6 +51,9 @@ pub struct RecordingsSpec {
     pub idm: NetworkSpec,
     /// The BC policies.
     pub bc: NetworkSpec,
+    /// The CycleGAN of the `cyclegan` method (needed only with it).
+    #[serde(default)]
+    pub cyclegan: Option<NetworkSpec>,
     /// One entry per task.
     pub recordings: Vec<Recordings>,
 }
@@ -79,6 +84,9 @@ fn fifth() -> f64 {
 pub struct LabelStats {
     /// The inverse model's images.
     pub images: Images,
+    /// Whether the labeled videos are the CycleGAN's translations.
+    #[serde(default)]
+    pub translated: bool,
     /// Labeled steps.
     pub steps: usize,
     /// Mean |label| per component except the gripper.
@@ -192,13 +200,6 @@ fn resolve(spec: &RecordingsSpec, path: &Path) -> Result<Resolved> {
             .sources
             .iter()
             .any(|s| matches!(s, Source::TrueLabeledHuman | Source::RobotAllVariants));
-        if m.uses(Source::TranslatedHuman) {
-            return Err(bad(format!(
-                "method {} is not part of recordings experiments yet; run `handoff \
-                 train-cyclegan`, `handoff translate` and `handoff label` on the recordings instead",
-                m.key()
-            )));
-        }
         if sim_only {
             return Err(bad(format!(
                 "method {} needs the simulator's ground truth or variants; recordings have neither",
@@ -211,13 +212,14 @@ fn resolve(spec: &RecordingsSpec, path: &Path) -> Result<Resolved> {
         .iter()
         .map(|r| resolve_recordings(r, base, &methods).map_err(bad))
         .collect::<Result<_>>()?;
+    let cyclegan = read_cyclegan_for(spec.cyclegan.as_ref(), &methods, base).map_err(bad)?;
     let plan = Plan {
         name: spec.name.clone(),
         seed: spec.seed,
         methods,
         idm,
         bc,
-        cyclegan: None,
+        cyclegan,
         tasks: vec![],
     };
     Ok(Resolved { plan, recordings })
@@ -229,7 +231,7 @@ fn resolve_recordings(
     methods: &[Method],
 ) -> std::result::Result<Recordings, String> {
     let uses = |f: fn(&Source) -> bool| methods.iter().any(|m| m.recipe().sources.iter().any(f));
-    let labels = uses(|s| matches!(s, Source::LabeledHuman(_)));
+    let labels = uses(|s| matches!(s, Source::LabeledHuman(_) | Source::TranslatedHuman));
     let play = labels || uses(|s| matches!(s, Source::Play));
     if labels && r.human_demos.is_none() {
         return Err(format!(
@@ -320,6 +322,7 @@ const SPLIT_OUTPUTS: &[&str] = &[
 const LABEL_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data", LABEL_STATS_FILE];
 const OFFLINE_OUTPUTS: &[&str] = &[OFFLINE_FILE];
 const LABEL_STATS_FILE: &str = "label_stats.json";
+use crate::jobs::TRANSLATE_OUTPUTS;
 const OFFLINE_FILE: &str = "offline.json";
 
 fn options() -> RunOptions {
@@ -346,6 +349,7 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
     let human_key = r.human_demos.as_deref().map(dataset_key).transpose()?;
     let mut labels = Vec::new();
     let mut labeled: Vec<(Images, Stage)> = Vec::new();
+    let mut idms: Vec<(Images, Stage)> = Vec::new();
     for images in plan.idm_images() {
         let (play, human) = (
             r.play.as_deref().expect("checked"),
@@ -371,7 +375,25 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
         )?;
         labels.push(read_json::<LabelStats>(&stage.path(LABEL_STATS_FILE))?);
         labeled.push((images, stage));
+        idms.push((images, idm));
     }
+    let translated = match &plan.cyclegan {
+        Some(config) if plan.uses_cyclegan() => {
+            let idm = &idms
+                .iter()
+                .find(|(i, _)| *i == Images::Unmasked)
+                .expect("planned")
+                .1;
+            let (play, human) = (
+                r.play.as_deref().expect("checked"),
+                r.human_demos.as_deref().expect("checked"),
+            );
+            let stage = translate_and_label(log, task, config, (play, human), idm, dir)?;
+            labels.push(read_json::<LabelStats>(&stage.path(LABEL_STATS_FILE))?);
+            Some(stage)
+        }
+        _ => None,
+    };
     let held_out = Dataset::read(&held_dir)?;
     let mut methods = Vec::new();
     for &m in &plan.methods {
@@ -392,7 +414,11 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
                         .1;
                     (stage.key.clone(), stage.dir.join("dataset"))
                 }
-                Source::TrueLabeledHuman | Source::RobotAllVariants | Source::TranslatedHuman => {
+                Source::TranslatedHuman => {
+                    let stage = translated.as_ref().expect("planned");
+                    (stage.key.clone(), stage.dir.join("dataset"))
+                }
+                Source::TrueLabeledHuman | Source::RobotAllVariants => {
                     unreachable!("refused when resolving")
                 }
             };
@@ -518,11 +544,83 @@ fn label(idm: &Path, human: &Path, play: &Path, images: Images, out: &Path) -> R
     write_json(&out.join(LABEL_STATS_FILE), &stats)
 }
 
+/// The CycleGAN's stages of one task: train it on play and the human videos, translate the
+/// videos (with the contact sheet), label the translations with the unmasked inverse model
+/// `idm`; returns the labeling stage.
+fn translate_and_label(
+    log: &mut Log,
+    task: &str,
+    config: &handoff_learn::CycleGanTrainConfig,
+    (play, human): (&Path, &Path),
+    idm: &Stage,
+    dir: &ExperimentDir,
+) -> Result<Stage> {
+    let (play_key, human_key) = (dataset_key(play)?, dataset_key(human)?);
+    let cyclegan = run_stage(
+        log,
+        format!("{task}: CycleGAN"),
+        Stage::new(
+            dir.cyclegan(task),
+            &(config, &play_key, &human_key),
+            RunDir::FINISHED_OUTPUTS,
+        )?,
+        |out| {
+            let data = [InputDataset::read(play)?, InputDataset::read(human)?];
+            handoff_learn::train_cyclegan(config, &data, out, options())?;
+            Ok(())
+        },
+    )?;
+    let (translated, sheet) = (dir.translated_dataset(task), dir.translation_sheet(task));
+    let translation = run_stage(
+        log,
+        format!("{task}: translate human videos (CycleGAN)"),
+        Stage::new(
+            dir.translated(task),
+            &(&cyclegan.key, &human_key),
+            TRANSLATE_OUTPUTS,
+        )?,
+        |_| crate::jobs::translate(&cyclegan.dir, human, &translated, &sheet),
+    )?;
+    run_stage(
+        log,
+        format!("{task}: label translated human videos (unmasked)"),
+        Stage::new(
+            dir.translated_labels(task),
+            &(&idm.key, &translation.key),
+            LABEL_OUTPUTS,
+        )?,
+        |out| {
+            label(&idm.dir, &translated, play, Images::Unmasked, out)?;
+            let path = out.join(LABEL_STATS_FILE);
+            let stats: LabelStats = read_json(&path)?;
+            let stats = LabelStats {
+                translated: true,
+                ..stats
+            };
+            write_json(&path, &stats)
+        },
+    )
+}
+
+/// The CycleGAN config of a spec, required by the `cyclegan` method.
+fn read_cyclegan_for(
+    spec: Option<&NetworkSpec>,
+    methods: &[Method],
+    base: &Path,
+) -> std::result::Result<Option<handoff_learn::CycleGanTrainConfig>, String> {
+    match (spec, methods.contains(&Method::CycleGan)) {
+        (Some(spec), _) => crate::spec::read_cyclegan(base, spec).map(Some),
+        (None, true) => Err(crate::spec::CYCLEGAN_NEEDED.into()),
+        (None, false) => Ok(None),
+    }
+}
+
 fn label_stats(images: Images, labeled: &Dataset, play: &Dataset) -> LabelStats {
     let (mean_abs_label, label_close_fraction, steps) = action_stats(labeled);
     let (mean_abs_play, play_close_fraction, _) = action_stats(play);
     LabelStats {
         images,
+        translated: false,
         steps,
         mean_abs_label,
         mean_abs_play,
@@ -596,7 +694,10 @@ pub fn markdown(r: &RecordingsReport) -> String {
                 };
                 md.push_str(&format!(
                     "| {} | {} | {} | {} | {:.1} % / {:.1} % |\n",
-                    l.images.name(),
+                    match l.translated {
+                        true => "cyclegan-translated (unmasked)",
+                        false => l.images.name(),
+                    },
                     l.steps,
                     f(&l.mean_abs_label),
                     f(&l.mean_abs_play),

@@ -285,13 +285,7 @@ impl ExperimentSpec {
         let (idm, bc) = read_networks(base, &self.idm, &self.bc).map_err(bad)?;
         let cyclegan = match (&self.cyclegan, methods.contains(&Method::CycleGan)) {
             (Some(spec), _) => Some(read_cyclegan(base, spec).map_err(bad)?),
-            (None, true) => {
-                return Err(bad(
-                    "method cyclegan needs a [cyclegan] section naming its \
-                     training config (e.g. config = \"../cyclegan/cpu.toml\")"
-                        .into(),
-                ))
-            }
+            (None, true) => return Err(bad(CYCLEGAN_NEEDED.into())),
             (None, false) => None,
         };
         let mut plan = Plan {
@@ -464,8 +458,12 @@ pub(crate) fn read_networks(
     Ok((idm, bc))
 }
 
+/// Why a spec with the `cyclegan` method and no `[cyclegan]` section is refused.
+pub(crate) const CYCLEGAN_NEEDED: &str = "method cyclegan needs a [cyclegan] section naming its \
+    training config (e.g. config = \"../cyclegan/cpu.toml\")";
+
 /// The CycleGAN config of a spec, read relative to `base` with its steps override.
-fn read_cyclegan(
+pub(crate) fn read_cyclegan(
     base: &Path,
     spec: &NetworkSpec,
 ) -> std::result::Result<CycleGanTrainConfig, String> {

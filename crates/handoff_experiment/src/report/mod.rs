@@ -288,7 +288,7 @@ pub fn terminal_text(report: &Report) -> String {
     }
     for l in &report.labels {
         let _ = writeln!(s, "\ninverse model ({}, {}): gripper accuracy {:.1}%, first close {} steps late, sign agreement {}%, slope of labels on truth {}, L1 {:?}",
-            l.task, l.images.name(), l.gripper_accuracy_pct, lag_text(l), l.sign_agreement_text(), l.slope_text(), round(&l.l1));
+            l.task, l.name(), l.gripper_accuracy_pct, lag_text(l), l.sign_agreement_text(), l.slope_text(), round(&l.l1));
     }
     s
 }
