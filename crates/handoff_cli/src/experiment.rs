@@ -15,10 +15,15 @@ pub struct Args {
     /// The experiment folder (default: `experiments/<spec name>`).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Where the networks train and run: `cpu` (default), `wgpu` or `cuda` (builds with that
+    /// feature). Stages cached on another device are reused as they are.
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 /// Plans (validating everything before any work), runs or resumes, and prints the report.
 pub fn run(args: Args) -> Result<()> {
+    handoff_learn::set_compute(handoff_learn::Compute::from_name(&args.device)?)?;
     if RecordingsSpec::is_recordings_spec(&args.spec)? {
         return run_recordings(args);
     }

@@ -30,20 +30,25 @@ pub struct Args {
     /// Continue an interrupted run from its last checkpoint (a finished run is left as it is).
     #[arg(long)]
     resume: bool,
+    /// Where to train: `cpu` (default), `wgpu` (a build with `--features wgpu`) or `cuda`
+    /// (`--features cuda`).
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 impl Args {
-    fn options(&self) -> RunOptions {
+    fn options(&self) -> Result<RunOptions> {
+        handoff_learn::set_compute(handoff_learn::Compute::from_name(&self.device)?)?;
         let on_existing = match (self.overwrite, self.resume) {
             (true, _) => OnExisting::Overwrite,
             (false, true) => OnExisting::Resume,
             (false, false) => OnExisting::Refuse,
         };
-        RunOptions {
+        Ok(RunOptions {
             on_existing,
             steps_override: self.steps,
             progress: true,
-        }
+        })
     }
 
     fn datasets(&self) -> Result<Vec<InputDataset>> {
@@ -65,7 +70,8 @@ pub fn run_idm(args: Args) -> Result<()> {
         Some(path) => IdmTrainConfig::from_toml_file(path)?,
         None => IdmTrainConfig::preset(Preset::from_name(&args.preset)?)?,
     };
-    let outcome = handoff_learn::train_idm(&config, &args.datasets()?, &args.out, args.options())?;
+    let opts = args.options()?;
+    let outcome = handoff_learn::train_idm(&config, &args.datasets()?, &args.out, opts)?;
     print_outcome(&outcome);
     Ok(())
 }
@@ -76,7 +82,8 @@ pub fn run_bc(args: Args) -> Result<()> {
         Some(path) => BcTrainConfig::from_toml_file(path)?,
         None => BcTrainConfig::preset(Preset::from_name(&args.preset)?)?,
     };
-    let outcome = handoff_learn::train_bc(&config, &args.datasets()?, &args.out, args.options())?;
+    let opts = args.options()?;
+    let outcome = handoff_learn::train_bc(&config, &args.datasets()?, &args.out, opts)?;
     print_outcome(&outcome);
     Ok(())
 }
@@ -87,8 +94,8 @@ pub fn run_cyclegan(args: Args) -> Result<()> {
         Some(path) => CycleGanTrainConfig::from_toml_file(path)?,
         None => CycleGanTrainConfig::preset(Preset::from_name(&args.preset)?)?,
     };
-    let outcome =
-        handoff_learn::train_cyclegan(&config, &args.datasets()?, &args.out, args.options())?;
+    let opts = args.options()?;
+    let outcome = handoff_learn::train_cyclegan(&config, &args.datasets()?, &args.out, opts)?;
     print_outcome(&outcome);
     Ok(())
 }

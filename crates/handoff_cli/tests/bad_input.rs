@@ -405,3 +405,28 @@ fn the_same_seed_gives_the_same_bytes_marker_included() {
     assert!(a.contains_key(Path::new(handoff_core::output::MARKER_FILE)));
     assert_eq!(a, b);
 }
+
+#[test]
+fn an_unknown_or_unbuilt_device_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let args = |device: &'static str| {
+        vec![
+            "train-idm",
+            "--data",
+            "nowhere",
+            "--out",
+            text(&out),
+            "--device",
+            device,
+        ]
+    };
+    assert_refused(
+        &handoff(&args("tpu")),
+        "unknown device `tpu` (cpu, wgpu, cuda)",
+    );
+    if !cfg!(feature = "cuda") {
+        assert_refused(&handoff(&args("cuda")), "built without `cuda`");
+    }
+    assert!(!out.exists());
+}

@@ -1,5 +1,5 @@
 //! Networks, the one training loop, human-video labeling, the trained policy and evaluation for
-//! handoff, on burn (Flex CPU backend by default; `--features cuda` for CUDA).
+//! handoff, on burn (Flex CPU backend by default; [`set_compute`] for wgpu or CUDA builds).
 //!
 //! The pipeline of the paper ("Giving Robots a Hand", CoRL 2023):
 //! 1. [`train_idm`]: an inverse dynamics model on robot play, `(o_t, o_{t+1}) -> a_t`, L1 loss.
@@ -73,16 +73,114 @@ pub use run_dir::{RunDir, RunState};
 pub use training_data::{InputDataset, TrainingData};
 
 use burn::prelude::Device;
+use std::sync::atomic::{AtomicU8, Ordering};
 
-/// The device networks run on for inference: Flex (pure-Rust CPU), or CUDA 0 with `--features cuda`.
+/// Where the networks run, chosen once per process ([`set_compute`]; `--device` on the
+/// training commands).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Compute {
+    /// burn's Flex backend on the CPU, pure Rust (the default; handoff's training kernels).
+    #[default]
+    Cpu,
+    /// wgpu on the best adapter found: Vulkan, Metal or DirectX 12 (build with
+    /// `--features wgpu`; no build-time download).
+    Wgpu,
+    /// CUDA device 0 (build with `--features cuda`, which needs network access at build time:
+    /// see `crates/handoff_learn/Cargo.toml`).
+    Cuda,
+}
+
+impl Compute {
+    /// Parses `cpu`, `wgpu` or `cuda`.
+    pub fn from_name(name: &str) -> Result<Self> {
+        match name {
+            "cpu" => Ok(Compute::Cpu),
+            "wgpu" => Ok(Compute::Wgpu),
+            "cuda" => Ok(Compute::Cuda),
+            other => Err(LearnError::config(
+                "device",
+                format!("unknown device `{other}` (cpu, wgpu, cuda)"),
+            )),
+        }
+    }
+
+    /// Whether this build can run on it.
+    pub fn is_built(self) -> bool {
+        match self {
+            Compute::Cpu => true,
+            Compute::Wgpu => cfg!(feature = "wgpu"),
+            Compute::Cuda => cfg!(feature = "cuda"),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Compute::Cpu => "cpu",
+            Compute::Wgpu => "wgpu",
+            Compute::Cuda => "cuda",
+        }
+    }
+}
+
+static COMPUTE: AtomicU8 = AtomicU8::new(0);
+
+/// Chooses where every network of this process runs from now on (set it before building any);
+/// a device this build lacks is an error naming the feature to build with.
+pub fn set_compute(compute: Compute) -> Result<()> {
+    if !compute.is_built() {
+        let name = compute.name();
+        return Err(LearnError::config(
+            "device",
+            format!(
+                "this handoff was built without `{name}`; rebuild with `cargo build --release \
+                 --features {name}`"
+            ),
+        ));
+    }
+    COMPUTE.store(compute as u8, Ordering::SeqCst);
+    Ok(())
+}
+
+/// Where the networks run now.
+pub fn compute() -> Compute {
+    match COMPUTE.load(Ordering::SeqCst) {
+        1 => Compute::Wgpu,
+        2 => Compute::Cuda,
+        _ => Compute::Cpu,
+    }
+}
+
+/// The device networks run on for inference ([`compute`]).
 pub fn inference_device() -> Device {
-    #[cfg(feature = "cuda")]
-    return Device::cuda(0);
-    #[cfg(not(feature = "cuda"))]
-    Device::flex()
+    match compute() {
+        #[cfg(feature = "wgpu")]
+        Compute::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
+        #[cfg(feature = "cuda")]
+        Compute::Cuda => Device::cuda(0),
+        _ => Device::flex(),
+    }
 }
 
 /// The training device: [`inference_device`] with autodiff.
 pub fn training_device() -> Device {
     inference_device().autodiff()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn devices_parse_and_an_unbuilt_one_is_refused_by_name() {
+        assert_eq!(Compute::from_name("cpu").unwrap(), Compute::Cpu);
+        assert!(Compute::from_name("tpu").is_err());
+        for c in [Compute::Wgpu, Compute::Cuda] {
+            assert_eq!(Compute::from_name(c.name()).unwrap(), c);
+            if !c.is_built() {
+                let err = set_compute(c).unwrap_err().to_string();
+                assert!(err.contains(&format!("--features {}", c.name())), "{err}");
+            }
+        }
+        assert_eq!(compute(), Compute::Cpu);
+    }
 }
