@@ -2,7 +2,7 @@
 use anyhow::{bail, Context, Result};
 use handoff_core::output::check_not_input;
 use handoff_core::{Dataset, WriteMode};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `handoff label`.
 #[derive(clap::Args)]
@@ -25,15 +25,23 @@ pub struct Args {
     overwrite: bool,
 }
 
+/// How a command writes the dataset `out`: refused when it is or lies inside one of `inputs`,
+/// or exists without `overwrite` (checked before any work).
+pub(crate) fn output_mode(out: &Path, inputs: &[&Path], overwrite: bool) -> Result<WriteMode> {
+    check_not_input(out, inputs)?;
+    match (out.exists(), overwrite) {
+        (_, true) => Ok(WriteMode::Overwrite),
+        (false, false) => Ok(WriteMode::CreateNew),
+        (true, false) => bail!(
+            "{} already exists; pass --overwrite to replace it",
+            out.display()
+        ),
+    }
+}
+
 /// Labels, writes, and prints the label quality where it can be measured.
 pub fn run(args: Args) -> Result<()> {
-    check_not_input(&args.out, &[&args.human, &args.idm])?;
-    if args.out.exists() && !args.overwrite {
-        bail!(
-            "{} already exists; pass --overwrite to replace it",
-            args.out.display()
-        );
-    }
+    let mode = output_mode(&args.out, &[&args.human, &args.idm], args.overwrite)?;
     let human =
         Dataset::read(&args.human).with_context(|| format!("reading {}", args.human.display()))?;
     let handoff_learn::Labeling {
@@ -42,11 +50,6 @@ pub fn run(args: Args) -> Result<()> {
         skipped_one_frame_episodes,
     } = handoff_learn::label(&args.idm, &human)
         .with_context(|| format!("labeling {}", args.human.display()))?;
-    let mode = if args.overwrite {
-        WriteMode::Overwrite
-    } else {
-        WriteMode::CreateNew
-    };
     labeled
         .write(&args.out, mode)
         .with_context(|| format!("writing {}", args.out.display()))?;

@@ -1,10 +1,9 @@
 //! `handoff train-idm`, `handoff train-bc` and `handoff train-cyclegan`: one training loop.
 use anyhow::{bail, Context, Result};
 use handoff_learn::{
-    BcTrainConfig, CycleGanTrainConfig, IdmTrainConfig, InputDataset, OnExisting, Preset,
-    RunOptions, RunOutcome,
+    InputDataset, NetworkSizes, OnExisting, Preset, RunOptions, RunOutcome, TrainFileConfig,
 };
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments shared by both training commands.
 #[derive(clap::Args)]
@@ -66,36 +65,35 @@ impl Args {
 
 /// Trains the inverse dynamics model on robot play.
 pub fn run_idm(args: Args) -> Result<()> {
-    let config = match &args.config {
-        Some(path) => IdmTrainConfig::from_toml_file(path)?,
-        None => IdmTrainConfig::preset(Preset::from_name(&args.preset)?)?,
-    };
-    let opts = args.options()?;
-    let outcome = handoff_learn::train_idm(&config, &args.datasets()?, &args.out, opts)?;
-    print_outcome(&outcome);
-    Ok(())
+    run(args, handoff_learn::train_idm)
 }
 
 /// Trains the BC policy on robot demos plus labeled human demos (or any labeled datasets).
 pub fn run_bc(args: Args) -> Result<()> {
-    let config = match &args.config {
-        Some(path) => BcTrainConfig::from_toml_file(path)?,
-        None => BcTrainConfig::preset(Preset::from_name(&args.preset)?)?,
-    };
-    let opts = args.options()?;
-    let outcome = handoff_learn::train_bc(&config, &args.datasets()?, &args.out, opts)?;
-    print_outcome(&outcome);
-    Ok(())
+    run(args, handoff_learn::train_bc)
 }
 
 /// Trains a CycleGAN on robot frames (robot datasets) and human frames (human datasets).
 pub fn run_cyclegan(args: Args) -> Result<()> {
+    run(args, handoff_learn::train_cyclegan)
+}
+
+/// A training function of `handoff_learn`.
+type Train<N> = fn(
+    &TrainFileConfig<N>,
+    &[InputDataset],
+    &Path,
+    RunOptions,
+) -> handoff_learn::Result<RunOutcome>;
+
+/// Reads the config (file or preset), chooses the device, reads the data, trains, prints.
+fn run<N: NetworkSizes>(args: Args, train: Train<N>) -> Result<()> {
     let config = match &args.config {
-        Some(path) => CycleGanTrainConfig::from_toml_file(path)?,
-        None => CycleGanTrainConfig::preset(Preset::from_name(&args.preset)?)?,
+        Some(path) => TrainFileConfig::<N>::from_toml_file(path)?,
+        None => TrainFileConfig::<N>::preset(Preset::from_name(&args.preset)?)?,
     };
     let opts = args.options()?;
-    let outcome = handoff_learn::train_cyclegan(&config, &args.datasets()?, &args.out, opts)?;
+    let outcome = train(&config, &args.datasets()?, &args.out, opts)?;
     print_outcome(&outcome);
     Ok(())
 }

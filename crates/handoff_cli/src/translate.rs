@@ -1,7 +1,6 @@
 //! `handoff translate`: a human dataset translated into the robot domain by a trained CycleGAN.
-use anyhow::{bail, Context, Result};
-use handoff_core::output::check_not_input;
-use handoff_core::{Dataset, WriteMode};
+use anyhow::{Context, Result};
+use handoff_core::Dataset;
 use handoff_learn::cyclegan::translation_sheet;
 use handoff_learn::{MaskSpec, Translator};
 use std::path::PathBuf;
@@ -32,13 +31,8 @@ pub struct Args {
 
 /// Translates, writes the dataset and the contact sheet.
 pub fn run(args: Args) -> Result<()> {
-    check_not_input(&args.out, &[&args.human, &args.cyclegan])?;
-    if args.out.exists() && !args.overwrite {
-        bail!(
-            "{} already exists; pass --overwrite to replace it",
-            args.out.display()
-        );
-    }
+    let inputs = [args.human.as_path(), args.cyclegan.as_path()];
+    let mode = crate::label::output_mode(&args.out, &inputs, args.overwrite)?;
     let translator = Translator::load(&args.cyclegan)
         .with_context(|| format!("loading {}", args.cyclegan.display()))?;
     let human =
@@ -46,10 +40,6 @@ pub fn run(args: Args) -> Result<()> {
     let translated = translator
         .translate_dataset(&human)
         .with_context(|| format!("translating {}", args.human.display()))?;
-    let mode = match args.overwrite {
-        true => WriteMode::Overwrite,
-        false => WriteMode::CreateNew,
-    };
     translated
         .write(&args.out, mode)
         .with_context(|| format!("writing {}", args.out.display()))?;

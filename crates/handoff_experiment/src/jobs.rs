@@ -399,7 +399,7 @@ impl TaskJobs<'_> {
             .map(|d| Ok((d, self.collect(d)?)))
             .collect::<Result<_>>()?;
         let data_stage = |d: DataKind| data.iter().find(|(k, _)| *k == d).map(|(_, s)| s);
-        let mut labeled = vec![];
+        let (mut idms, mut labeled) = (vec![], vec![]);
         for images in self.plan.idm_images() {
             let (play, human) = (data_stage(DataKind::Play), data_stage(DataKind::HumanDemos));
             let (play, human) = play
@@ -407,6 +407,7 @@ impl TaskJobs<'_> {
                 .expect("the inverse model's data is planned");
             let idm = self.idm(images, play)?;
             labeled.push((images, self.label(images, &idm, human)?));
+            idms.push((images, idm));
         }
         let uses = |s: Source| self.plan.methods.iter().any(|m| m.uses(s));
         let translated = match (&self.plan.cyclegan, uses(Source::TranslatedHuman)) {
@@ -415,8 +416,9 @@ impl TaskJobs<'_> {
                 let (play, human) = play.zip(human).expect("the CycleGAN's data is planned");
                 let cyclegan = self.cyclegan(config, play, human)?;
                 let translation = self.translate(&cyclegan, human)?;
-                let idm = self.idm_stage(Images::Unmasked);
-                Some(self.label_translated(&idm, &translation)?)
+                let unmasked = idms.iter().find(|(i, _)| *i == Images::Unmasked);
+                let idm = &unmasked.expect("the unmasked inverse model is planned").1;
+                Some(self.label_translated(idm, &translation)?)
             }
             _ => None,
         };
@@ -506,13 +508,6 @@ impl TaskJobs<'_> {
             dataset: self.dir.labeled_dataset(&self.task.task, images),
         };
         Ok(self.push(Job::new(name, stage, &[idm, human], work)))
-    }
-
-    /// The stage of the task's inverse model on `images`, planned before.
-    fn idm_stage(&self, images: Images) -> Stage {
-        let dir = self.dir.idm(&self.task.task, images);
-        let job = self.jobs.iter().find(|j| j.stage.dir == dir);
-        job.expect("the inverse model is planned").stage.clone()
     }
 
     fn cyclegan(

@@ -371,7 +371,7 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
             log,
             format!("{task}: label human videos ({})", images.name()),
             Stage::new(dir.labels(task, images), &label_inputs, LABEL_OUTPUTS)?,
-            |out| label(&idm.dir, human, play, images, out),
+            |out| label(&idm.dir, human, play, (images, false), out),
         )?;
         labels.push(read_json::<LabelStats>(&stage.path(LABEL_STATS_FILE))?);
         labeled.push((images, stage));
@@ -533,14 +533,25 @@ fn split_robot_demos(source: &Path, fraction: f64, train: &Path, held_out: &Path
     Ok(())
 }
 
-fn label(idm: &Path, human: &Path, play: &Path, images: Images, out: &Path) -> Result<()> {
+/// Labels `human` with the inverse model `idm` (on `images`) into `out` with its statistics;
+/// `translated`: the videos are the CycleGAN's translations.
+fn label(
+    idm: &Path,
+    human: &Path,
+    play: &Path,
+    (images, translated): (Images, bool),
+    out: &Path,
+) -> Result<()> {
     let human = Dataset::read(human)?;
     let labeling = handoff_learn::label(idm, &human)?;
     labeling
         .labeled
         .write(&out.join("dataset"), WriteMode::Overwrite)?;
     let play = Dataset::read(play)?;
-    let stats = label_stats(images, &labeling.labeled, &play);
+    let stats = LabelStats {
+        translated,
+        ..label_stats(images, &labeling.labeled, &play)
+    };
     write_json(&out.join(LABEL_STATS_FILE), &stats)
 }
 
@@ -589,16 +600,7 @@ fn translate_and_label(
             &(&idm.key, &translation.key),
             LABEL_OUTPUTS,
         )?,
-        |out| {
-            label(&idm.dir, &translated, play, Images::Unmasked, out)?;
-            let path = out.join(LABEL_STATS_FILE);
-            let stats: LabelStats = read_json(&path)?;
-            let stats = LabelStats {
-                translated: true,
-                ..stats
-            };
-            write_json(&path, &stats)
-        },
+        |out| label(&idm.dir, &translated, play, (Images::Unmasked, true), out),
     )
 }
 

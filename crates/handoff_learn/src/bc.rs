@@ -1,6 +1,6 @@
 //! Training the BC policy: Gaussian negative log-likelihood on robot and labeled human demos.
 use crate::config::BcTrainConfig;
-use crate::data::{bc_samples, image_tensor, rows_tensor, BcSample};
+use crate::data::{batch_shifts, bc_samples, image_tensor, rows_tensor, BcSample};
 use crate::error::Result;
 use crate::nets::bc::BcPolicyNet;
 use crate::preprocessing::Normalization;
@@ -8,7 +8,7 @@ use crate::run::{self, ModelCard, ModelKind, RunOptions, RunOutcome};
 use crate::train::TrainTask;
 use crate::training_data::InputDataset;
 use burn::prelude::*;
-use handoff_vision::{MaskSpec, Shift, ShiftSpec};
+use handoff_vision::{MaskSpec, ShiftSpec};
 use rand_chacha::ChaCha8Rng;
 use std::marker::PhantomData;
 use std::path::Path;
@@ -34,10 +34,7 @@ impl<'a> TrainTask for BcTask<'a> {
         augment: Option<&mut ChaCha8Rng>,
         device: &Device,
     ) -> Tensor<1> {
-        let shifts: Vec<Shift> = match augment {
-            Some(rng) => batch.iter().map(|_| self.shift.sample(rng)).collect(),
-            None => vec![Shift::NONE; batch.len()],
-        };
+        let shifts = batch_shifts(&self.shift, batch.len(), augment);
         let frames: Vec<_> = batch.iter().map(|s| s.image).collect();
         let images = image_tensor(&frames, &self.mask, &shifts, device); // [batch, 3, h, w]
         let grasp: Vec<[f32; 1]> = batch.iter().map(|s| [s.grasp_state]).collect();

@@ -11,7 +11,7 @@
 //! resumed run matches an uninterrupted one.
 use crate::config::{Memory, NetworkSizes, Preset, TrainFileConfig};
 use crate::data::{
-    check_frames, image_tensor, split, DataShape, EpisodeSamples, SplitKind, Splits,
+    batch_shifts, frame_size, image_tensor, split, DataShape, EpisodeSamples, SplitKind, Splits,
 };
 use crate::error::{LearnError, Result};
 use crate::nets::cyclegan::{gan_init, CycleGan, CycleGanConfig};
@@ -166,7 +166,11 @@ pub fn unpaired_samples<'a>(
     fraction: f32,
     seed: u64,
 ) -> Result<(Splits<UnpairedSample<'a>>, DataShape)> {
-    let shape = frame_shape(datasets)?;
+    let (image_size, action_space) = frame_size(datasets)?;
+    let shape = DataShape {
+        image_size,
+        action_space,
+    };
     let domain = |embodiment: Embodiment, what: &str| {
         let episodes: Vec<EpisodeSamples<&'a Frame>> = datasets
             .iter()
@@ -223,29 +227,6 @@ fn pair_up<'a>(
             human: pick(human, i, rng, !robot_longer),
         })
         .collect()
-}
-
-/// Every frame of every dataset has the size of the first.
-fn frame_shape(datasets: &[&Dataset]) -> Result<DataShape> {
-    let first = datasets
-        .iter()
-        .flat_map(|d| d.episodes.iter().flat_map(|e| e.steps.first()))
-        .next()
-        .ok_or_else(|| LearnError::NoSamples {
-            what: "frames".into(),
-        })?;
-    let size = (
-        first.observation.image.height(),
-        first.observation.image.width(),
-    );
-    for (d, ds) in datasets.iter().enumerate() {
-        check_frames(d, ds, size)?;
-    }
-    let action_space = datasets[0].info.action_space;
-    Ok(DataShape {
-        image_size: [size.0 as usize, size.1 as usize],
-        action_space,
-    })
 }
 
 /// Frames as the networks take them: handoff's normalization (`x / 255 - 0.5`) times two, i.e.
@@ -421,18 +402,14 @@ impl<'a> TrainTask for CycleGanTask<'a> {
     ) -> Tensor<1> {
         let (robot, human): (Vec<&Frame>, Vec<&Frame>) =
             batch.iter().map(|s| (s.robot, s.human)).unzip();
+        let n = batch.len();
         let Some(rng) = augment else {
-            let real_r = gan_images(&robot, &vec![Shift::NONE; batch.len()], device);
-            let real_h = gan_images(&human, &vec![Shift::NONE; batch.len()], device);
+            let real_r = gan_images(&robot, &batch_shifts(&self.shift, n, None), device);
+            let real_h = gan_images(&human, &batch_shifts(&self.shift, n, None), device);
             return cycle_loss(model, real_r, real_h);
         };
-        let mut shifts = |_| {
-            batch
-                .iter()
-                .map(|_| self.shift.sample(rng))
-                .collect::<Vec<_>>()
-        };
-        let (shifts_r, shifts_h) = (shifts(0), shifts(1));
+        let shifts_r = batch_shifts(&self.shift, n, Some(&mut *rng));
+        let shifts_h = batch_shifts(&self.shift, n, Some(&mut *rng));
         let real_r = gan_images(&robot, &shifts_r, device); // [b, 3, h, w]
         let real_h = gan_images(&human, &shifts_h, device);
         let fake_r = model.human_to_robot.forward(real_h.clone());

@@ -4,7 +4,7 @@ use crate::error::{LearnError, Result};
 use burn::prelude::*;
 use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{ActionSpace, Dataset, Frame};
-use handoff_vision::{prepare_into, prepare_pair_into, MaskSpec, Shift};
+use handoff_vision::{prepare_into, prepare_pair_into, MaskSpec, Shift, ShiftSpec};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -179,18 +179,7 @@ fn split_by_sample<S>(
 
 /// Checks that all datasets share one action space and frame size.
 pub fn data_shape(datasets: &[&Dataset]) -> Result<DataShape> {
-    let first = datasets.first().ok_or_else(|| LearnError::NoSamples {
-        what: "datasets".into(),
-    })?;
-    let action_space = first.info.action_space;
-    let frame = first.episodes.iter().flat_map(|e| e.steps.first()).next();
-    let frame = frame.ok_or_else(|| LearnError::NoSamples {
-        what: "frames".into(),
-    })?;
-    let size = (
-        frame.observation.image.height(),
-        frame.observation.image.width(),
-    );
+    let (image_size, action_space) = frame_size(datasets)?;
     for (d, ds) in datasets.iter().enumerate() {
         if ds.info.action_space != action_space {
             return Err(data_error(
@@ -203,15 +192,34 @@ pub fn data_shape(datasets: &[&Dataset]) -> Result<DataShape> {
                 ),
             ));
         }
-        check_frames(d, ds, size)?;
     }
     Ok(DataShape {
-        image_size: [size.0 as usize, size.1 as usize],
+        image_size,
         action_space,
     })
 }
 
-pub(crate) fn check_frames(d: usize, ds: &Dataset, size: (u32, u32)) -> Result<()> {
+/// The `[height, width]` every frame of every dataset must have (the first dataset's first
+/// frame's), checked, and the first dataset's action space.
+pub(crate) fn frame_size(datasets: &[&Dataset]) -> Result<([usize; 2], ActionSpace)> {
+    let first = datasets.first().ok_or_else(|| LearnError::NoSamples {
+        what: "datasets".into(),
+    })?;
+    let frame = first.episodes.iter().flat_map(|e| e.steps.first()).next();
+    let frame = frame.ok_or_else(|| LearnError::NoSamples {
+        what: "frames".into(),
+    })?;
+    let size = (
+        frame.observation.image.height(),
+        frame.observation.image.width(),
+    );
+    for (d, ds) in datasets.iter().enumerate() {
+        check_frames(d, ds, size)?;
+    }
+    Ok(([size.0 as usize, size.1 as usize], first.info.action_space))
+}
+
+fn check_frames(d: usize, ds: &Dataset, size: (u32, u32)) -> Result<()> {
     for (e, ep) in ds.episodes.iter().enumerate() {
         for (t, step) in ep.steps.iter().enumerate() {
             let img = &step.observation.image;
@@ -357,6 +365,14 @@ fn per_episode<'a, S>(
         }
     }
     Ok((episodes, skipped))
+}
+
+/// One random shift per sample of a batch of `n` while training (`rng`), none for validation.
+pub fn batch_shifts(spec: &ShiftSpec, n: usize, rng: Option<&mut ChaCha8Rng>) -> Vec<Shift> {
+    match rng {
+        Some(rng) => (0..n).map(|_| spec.sample(rng)).collect(),
+        None => vec![Shift::NONE; n],
+    }
 }
 
 /// Early-fused, masked, normalized (and shifted) pairs.

@@ -1,6 +1,6 @@
 //! Training the inverse dynamics model: L1 loss on `(o_t, o_{t+1}) -> a_t` from robot play.
 use crate::config::IdmTrainConfig;
-use crate::data::{idm_samples, pair_tensor, rows_tensor, IdmSample};
+use crate::data::{batch_shifts, idm_samples, pair_tensor, rows_tensor, IdmSample};
 use crate::error::Result;
 use crate::nets::idm::InverseModel;
 use crate::preprocessing::Normalization;
@@ -8,7 +8,7 @@ use crate::run::{self, ModelCard, ModelKind, RunOptions, RunOutcome};
 use crate::train::TrainTask;
 use crate::training_data::InputDataset;
 use burn::prelude::*;
-use handoff_vision::{MaskSpec, Shift, ShiftSpec};
+use handoff_vision::{MaskSpec, ShiftSpec};
 use rand_chacha::ChaCha8Rng;
 use std::marker::PhantomData;
 use std::path::Path;
@@ -34,10 +34,7 @@ impl<'a> TrainTask for IdmTask<'a> {
         augment: Option<&mut ChaCha8Rng>,
         device: &Device,
     ) -> Tensor<1> {
-        let shifts: Vec<Shift> = match augment {
-            Some(rng) => batch.iter().map(|_| self.shift.sample(rng)).collect(),
-            None => vec![Shift::NONE; batch.len()],
-        };
+        let shifts = batch_shifts(&self.shift, batch.len(), augment);
         let pairs: Vec<_> = batch.iter().map(|s| (s.first, s.second)).collect();
         let input = pair_tensor(&pairs, &self.mask, &shifts, device); // [batch, 6, h, w]
         let rows: Vec<&[f32]> = batch.iter().map(|s| s.action.as_slice()).collect();
