@@ -1,7 +1,7 @@
 //! `handoff collect`: record episodes in the simulator into a LeRobot-format dataset.
 use anyhow::{bail, Context, Result};
 use handoff_core::{Dataset, DatasetInfo, Embodiment, Episode, EpisodeKind, WriteMode};
-use handoff_sim::{Amount, Catalog, CollectRequest};
+use handoff_sim::{Amount, Catalog, CollectRequest, StyleGap};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -40,6 +40,12 @@ pub struct Args {
     /// Replace an existing dataset at `--out` (only a dataset handoff wrote).
     #[arg(long)]
     overwrite: bool,
+    /// How far the simulated person's style is from the robot expert's, 0 to 1 (human demos):
+    /// 0 demonstrates exactly as the scripted expert does, 1 (the default) is the full human
+    /// style (slower bell-shaped moves, pauses, tremor, a diagonal descent, a higher, off-centre
+    /// pinch and a longer squeeze); in between, each habit is interpolated.
+    #[arg(long, value_parser = parse_style_gap)]
+    style_gap: Option<StyleGap>,
     /// Extra task TOML files to load besides the built-in ones.
     #[arg(long = "task-file")]
     task_files: Vec<PathBuf>,
@@ -101,7 +107,12 @@ pub fn run(args: Args) -> Result<()> {
         (None, None) => bail!("say how much to collect: --episodes N or --steps N"),
     };
     let names: Vec<&str> = variants.iter().map(String::as_str).collect();
-    let request = CollectRequest::new(&task_name, &names, embodiment, kind, amount, args.seed);
+    if args.style_gap.is_some() && (embodiment, kind) != (Embodiment::Human, EpisodeKind::Demo) {
+        bail!("--style-gap is the simulated person's: it applies to `--embodiment human --kind demo` only");
+    }
+    let mut request = CollectRequest::new(&task_name, &names, embodiment, kind, amount, args.seed);
+    let gap = args.style_gap.unwrap_or_default();
+    request.style_gap = gap;
     let started = Instant::now();
     let bar = progress(amount);
     let episodes = handoff_sim::collect(&catalog, &request, &|ep: &Episode| match amount {
@@ -112,6 +123,7 @@ pub fn run(args: Args) -> Result<()> {
     let simulated = started.elapsed();
     let info = DatasetInfo {
         provenance: None,
+        style_gap: (gap != StyleGap::FULL).then_some(gap.value()),
         fps: handoff_sim::CONTROL_HZ as u32,
         action_space: task.action_space,
         embodiment,
@@ -131,6 +143,14 @@ pub fn run(args: Args) -> Result<()> {
         started.elapsed().as_secs_f64(),
     );
     Ok(())
+}
+
+/// A `--style-gap` value: a number within [0, 1].
+fn parse_style_gap(text: &str) -> std::result::Result<StyleGap, String> {
+    text.parse::<f32>()
+        .ok()
+        .and_then(StyleGap::new)
+        .ok_or_else(|| format!("`{text}` is not a number within [0, 1]"))
 }
 
 fn progress(amount: Amount) -> ProgressBar {

@@ -270,7 +270,8 @@ fn collect(catalog: &Catalog, c: &Collection, dir: &Path) -> Result<()> {
     let task = catalog.task(&c.task)?;
     let names: Vec<&str> = c.variants.iter().map(String::as_str).collect();
     let amount = c.amount.to_sim();
-    let request = CollectRequest::new(&c.task, &names, c.embodiment, c.kind, amount, c.seed);
+    let mut request = CollectRequest::new(&c.task, &names, c.embodiment, c.kind, amount, c.seed);
+    request.style_gap = c.style_gap();
     let what = c.data.name();
     let bar = crate::progress::bar(c.amount.count() as u64, &format!("collect {what}"));
     let episodes = handoff_sim::collect(catalog, &request, &|ep| {
@@ -282,6 +283,7 @@ fn collect(catalog: &Catalog, c: &Collection, dir: &Path) -> Result<()> {
     bar.finish_and_clear();
     let info = DatasetInfo {
         provenance: None,
+        style_gap: c.style_gap,
         fps: handoff_sim::CONTROL_HZ as u32,
         action_space: task.action_space,
         embodiment: c.embodiment,

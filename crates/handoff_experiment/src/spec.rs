@@ -6,7 +6,7 @@ use crate::method::{Images, Method, Source};
 use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Embodiment, EpisodeKind};
 use handoff_learn::{BcTrainConfig, CycleGanTrainConfig, IdmTrainConfig, LearnError, MaskSpec};
-use handoff_sim::Catalog;
+use handoff_sim::{Catalog, StyleGap};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -44,6 +44,10 @@ pub struct TaskSpec {
     pub eval_variants: Vec<String>,
     /// Rollouts per variant.
     pub trials: usize,
+    /// How far the simulated person's style is from the robot expert's, 0 to 1 (default 1: the
+    /// full human style; 0: the person demonstrates as the scripted expert does).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub human_style_gap: Option<f32>,
 }
 
 impl TaskSpec {
@@ -157,7 +161,7 @@ impl DataKind {
 }
 
 /// One dataset to collect: the simulator request, resolved.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Collection {
     /// Task name.
     pub task: String,
@@ -173,6 +177,19 @@ pub struct Collection {
     pub amount: CollectAmount,
     /// Base seed.
     pub seed: u64,
+    /// The simulated person's style gap (human demos; absent: the default full gap, so the
+    /// stage keys of specs that do not set it are unchanged).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub style_gap: Option<f32>,
+}
+
+impl Collection {
+    /// The simulator's style gap of this collection.
+    pub fn style_gap(&self) -> StyleGap {
+        self.style_gap
+            .and_then(StyleGap::new)
+            .unwrap_or(StyleGap::FULL)
+    }
 }
 
 /// One task, resolved: its collections and its evaluation.
@@ -358,6 +375,12 @@ impl ExperimentSpec {
         {
             return Err(format!("task {}: robot_demos, trials, human_variants and human_demos_per_variant must be non-zero", t.task));
         }
+        if let Some(gap) = t.human_style_gap.filter(|g| StyleGap::new(*g).is_none()) {
+            return Err(format!(
+                "task {}: human_style_gap {gap} must be within [0, 1]",
+                t.task
+            ));
+        }
         let needs_play = plan.methods.iter().any(|m| {
             m.recipe().sources.iter().any(|s| {
                 matches!(
@@ -426,6 +449,9 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
         variants,
         amount,
         seed: derive_seed(seed, data.seed_stream()),
+        style_gap: t
+            .human_style_gap
+            .filter(|g| data == DataKind::HumanDemos && *g != StyleGap::FULL.value()),
     }
 }
 

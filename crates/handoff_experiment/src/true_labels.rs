@@ -65,6 +65,7 @@ mod tests {
         let task = catalog.task("cube_grasping").unwrap();
         let info = handoff_core::DatasetInfo {
             provenance: None,
+            style_gap: None,
             fps: handoff_sim::CONTROL_HZ as u32,
             action_space: task.action_space,
             embodiment: Embodiment::Human,

@@ -267,3 +267,41 @@ fn a_spec_names_a_task_file_and_its_stages_key_on_the_file_text() {
     let e = plan_error(&spec);
     assert!(e.contains("my_grasping.toml"), "{e}");
 }
+
+#[test]
+fn a_style_gap_changes_the_human_demos_only_and_is_checked() {
+    let good = std::fs::read_to_string(spec_path()).unwrap();
+    let plan_of = |text: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_spec(dir.path(), text);
+        let mut catalog = handoff_sim::Catalog::builtin().unwrap();
+        ExperimentSpec::from_file(&path)
+            .unwrap()
+            .plan(&path, &mut catalog)
+            .unwrap()
+    };
+    let with_gap = |gap: &str| {
+        good.replace(
+            "trials = 1\n",
+            &format!("trials = 1\nhuman_style_gap = {gap}\n"),
+        )
+    };
+    let default = plan_of(&good);
+    let half = plan_of(&with_gap("0.5"));
+    let full = plan_of(&with_gap("1.0"));
+    for (d, h) in default.tasks[0]
+        .collections
+        .iter()
+        .zip(&half.tasks[0].collections)
+    {
+        let human = d.data == handoff_experiment::DataKind::HumanDemos;
+        assert_eq!(h.style_gap, human.then_some(0.5), "{:?}", d.data);
+        assert_eq!(d.style_gap, None);
+    }
+    // The explicit default plans the same stages as leaving it out.
+    assert_eq!(full.tasks[0].collections, default.tasks[0].collections);
+    for bad in ["1.5", "-0.1", "nan"] {
+        let e = plan_error(&with_gap(bad));
+        assert!(e.contains("human_style_gap"), "{bad}: {e}");
+    }
+}

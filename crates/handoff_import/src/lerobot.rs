@@ -612,6 +612,7 @@ fn dataset_info(
             width: IMAGE_SIZE,
             height: IMAGE_SIZE,
         },
+        style_gap: None,
         provenance: Some(Provenance {
             importer: "handoff import lerobot".into(),
             episodes: sources,

@@ -296,6 +296,7 @@ fn info(opts: &RobomimicImport, task: String, sources: Vec<EpisodeSource>) -> Da
             width: IMAGE_SIZE,
             height: IMAGE_SIZE,
         },
+        style_gap: None,
         provenance: Some(Provenance {
             importer: "handoff import robomimic".into(),
             episodes: sources,

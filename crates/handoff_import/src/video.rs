@@ -499,6 +499,7 @@ fn dataset_info(
             width: IMAGE_SIZE,
             height: IMAGE_SIZE,
         },
+        style_gap: None,
         provenance: Some(Provenance {
             importer: "handoff import video".into(),
             episodes: sources,

@@ -110,6 +110,7 @@ fn dataset(episodes: usize, steps: usize, seed: u64) -> Dataset {
     Dataset {
         info: DatasetInfo {
             provenance: None,
+            style_gap: None,
             fps: 10,
             action_space: ActionSpace::Position,
             embodiment: Embodiment::Robot,

@@ -47,6 +47,7 @@ fn dataset() -> Dataset {
     Dataset {
         info: DatasetInfo {
             provenance: None,
+            style_gap: None,
             fps: 10,
             action_space: ActionSpace::Position,
             embodiment: Embodiment::Robot,

@@ -334,6 +334,7 @@ fn cpu_sized_run(dir: &Path) -> PathBuf {
         .collect();
     let info = DatasetInfo {
         provenance: None,
+        style_gap: None,
         fps: 5,
         action_space: ActionSpace::Position,
         embodiment: Embodiment::Robot,

@@ -3,7 +3,7 @@
 //!
 //! Run with `cargo run -p handoff_sim --example samples [-- OUT_DIR]`.
 use handoff_core::{Embodiment, Frame};
-use handoff_sim::{record_demo, record_play, Catalog, SimEnv};
+use handoff_sim::{record_demo, record_play, Catalog, SimEnv, StyleGap};
 use std::path::PathBuf;
 
 /// Tiles frames (upscaled `k` times) into rows of `per_row`.
@@ -65,7 +65,7 @@ fn demo_frames(
     for (task, variant) in scenes {
         for embodiment in [Embodiment::Robot, Embodiment::Human] {
             let mut env = SimEnv::new(catalog.task(task)?, variant, embodiment)?;
-            let episode = record_demo(&mut env, 5)?;
+            let episode = record_demo(&mut env, 5, StyleGap::FULL)?;
             let n = episode.len();
             for (label, i) in [
                 ("start", 0),

@@ -4,7 +4,7 @@
 //! seed and `i` alone, so the episodes (and their frames, byte for byte) do not depend on the
 //! number of threads or on scheduling. Workers take episode indices from a shared counter; the
 //! calling thread puts finished episodes back in index order before handing them on.
-use crate::demo::{DemoStyle, Demonstrator};
+use crate::demo::{DemoStyle, Demonstrator, StyleGap};
 use crate::env::SimEnv;
 use crate::error::{Result, SimError};
 use crate::play::PlayGenerator;
@@ -50,10 +50,12 @@ pub struct CollectRequest {
     pub threads: usize,
     /// Length of each play episode, control steps.
     pub play_episode_steps: usize,
+    /// How far the human demonstrator's style is from the robot expert's (human demos only).
+    pub style_gap: StyleGap,
 }
 
 impl CollectRequest {
-    /// A request with all cores and play episodes of [`PLAY_EPISODE_STEPS`].
+    /// A request with all cores, play episodes of [`PLAY_EPISODE_STEPS`] and the full human style.
     pub fn new(
         task: &str,
         variants: &[&str],
@@ -71,6 +73,7 @@ impl CollectRequest {
             seed,
             threads: 0,
             play_episode_steps: PLAY_EPISODE_STEPS,
+            style_gap: StyleGap::FULL,
         }
     }
 }
@@ -218,13 +221,13 @@ impl<'a> Plan<'a> {
                 let attempt_seed =
                     |attempt| derive_seed(seed, SeedStream::CollectionRetry { attempt });
                 for attempt in 0..DEMO_ATTEMPTS - 1 {
-                    let episode = record_demo(env, attempt_seed(attempt))?;
+                    let episode = record_demo(env, attempt_seed(attempt), self.req.style_gap)?;
                     if episode.success == Some(true) {
                         return Ok(episode);
                     }
                 }
                 // The last attempt is kept whether it succeeds or not.
-                record_demo(env, attempt_seed(DEMO_ATTEMPTS - 1))
+                record_demo(env, attempt_seed(DEMO_ATTEMPTS - 1), self.req.style_gap)
             }
         }
     }
@@ -258,9 +261,10 @@ fn worker(
     }
 }
 
-/// Runs one scripted demonstration from `seed` until success or the task's horizon.
-pub fn record_demo(env: &mut SimEnv, seed: u64) -> Result<Episode> {
-    let style = DemoStyle::of(env.embodiment());
+/// Runs one scripted demonstration from `seed` until success or the task's horizon (a human
+/// demonstrator `gap` away from the expert's style; the robot's expert ignores it).
+pub fn record_demo(env: &mut SimEnv, seed: u64, gap: StyleGap) -> Result<Episode> {
+    let style = DemoStyle::of(env.embodiment(), gap);
     let mut expert = Demonstrator::new(style, &env.task().success, seed);
     let mut observation = env.reset(seed)?;
     let mut steps = Vec::with_capacity(env.task().horizon);

@@ -7,6 +7,11 @@
 //! little off centre (so the closing fingers push the object into place), and a longer squeeze
 //! before lifting. [`Habits`] hold the approach, aim, height and squeeze; play varies them. Both
 //! notice a missed grasp (the object stays down while the hand rises), open and try again.
+//!
+//! How far the person's style sits from the robot expert's is a knob, the [`StyleGap`]: 0 is a
+//! person who moves exactly like the scripted expert (the paper's demonstrators were the same
+//! people who teleoperated the robot), 1 (the default) the full style above; in between, every
+//! habit, the pace, the slow-down near the goal, the pauses and the tremor are interpolated.
 use crate::env::{ObjectState, PrivilegedState, MAX_STEP_M};
 use crate::task::SuccessSpec;
 use handoff_core::seed::{derive_seed, SeedStream};
@@ -14,22 +19,64 @@ use handoff_core::{Action, Embodiment, GRIPPER_CLOSE, GRIPPER_OPEN};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// How differently the simulated person demonstrates from the robot expert, within [0, 1]:
+/// 0 moves exactly like the expert, 1 is the full human style (slower, bell-shaped speed,
+/// pauses, tremor, diagonal descent, a higher, off-centre pinch, a longer squeeze).
+#[derive(Clone, Copy, Debug, PartialEq, PartialOrd)]
+pub struct StyleGap(f32);
+
+impl StyleGap {
+    /// The full human style (the default).
+    pub const FULL: StyleGap = StyleGap(1.0);
+    /// No gap: the person demonstrates as the robot expert does.
+    pub const NONE: StyleGap = StyleGap(0.0);
+
+    /// A gap of `value`; `None` unless it is finite and within [0, 1].
+    pub fn new(value: f32) -> Option<StyleGap> {
+        (value.is_finite() && (0.0..=1.0).contains(&value)).then_some(StyleGap(value))
+    }
+
+    /// The value, within [0, 1].
+    pub fn value(self) -> f32 {
+        self.0
+    }
+
+    /// `robot` at gap 0, `human` at gap 1, linear between (exact at both ends).
+    fn mix(self, robot: f32, human: f32) -> f32 {
+        robot * (1.0 - self.0) + human * self.0
+    }
+}
+
+impl Default for StyleGap {
+    fn default() -> Self {
+        StyleGap::FULL
+    }
+}
+
 /// Who is demonstrating.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum DemoStyle {
     /// A scripted robot expert: fast, straight, noiseless.
     Robot,
-    /// A simulated person: slower, bell-shaped speed, pauses and jitter.
-    Human,
+    /// A simulated person, this far from the expert's style.
+    Human(StyleGap),
 }
 
 impl DemoStyle {
     /// The style of whoever holds the camera: the scripted expert for the robot, the
-    /// simulated person for the human hand.
-    pub fn of(embodiment: Embodiment) -> DemoStyle {
+    /// simulated person with `gap` for the human hand.
+    pub fn of(embodiment: Embodiment, gap: StyleGap) -> DemoStyle {
         match embodiment {
             Embodiment::Robot => DemoStyle::Robot,
-            Embodiment::Human => DemoStyle::Human,
+            Embodiment::Human => DemoStyle::Human(gap),
+        }
+    }
+
+    /// The gap to the expert's style (0 for the expert itself).
+    fn gap(self) -> StyleGap {
+        match self {
+            DemoStyle::Robot => StyleGap::NONE,
+            DemoStyle::Human(gap) => gap,
         }
     }
 }
@@ -55,7 +102,7 @@ pub struct Demonstrator {
     phase: Phase,
     rng: ChaCha8Rng,
     pause_left: u8,
-    /// Fraction of full speed this person moves at (human only).
+    /// Fraction of full speed this demonstrator moves at (1 for the expert).
     pace: f32,
     habits: Habits,
     /// This attempt's aiming error (x, y), metres.
@@ -67,8 +114,9 @@ pub struct Demonstrator {
 pub struct Habits {
     /// Control steps spent closing the gripper, holding still, before lifting.
     pub squeeze_steps: u8,
-    /// Descend diagonally towards the object instead of holding height until above it.
-    pub diagonal_approach: bool,
+    /// Descend diagonally towards the object, this many metres of height per metre still to go
+    /// sideways, instead of holding height until above it (0).
+    pub approach_slope: f32,
     /// Largest aiming error (x, y), metres: each attempt closes this far, at most, from the
     /// object's centre, so the closing fingers push the object into the grip (it visibly slides
     /// and turns into place).
@@ -80,21 +128,15 @@ pub struct Habits {
 
 impl Habits {
     /// The habits of a style: the robot expert closes for one step after a straight approach;
-    /// the person squeezes for two after a diagonal one.
+    /// the person (at the full gap) squeezes for two after a diagonal one, pinching higher and a
+    /// little off centre. In between, each is interpolated (two squeeze steps from gap 0.5).
     pub fn of(style: DemoStyle) -> Habits {
-        match style {
-            DemoStyle::Robot => Habits {
-                squeeze_steps: 1,
-                diagonal_approach: false,
-                aim_error_m: [0.0; 2],
-                grasp_height_m: 0.012,
-            },
-            DemoStyle::Human => Habits {
-                squeeze_steps: 2,
-                diagonal_approach: true,
-                aim_error_m: [0.005, 0.010],
-                grasp_height_m: 0.022,
-            },
+        let gap = style.gap();
+        Habits {
+            squeeze_steps: 1 + u8::from(gap.value() >= 0.5),
+            approach_slope: gap.mix(0.0, 0.6),
+            aim_error_m: [gap.mix(0.0, 0.005), gap.mix(0.0, 0.010)],
+            grasp_height_m: gap.mix(0.012, 0.022),
         }
     }
 }
@@ -121,7 +163,7 @@ impl Demonstrator {
         let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, SeedStream::Demonstrator));
         let pace = match style {
             DemoStyle::Robot => 1.0,
-            DemoStyle::Human => rng.random_range(0.6..0.85),
+            DemoStyle::Human(gap) => gap.mix(1.0, rng.random_range(0.6..0.85)),
         };
         let habits = Habits::of(style);
         let mut demonstrator = Demonstrator {
@@ -204,8 +246,8 @@ impl Demonstrator {
             Phase::Approach => {
                 let hover = top + HOVER_M;
                 // A diagonal descent, or holding height until above the object.
-                let z_goal = if self.habits.diagonal_approach {
-                    hover + 0.6 * horizontal
+                let z_goal = if self.habits.approach_slope > 0.0 {
+                    hover + self.habits.approach_slope * horizontal
                 } else {
                     tcp[2].max(hover)
                 };
@@ -288,30 +330,31 @@ impl Demonstrator {
         }
         let step_m = match self.style {
             DemoStyle::Robot => distance.min(MAX_STEP_M),
-            DemoStyle::Human => self.human_step(distance),
+            DemoStyle::Human(gap) => self.human_step(distance, gap),
         };
         let scale = step_m / distance / MAX_STEP_M;
         let mut delta = error.map(|e| e * scale);
-        if self.style == DemoStyle::Human {
+        if let DemoStyle::Human(gap) = self.style {
             for d in &mut delta {
-                *d += self.rng.random_range(-0.06..0.06);
+                *d += self.rng.random_range(-0.06..0.06) * gap.value();
             }
         }
         clamp_max_norm(delta)
     }
 
-    /// The person's step length: bell-shaped in the remaining distance, with pauses.
-    fn human_step(&mut self, distance: f32) -> f32 {
+    /// The person's step length: bell-shaped in the remaining distance, with pauses (at the
+    /// full gap; the expert's straight full-speed step at gap 0).
+    fn human_step(&mut self, distance: f32, gap: StyleGap) -> f32 {
         if self.pause_left > 0 {
             self.pause_left -= 1;
             return 0.0;
         }
-        if distance > 0.06 && self.rng.random_bool(0.08) {
+        if distance > 0.06 && self.rng.random_bool(0.08 * f64::from(gap.value())) {
             self.pause_left = self.rng.random_range(0..2);
             return 0.0;
         }
         // Slow down near the goal (about 45 % of the gap per step), never faster than its pace.
-        let near = 0.45 * distance + 0.002;
+        let near = gap.mix(1.0, 0.45) * distance + gap.mix(0.0, 0.002);
         near.min(self.pace * MAX_STEP_M).min(distance)
     }
 }

@@ -94,7 +94,7 @@ pub use collect::{
     collect, collect_each, episode_seed, record_demo, record_play, Amount, CollectRequest,
     PLAY_EPISODE_STEPS,
 };
-pub use demo::{DemoStyle, Demonstrator, Habits};
+pub use demo::{DemoStyle, Demonstrator, Habits, StyleGap};
 pub use embodiment::camera_info;
 pub use env::{
     ObjectState, PrivilegedState, SimEnv, CONTROL_HZ, CONTROL_PERIOD_S, MAX_ROTATION_STEP_RAD,

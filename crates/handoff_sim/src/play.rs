@@ -185,7 +185,7 @@ impl PlayGenerator {
         // the gripper closed a moment before lifting.
         let habits = Habits {
             squeeze_steps: self.rng.random_range(1..=3),
-            diagonal_approach: self.rng.random_bool(0.5),
+            approach_slope: if self.rng.random_bool(0.5) { 0.6 } else { 0.0 },
             aim_error_m: [
                 self.rng.random_range(0.0..0.005),
                 self.rng.random_range(0.0..0.008),

@@ -1,8 +1,8 @@
 //! Scripted demonstrators must solve every variant: a fast check with a few episodes, and the
 //! full measurement (`cargo test -p handoff_sim --test demo_success -- --ignored --nocapture`),
 //! which prints first-attempt success rates for 40 episodes per variant and embodiment.
-use handoff_core::Embodiment;
-use handoff_sim::{episode_seed, record_demo, Catalog, SimEnv};
+use handoff_core::{Embodiment, Env};
+use handoff_sim::{episode_seed, record_demo, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap};
 
 /// First-attempt success count and mean length of `episodes` demonstrations.
 fn rate(
@@ -11,6 +11,7 @@ fn rate(
     variant: &str,
     embodiment: Embodiment,
     episodes: u64,
+    gap: StyleGap,
 ) -> (u64, f32) {
     let spec = catalog.task(task).unwrap();
     let mut env = SimEnv::new(spec, variant, embodiment).unwrap();
@@ -22,7 +23,7 @@ fn rate(
     let mut successes = 0;
     let mut steps = 0;
     for i in 0..episodes {
-        let e = record_demo(&mut env, episode_seed(1234 + 7919 * salt, i)).unwrap();
+        let e = record_demo(&mut env, episode_seed(1234 + 7919 * salt, i), gap).unwrap();
         successes += u64::from(e.success == Some(true));
         steps += e.len();
     }
@@ -44,9 +45,51 @@ fn demonstrators_solve_every_variant() {
     let catalog = Catalog::builtin().unwrap();
     for (task, variant) in all_variants(&catalog) {
         for embodiment in [Embodiment::Robot, Embodiment::Human] {
-            let (ok, _) = rate(&catalog, &task, &variant, embodiment, 3);
+            let (ok, _) = rate(&catalog, &task, &variant, embodiment, 3, StyleGap::FULL);
             assert!(ok >= 2, "{task}/{variant}/{embodiment:?}: {ok}/3 successes");
         }
+        for gap in [0.0, 0.5] {
+            let gap = StyleGap::new(gap).unwrap();
+            let (ok, _) = rate(&catalog, &task, &variant, Embodiment::Human, 3, gap);
+            assert!(
+                ok >= 2,
+                "{task}/{variant}/human at {gap:?}: {ok}/3 successes"
+            );
+        }
+    }
+}
+
+/// At a style gap of 0 the person acts exactly as the robot expert, state for state.
+#[test]
+fn a_person_without_a_style_gap_acts_like_the_expert() {
+    let catalog = Catalog::builtin().unwrap();
+    let task = catalog.task("cube_grasping").unwrap();
+    let mut env = SimEnv::new(task, "rainbow_floral", Embodiment::Robot).unwrap();
+    env.reset(7).unwrap();
+    let mut expert = Demonstrator::new(DemoStyle::Robot, &task.success, 7);
+    let mut person = Demonstrator::new(DemoStyle::Human(StyleGap::NONE), &task.success, 7);
+    let mut full = Demonstrator::new(DemoStyle::Human(StyleGap::FULL), &task.success, 7);
+    let mut differs = false;
+    for _ in 0..task.horizon {
+        let state = env.state();
+        let action = expert.act(&state);
+        assert_eq!(person.act(&state), action);
+        differs |= full.act(&state) != action;
+        if env.step(&action).unwrap().success {
+            break;
+        }
+    }
+    assert!(
+        differs,
+        "the full human style never differed from the expert's"
+    );
+}
+
+#[test]
+fn a_style_gap_lies_within_zero_and_one() {
+    assert_eq!(StyleGap::new(0.25).map(StyleGap::value), Some(0.25));
+    for bad in [-0.1, 1.5, f32::NAN, f32::INFINITY] {
+        assert!(StyleGap::new(bad).is_none(), "{bad} accepted");
     }
 }
 
@@ -63,7 +106,7 @@ fn demonstrator_success_rates() {
                 s.spawn(move || {
                     jobs.iter()
                         .map(|(task, variant)| {
-                            let (ok, len) = rate(catalog, task, variant, embodiment, 40);
+                            let (ok, len) = rate(catalog, task, variant, embodiment, 40, StyleGap::FULL);
                             let mark = if ok >= 38 { "" } else { "  < 95 %" };
                             format!("{task:<14} {variant:<17} {embodiment:<6?} {ok:>2}/40 = {:>5.1} %  mean length {len:.1} steps{mark}", ok as f32 * 2.5)
                         })

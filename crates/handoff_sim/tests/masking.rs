@@ -1,7 +1,7 @@
 //! The embodiment stays in the top third of the image through whole demonstrations and play
 //! (fingers under load included), so masking the top 36 % hides it.
 use handoff_core::{Embodiment, Env, IMAGE_SIZE};
-use handoff_sim::{Catalog, DemoStyle, Demonstrator, PlayGenerator, SimEnv};
+use handoff_sim::{Catalog, DemoStyle, Demonstrator, PlayGenerator, SimEnv, StyleGap};
 
 const N: usize = IMAGE_SIZE as usize;
 
@@ -52,7 +52,7 @@ fn hand_stays_in_the_top_third_during_demos_and_play() {
     let catalog = Catalog::builtin().unwrap();
     let task = catalog.task("cube_grasping").unwrap();
     for embodiment in [Embodiment::Robot, Embodiment::Human] {
-        let style = DemoStyle::of(embodiment);
+        let style = DemoStyle::of(embodiment, StyleGap::FULL);
         let mut env = SimEnv::new(task, "white", embodiment).unwrap();
         let mut seen = Extremes::default();
         let mut frames = 0;

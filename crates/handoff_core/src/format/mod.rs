@@ -104,6 +104,10 @@ pub struct DatasetInfo {
     /// Where imported episodes came from (absent for simulator data).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub provenance: Option<Provenance>,
+    /// Simulated human demos: how far the simulated person's style was from the robot expert's
+    /// (0 to 1), where it was not the default full gap; absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub style_gap: Option<f32>,
 }
 
 /// Where an imported dataset's episodes came from: the recordings it was converted from, so a

@@ -84,6 +84,10 @@ fn check_info(info: &Info, path: &Path) -> Result<DatasetInfo> {
             format!("{} disagrees with handoff.fps {}", info.fps, meta.fps),
         ));
     }
+    if let Some(gap) = meta.style_gap.filter(|g| !(0.0..=1.0).contains(g)) {
+        let reason = format!("{gap} is not within [0, 1]");
+        return Err(CoreError::field(path, "handoff.style_gap", reason));
+    }
     let expected = features(
         &meta,
         info.features.contains_key(ACTION_KEY),

@@ -517,6 +517,7 @@ mod properties {
                 proptest::collection::vec(episode, 1..4).prop_map(move |episodes| Dataset {
                     info: DatasetInfo {
                         provenance: None,
+                        style_gap: None,
                         fps,
                         action_space: ActionSpace::Position,
                         embodiment: if robot {

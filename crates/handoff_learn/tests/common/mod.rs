@@ -85,6 +85,7 @@ pub fn dataset(
     let human = embodiment == Embodiment::Human;
     let info = DatasetInfo {
         provenance: None,
+        style_gap: None,
         fps: 10,
         action_space: ActionSpace::Position,
         embodiment,

@@ -76,6 +76,7 @@ pub fn demos(episodes: usize, steps: usize, seed: u64) -> Dataset {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let info = DatasetInfo {
         provenance: None,
+        style_gap: None,
         fps: 10,
         action_space: ActionSpace::Position,
         embodiment: Embodiment::Robot,
