@@ -123,7 +123,7 @@ pub fn run(args: Args) -> Result<()> {
     let simulated = started.elapsed();
     let info = DatasetInfo {
         provenance: None,
-        style_gap: (gap != StyleGap::FULL).then_some(gap.value()),
+        style_gap: gap.recorded(),
         fps: handoff_sim::CONTROL_HZ as u32,
         action_space: task.action_space,
         embodiment,

@@ -451,7 +451,9 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
         seed: derive_seed(seed, data.seed_stream()),
         style_gap: t
             .human_style_gap
-            .filter(|g| data == DataKind::HumanDemos && *g != StyleGap::FULL.value()),
+            .filter(|_| data == DataKind::HumanDemos)
+            .and_then(StyleGap::new)
+            .and_then(StyleGap::recorded),
     }
 }
 

@@ -41,6 +41,12 @@ impl StyleGap {
         self.0
     }
 
+    /// The value to record in a dataset's metadata or a stage key: none at the default full
+    /// gap, so data collected without the knob reads and keys as it always did.
+    pub fn recorded(self) -> Option<f32> {
+        (self != StyleGap::FULL).then_some(self.0)
+    }
+
     /// `robot` at gap 0, `human` at gap 1, linear between (exact at both ends).
     fn mix(self, robot: f32, human: f32) -> f32 {
         robot * (1.0 - self.0) + human * self.0
