@@ -26,6 +26,12 @@ pub trait Env {
 
     /// Whether the task is solved in the current state.
     fn success(&self) -> bool;
+
+    /// Whether each of the task's subtasks (a grasp inside a stacking task) has been done since
+    /// the last reset, in the task's order; none by default.
+    fn subtasks_done(&self) -> Vec<bool> {
+        Vec::new()
+    }
 }
 
 /// A controller that maps observations to actions.

@@ -11,6 +11,7 @@ use handoff_core::{Embodiment, Frame};
 use handoff_learn::TrainedPolicy;
 use handoff_sim::{Catalog, SimEnv};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -73,6 +74,10 @@ pub struct PolicyRollout {
     pub success: bool,
     /// Steps taken.
     pub steps: usize,
+    /// Whether each of the task's subtasks (a grasp inside a stacking) was done, by name;
+    /// empty for a task without subtasks.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub subtasks: BTreeMap<String, bool>,
     /// A GIF of the rollout, relative to the folder the caller names, where one was kept.
     pub gif: Option<String>,
 }
@@ -108,11 +113,21 @@ pub fn rollouts(
                 seed: r.seed,
                 success: r.success,
                 steps: r.steps,
+                subtasks: subtask_outcomes(&task.subtask_names(), &r.subtasks),
                 gif,
             });
         }
     }
     Ok(records)
+}
+
+/// The subtasks of a rollout by name.
+fn subtask_outcomes(names: &[&str], done: &[bool]) -> BTreeMap<String, bool> {
+    names
+        .iter()
+        .zip(done)
+        .map(|(n, d)| (n.to_string(), *d))
+        .collect()
 }
 
 /// Refuses a policy whose action space is not the task's; returns a warning when the policy's
@@ -189,6 +204,8 @@ pub struct EvalSummary {
     pub variants: Vec<(String, Rate)>,
     /// Over every rollout.
     pub all: Rate,
+    /// How often each subtask was done, over every rollout (by name).
+    pub subtasks: Vec<(String, Rate)>,
 }
 
 impl EvalSummary {
@@ -205,6 +222,7 @@ impl EvalSummary {
                 .map(|v| (v.clone(), rate(&|r| r.variant == *v)))
                 .collect(),
             all: rate(&|_| true),
+            subtasks: subtask_rates(records.iter().map(|r| &r.subtasks)),
         }
     }
 
@@ -216,8 +234,26 @@ impl EvalSummary {
         for (v, rate) in self.variants.iter().chain(std::iter::once(&all)) {
             let _ = writeln!(s, "{v:<22}{:>16}", rate.text());
         }
+        for (name, rate) in &self.subtasks {
+            let _ = writeln!(s, "{:<22}{:>16}", format!("subtask {name}"), rate.text());
+        }
         s
     }
+}
+
+/// How often each subtask was done over rollouts' subtask outcomes, by subtask name.
+pub fn subtask_rates<'a>(
+    outcomes: impl Iterator<Item = &'a BTreeMap<String, bool>> + Clone,
+) -> Vec<(String, Rate)> {
+    let names: std::collections::BTreeSet<&String> =
+        outcomes.clone().flat_map(|o| o.keys()).collect();
+    names
+        .into_iter()
+        .map(|n| {
+            let done = outcomes.clone().filter_map(|o| o.get(n).copied());
+            (n.clone(), Rate::of(done))
+        })
+        .collect()
 }
 
 /// What [`run_eval`] wrote.
@@ -344,6 +380,7 @@ mod tests {
             seed: 0,
             success,
             steps: 1,
+            subtasks: BTreeMap::new(),
             gif: None,
         };
         let records = [r("a", true), r("a", false), r("b", true), r("b", true)];

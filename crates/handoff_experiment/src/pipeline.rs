@@ -81,6 +81,7 @@ fn add_task(
         task_table(
             name,
             &task.robot_variant,
+            task.robot_subtask.as_deref(),
             &task.eval.variants,
             methods,
             &records,

@@ -48,6 +48,11 @@ pub struct TaskSpec {
     /// full human style; 0: the person demonstrates as the scripted expert does).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub human_style_gap: Option<f32>,
+    /// Task generalization: the robot demos perform only this subtask of the task (for example
+    /// `grasp`), while the human demos and the evaluation do the whole task. Absent: the robot
+    /// demos do the whole task (environment generalization).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot_subtask: Option<String>,
 }
 
 impl TaskSpec {
@@ -202,6 +207,8 @@ pub struct TaskPlan {
     pub task_file: Option<String>,
     /// The variant of the robot demos.
     pub robot_variant: String,
+    /// The subtask the robot demos perform (task generalization), if not the whole task.
+    pub robot_subtask: Option<String>,
     /// Every dataset it may collect, in [`DataKind::ALL`] order.
     pub collections: [Collection; 4],
     /// Where and how often every policy is evaluated.
@@ -375,6 +382,15 @@ impl ExperimentSpec {
         {
             return Err(format!("task {}: robot_demos, trials, human_variants and human_demos_per_variant must be non-zero", t.task));
         }
+        if let Some(sub) = t.robot_subtask.as_deref() {
+            if task.subtask(sub).is_none() {
+                return Err(format!(
+                    "task {}: unknown robot_subtask {sub:?}; the task's subtasks: {}",
+                    t.task,
+                    none_or_list(&task.subtask_names())
+                ));
+            }
+        }
         if let Some(gap) = t.human_style_gap.filter(|g| StyleGap::new(*g).is_none()) {
             return Err(format!(
                 "task {}: human_style_gap {gap} must be within [0, 1]",
@@ -402,6 +418,7 @@ impl ExperimentSpec {
                 .file_text(&t.task)
                 .map(|text| format!("{:016x}", crate::stage::fnv1a(text.as_bytes()))),
             robot_variant: t.robot_variant.clone(),
+            robot_subtask: t.robot_subtask.clone(),
             collections: DataKind::ALL.map(|data| collection(t, data, self.seed)),
             eval: EvalSpec {
                 task: t.task.clone(),
@@ -441,8 +458,15 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
             CollectAmount::Episodes(t.robot_demos),
         ),
     };
+    // Robot demos of a task-generalization task do only its subtask (`<task>.<subtask>`).
+    let task = match (&t.robot_subtask, embodiment, kind) {
+        (Some(sub), Embodiment::Robot, EpisodeKind::Demo) => {
+            format!("{}{}{sub}", t.task, handoff_sim::SUBTASK_SEPARATOR)
+        }
+        _ => t.task.clone(),
+    };
     Collection {
-        task: t.task.clone(),
+        task,
         data,
         embodiment,
         kind,
@@ -454,6 +478,15 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
             .filter(|_| data == DataKind::HumanDemos)
             .and_then(StyleGap::new)
             .and_then(StyleGap::recorded),
+    }
+}
+
+/// A list of names for a message, or "none".
+fn none_or_list(names: &[&str]) -> String {
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
     }
 }
 

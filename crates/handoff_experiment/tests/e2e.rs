@@ -305,3 +305,77 @@ fn a_style_gap_changes_the_human_demos_only_and_is_checked() {
         assert!(e.contains("human_style_gap"), "{bad}: {e}");
     }
 }
+
+/// A toy task-generalization spec: robot demos that only grasp, human demos that stack.
+const TASK_GEN: &str = r#"
+name = "toy_task_gen"
+seed = 1
+methods = ["robot", "ours"]
+
+[idm]
+config = "toy_idm.toml"
+
+[bc]
+config = "toy_bc.toml"
+
+[[tasks]]
+task = "cube_stacking"
+robot_subtask = "grasp"
+robot_variant = "blue_floral"
+robot_demos = 2
+human_variants = ["blue_floral"]
+human_demos_per_variant = 2
+play_variants = ["blue_floral"]
+play_steps = 60
+trials = 2
+"#;
+
+#[test]
+fn task_generalization_robot_demos_do_the_subtask_and_the_report_shows_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(dir.path(), TASK_GEN);
+    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
+    let plan = ExperimentSpec::from_file(&path)
+        .unwrap()
+        .plan(&path, &mut catalog)
+        .unwrap();
+    let tasks: Vec<&str> = plan.tasks[0]
+        .collections
+        .iter()
+        .map(|c| c.task.as_str())
+        .collect();
+    assert_eq!(
+        tasks,
+        [
+            "cube_stacking.grasp",
+            "cube_stacking",
+            "cube_stacking",
+            "cube_stacking.grasp"
+        ],
+        "robot demos (and their all-variants twin) grasp; human demos and play do the task"
+    );
+    let out = dir.path().join("out");
+    let outcome = run_experiment(&plan, &catalog, &out).unwrap();
+    let info =
+        std::fs::read_to_string(out.join("data/cube_stacking/robot_demos/meta/info.json")).unwrap();
+    assert!(info.contains("\"task\": \"cube_stacking.grasp\""), "{info}");
+    let table = &outcome.report.tables[0];
+    let (sub, rates) = table.robot_subtask.as_ref().expect("a subtask row");
+    assert_eq!(sub, "grasp");
+    assert!(rates.iter().all(|r| r.n == 2), "{rates:?}");
+    assert!(table.out_of_distribution.iter().all(|r| r.n == 2));
+    let records: Vec<handoff_experiment::report::RolloutRecord> =
+        serde_json::from_str(&std::fs::read_to_string(out.join("rollouts.json")).unwrap()).unwrap();
+    assert!(records.iter().all(|r| r.subtasks.contains_key("grasp")));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("| *grasp (the robot demos' task)* |"), "{md}");
+
+    let e = plan_error(&TASK_GEN.replace("robot_subtask = \"grasp\"", "robot_subtask = \"stack\""));
+    assert!(e.contains("robot_subtask") && e.contains("grasp"), "{e}");
+    let e = plan_error(
+        &TASK_GEN
+            .replace("cube_stacking", "cube_grasping")
+            .replace("blue_floral", "white"),
+    );
+    assert!(e.contains("robot_subtask") && e.contains("none"), "{e}");
+}

@@ -23,5 +23,14 @@ fn shipped_experiment_presets_plan() {
         seen.push(plan.name);
     }
     seen.sort();
-    assert_eq!(seen, ["paper", "plate_clearing", "quick", "recordings"]);
+    assert_eq!(
+        seen,
+        [
+            "paper",
+            "plate_clearing",
+            "quick",
+            "recordings",
+            "task_generalization"
+        ]
+    );
 }

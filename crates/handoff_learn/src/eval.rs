@@ -11,6 +11,8 @@ pub struct Rollout {
     pub success: bool,
     /// Steps taken (the rollout stops at the first success).
     pub steps: usize,
+    /// Whether each of the task's subtasks was done during the rollout ([`Env::subtasks_done`]).
+    pub subtasks: Vec<bool>,
     /// Every observed frame (first observation included), when asked for.
     pub frames: Option<Vec<Frame>>,
 }
@@ -67,6 +69,7 @@ fn rollout<E: Env, P: Policy>(
         seed,
         success,
         steps,
+        subtasks: env.subtasks_done(),
         frames,
     })
 }

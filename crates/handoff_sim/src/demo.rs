@@ -98,6 +98,12 @@ enum Phase {
     Carry,
     /// The grasp missed: open and back off before approaching again.
     Reopen(u8),
+    /// Holding the object over its support, lowering it onto it (`place` tasks).
+    Lower,
+    /// Opening the gripper with the object on its support.
+    Release(u8),
+    /// Backing off upwards, open, after a release.
+    Retreat(u8),
 }
 
 /// A scripted demonstrator for the `reach`, `lift` and `transfer` criteria.
@@ -113,6 +119,8 @@ pub struct Demonstrator {
     habits: Habits,
     /// This attempt's aiming error (x, y), metres.
     aim_offset: [f32; 2],
+    /// Where a held object's centre hangs from the fingertips (x, y), smoothed, metres.
+    hold_offset_m: [f32; 2],
 }
 
 /// How a demonstrator approaches and closes on an object.
@@ -153,6 +161,10 @@ const REACH_CLEARANCE_M: f32 = 0.012;
 const HOVER_M: f32 = 0.05;
 /// Rise beyond the criterion's `min_lift_m` before a transfer carries the object sideways, metres.
 const CARRY_MARGIN_M: f32 = 0.03;
+/// How far the bottom of an object to place clears its support's top while carried, metres.
+const PLACE_CLEARANCE_M: f32 = 0.03;
+/// Height of an object's bottom above its support at which it is let go, metres.
+const RELEASE_HEIGHT_M: f32 = 0.008;
 
 /// The fingertip height above the object's bottom for a grasp: the habit's, but no higher than
 /// the object allows (`max_grip_height_m` of the task file: a towel is pinched low).
@@ -181,6 +193,7 @@ impl Demonstrator {
             pace,
             habits,
             aim_offset: [0.0; 2],
+            hold_offset_m: [0.0; 2],
         };
         demonstrator.new_aim();
         demonstrator
@@ -211,6 +224,65 @@ impl Demonstrator {
         match self.success {
             SuccessSpec::Reach { .. } => self.reach(state),
             SuccessSpec::Lift { .. } | SuccessSpec::Transfer { .. } => self.grasp(state),
+            SuccessSpec::Place { .. } => self.place(state),
+        }
+    }
+
+    /// A grasp, then: lift until the object clears its support, carry it over the support,
+    /// lower it onto it, open and back off (trying again from the approach if it did not stay).
+    fn place(&mut self, state: &PrivilegedState) -> Action {
+        let Some(onto) = state.onto else {
+            return self.grasp(state);
+        };
+        let object = &state.objects[state.target];
+        let support = &state.objects[onto];
+        let tcp = state.tcp_in_world_m;
+        let bottom = object.position_m[2] - object.half_extents_m[2];
+        let support_top = support.position_m[2] + support.half_extents_m[2];
+        // Where the object hangs from the fingertips, smoothed: a held object swings in the
+        // pinch, and chasing each swing would never line it up.
+        let hanging = [object.position_m[0] - tcp[0], object.position_m[1] - tcp[1]];
+        self.hold_offset_m = match self.phase {
+            Phase::Lift | Phase::Carry | Phase::Lower => {
+                [0, 1].map(|i| 0.7 * self.hold_offset_m[i] + 0.3 * hanging[i])
+            }
+            _ => hanging,
+        };
+        // Where the object's centre goes: over the support's centre, off by half this
+        // attempt's aiming error (a person lines up a stack by eye, better than a pinch).
+        let off = [0, 1].map(|i| {
+            support.position_m[i] + 0.5 * self.aim_offset[i] - tcp[i] - self.hold_offset_m[i]
+        });
+        let horizontal = off[0].hypot(off[1]);
+        let dropped = distance(object.position_m, tcp) > 0.05;
+        let release_steps = self.habits.squeeze_steps.max(1);
+        self.phase = match self.phase {
+            Phase::Lift | Phase::Carry | Phase::Lower if dropped => Phase::Reopen(0),
+            Phase::Lift if bottom > support_top + PLACE_CLEARANCE_M => Phase::Carry,
+            Phase::Carry if horizontal < 0.006 => Phase::Lower,
+            Phase::Lower if bottom <= support_top + RELEASE_HEIGHT_M => Phase::Release(0),
+            Phase::Release(n) if n + 1 >= release_steps => Phase::Retreat(0),
+            Phase::Release(n) => Phase::Release(n + 1),
+            Phase::Retreat(n) if n >= 2 => {
+                self.new_aim();
+                Phase::Approach
+            }
+            Phase::Retreat(n) => Phase::Retreat(n + 1),
+            phase => phase,
+        };
+        match self.phase {
+            Phase::Carry => {
+                let to = [tcp[0] + off[0], tcp[1] + off[1], tcp[2]];
+                Action::position(self.move_towards(tcp, to), GRIPPER_CLOSE)
+            }
+            Phase::Lower => {
+                let down = bottom - (support_top + 0.5 * RELEASE_HEIGHT_M);
+                let to = [tcp[0] + off[0], tcp[1] + off[1], tcp[2] - down];
+                Action::position(self.move_towards(tcp, to), GRIPPER_CLOSE)
+            }
+            Phase::Release(_) => Action::position([0.0; 3], GRIPPER_OPEN),
+            Phase::Retreat(_) => Action::position([0.0, 0.0, 0.5], GRIPPER_OPEN),
+            _ => self.grasp(state),
         }
     }
 
@@ -274,6 +346,10 @@ impl Demonstrator {
             Phase::Carry => {
                 let [gx, gy] = carry_to.unwrap_or([tcp[0], tcp[1]]);
                 Action::position(self.move_towards(tcp, [gx, gy, tcp[2]]), GRIPPER_CLOSE)
+            }
+            // Only `place` enters these phases, and it acts in them itself.
+            Phase::Lower | Phase::Release(_) | Phase::Retreat(_) => {
+                Action::position([0.0; 3], GRIPPER_OPEN)
             }
         }
     }
@@ -363,6 +439,10 @@ impl Demonstrator {
         let near = gap.mix(1.0, 0.45) * distance + gap.mix(0.0, 0.002);
         near.min(self.pace * MAX_STEP_M).min(distance)
     }
+}
+
+fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 /// Scales `delta` so no component exceeds 1 in magnitude.

@@ -3,7 +3,7 @@ use crate::embodiment::{HandModel, Part};
 use crate::error::{Result, SimError};
 use crate::physics::{BodyInit, Physics, WORKSPACE_MAX, WORKSPACE_MIN};
 use crate::render::{Camera, Prim, Renderer, ResponseLut, Scene, TableLook};
-use crate::task::{PlacementRange, SuccessSpec, TaskSpec, VariantSpec};
+use crate::task::{ObjectSpec, PlacementRange, SuccessSpec, TaskSpec, VariantSpec};
 use handoff_core::{
     grasp_state_from_previous, Action, ActionSpace, Embodiment, Env, Observation, StepOutcome,
     IMAGE_SIZE,
@@ -21,6 +21,9 @@ pub const MAX_STEP_M: f32 = 0.045;
 /// End-effector rotation of a full (±1) action component, radians per control step (6-DoF tasks).
 pub const MAX_ROTATION_STEP_RAD: f32 = 0.2;
 
+/// How far a placed object's bottom may sit from its support's top, metres (a `place` success).
+const PLACE_TOLERANCE_M: f32 = 0.01;
+
 /// Privileged state of one movable object.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObjectState {
@@ -36,6 +39,8 @@ pub struct ObjectState {
     pub rest_height_m: f32,
     /// The highest above its bottom a hand can pinch it, metres (from the task file).
     pub max_grip_height_m: Option<f32>,
+    /// Fixed to the table (never grasped).
+    pub fixed: bool,
 }
 
 /// Privileged state, for scripted demonstrators and success checks.
@@ -49,6 +54,8 @@ pub struct PrivilegedState {
     pub objects: Vec<ObjectState>,
     /// Index in `objects` of the object the success criterion is about.
     pub target: usize,
+    /// Index in `objects` of the object a `place` criterion puts the target on.
+    pub onto: Option<usize>,
     /// Height of the support under the objects' starting area (a plate's top or 0), metres.
     pub support_height_m: f32,
 }
@@ -60,6 +67,8 @@ pub struct SimEnv {
     embodiment: Embodiment,
     hand: HandModel,
     target: usize,
+    /// Whether each of the task's subtasks has been done since the episode began.
+    subtasks_done: Vec<bool>,
     table: TableLook,
     lut: ResponseLut,
     renderer: Renderer,
@@ -104,6 +113,7 @@ impl SimEnv {
             embodiment,
             hand,
             target,
+            subtasks_done: vec![false; task.subtasks.len()],
             table,
             lut,
             renderer: Renderer::new(IMAGE_SIZE as usize),
@@ -150,6 +160,10 @@ impl SimEnv {
             finger_offset_m: self.physics.finger_offset_m(),
             objects,
             target: self.target,
+            onto: match &self.task.success {
+                SuccessSpec::Place { onto, .. } => Some(self.index_of(onto)),
+                _ => None,
+            },
             support_height_m: self.variant.background.support_height_m(),
         }
     }
@@ -170,27 +184,55 @@ impl SimEnv {
             half_extents_m: spec.shape.half_extents().to_array(),
             rest_height_m: self.rest_heights_m[i],
             max_grip_height_m: spec.max_grip_height_m,
+            fixed: spec.fixed,
         }
     }
 
+    /// The index of the variant's object `name` (task validation guarantees it exists).
+    fn index_of(&self, name: &str) -> usize {
+        self.variant
+            .objects
+            .iter()
+            .position(|o| o.name == name)
+            .unwrap_or(self.target)
+    }
+
     fn judge(&self) -> bool {
-        let world_from_object = self.physics.world_from_object(self.target);
-        match &self.task.success {
+        self.meets(&self.task.success)
+    }
+
+    fn meets(&self, success: &SuccessSpec) -> bool {
+        let target = self.index_of(success.object());
+        let world_from_object = self.physics.world_from_object(target);
+        match success {
             SuccessSpec::Reach { max_distance_m, .. } => {
                 let tcp_in_world = self.physics.world_from_wrist().translation;
                 let tcp_in_object = world_from_object.inverse_transform_point(tcp_in_world);
-                let shape = &self.variant.objects[self.target].shape;
+                let shape = &self.variant.objects[target].shape;
                 shape.distance_to_surface_m(tcp_in_object) <= *max_distance_m
             }
             SuccessSpec::Lift { min_lift_m, .. } => {
-                world_from_object.translation.z - self.rest_heights_m[self.target] >= *min_lift_m
+                world_from_object.translation.z - self.rest_heights_m[target] >= *min_lift_m
+            }
+            SuccessSpec::Place { onto, .. } => {
+                let support = self.index_of(onto);
+                let world_from_support = self.physics.world_from_object(support);
+                let at = world_from_object.translation;
+                let over = world_from_support.inverse_transform_point(at);
+                let support_shape = &self.variant.objects[support].shape;
+                let bottom = at.z - self.variant.objects[target].shape.half_height_m();
+                let top = world_from_support.translation.z + support_shape.half_height_m();
+                let released = !self.previous_action.is_some_and(|a| a.closes());
+                released
+                    && (bottom - top).abs() <= PLACE_TOLERANCE_M
+                    && support_shape.covers_xy(over)
             }
             SuccessSpec::Transfer {
                 min_lift_m, region, ..
             } => {
                 let at = world_from_object.translation;
                 let inside = |v: f32, [lo, hi]: [f32; 2]| (lo..=hi).contains(&v);
-                at.z - self.rest_heights_m[self.target] >= *min_lift_m
+                at.z - self.rest_heights_m[target] >= *min_lift_m
                     && inside(at.x, region.x_m)
                     && inside(at.y, region.y_m)
             }
@@ -268,6 +310,14 @@ impl SimEnv {
         let mut inits = Vec::with_capacity(self.variant.objects.len());
         for spec in &self.variant.objects {
             let radius = spec.shape.footprint_radius_m();
+            if let Some(base) = &spec.relative_to {
+                // A fixed offset from an earlier object: no overlap check to redraw it.
+                let base = self.index_of(base);
+                let xy = placed[base].0 + sample_xy(rng, &spec.placement);
+                placed.push((xy, radius));
+                inits.push(self.body_init(spec, xy, rng));
+                continue;
+            }
             let mut xy = sample_xy(rng, &spec.placement);
             for _ in 0..200 {
                 if placed
@@ -279,19 +329,26 @@ impl SimEnv {
                 xy = sample_xy(rng, &spec.placement);
             }
             placed.push((xy, radius));
-            let yaw = uniform(rng, spec.yaw_deg).to_radians();
-            let z = self.variant.background.support_height_at_m(xy.x, xy.y)
-                + spec.shape.half_height_m();
-            let world_from_body =
-                Pose::from_parts(Vec3::new(xy.x, xy.y, z), Rotation::from_rotation_z(yaw));
-            inits.push(BodyInit {
-                shape: spec.shape,
-                world_from_body,
-                density_kg_m3: spec.density_kg_m3,
-                friction: spec.friction,
-            });
+            inits.push(self.body_init(spec, xy, rng));
         }
         inits
+    }
+
+    /// An object resting on its support at table point `xy`, its yaw drawn from `rng`.
+    fn body_init(&self, spec: &ObjectSpec, xy: Vec3, rng: &mut ChaCha8Rng) -> BodyInit {
+        let yaw = uniform(rng, spec.yaw_deg).to_radians();
+        let z =
+            self.variant.background.support_height_at_m(xy.x, xy.y) + spec.shape.half_height_m();
+        BodyInit {
+            shape: spec.shape,
+            world_from_body: Pose::from_parts(
+                Vec3::new(xy.x, xy.y, z),
+                Rotation::from_rotation_z(yaw),
+            ),
+            density_kg_m3: spec.density_kg_m3,
+            friction: spec.friction,
+            fixed: spec.fixed,
+        }
     }
 
     fn check_action(&self, action: &Action) -> Result<()> {
@@ -344,6 +401,7 @@ impl Env for SimEnv {
         self.sample_world(seed);
         self.previous_action = None;
         self.steps = 0;
+        self.subtasks_done.fill(false);
         self.observe()
     }
 
@@ -361,6 +419,9 @@ impl Env for SimEnv {
             });
         }
         self.previous_action = Some(*action);
+        for (i, sub) in self.task.subtasks.iter().enumerate() {
+            self.subtasks_done[i] |= self.meets(&sub.success);
+        }
         let observation = self.observe()?;
         Ok(StepOutcome {
             observation,
@@ -370,6 +431,10 @@ impl Env for SimEnv {
 
     fn success(&self) -> bool {
         self.judge()
+    }
+
+    fn subtasks_done(&self) -> Vec<bool> {
+        self.subtasks_done.clone()
     }
 }
 
@@ -397,6 +462,7 @@ fn sample_xy(rng: &mut ChaCha8Rng, range: &PlacementRange) -> Vec3 {
 mod tests {
     use super::*;
     use crate::task::Catalog;
+    use handoff_core::GRIPPER_CLOSE;
 
     fn env(task: &str, variant: &str, embodiment: Embodiment) -> SimEnv {
         let catalog = Catalog::builtin().unwrap();
@@ -536,5 +602,55 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn relative_objects_keep_their_offset_and_fixed_ones_stay() {
+        let mut e = env("cube_pick_and_place", "white", Embodiment::Robot);
+        for seed in 0..10 {
+            e.reset(seed).unwrap();
+            let s = e.state();
+            let (cube, plate) = (&s.objects[0], &s.objects[1]);
+            assert!(
+                (plate.position_m[0] - cube.position_m[0]).abs() < 1e-5,
+                "{s:?}"
+            );
+            assert!(
+                (plate.position_m[1] - cube.position_m[1] + 0.16).abs() < 1e-5,
+                "{s:?}"
+            );
+            assert!(plate.fixed && !cube.fixed);
+            assert_eq!(s.onto, Some(1));
+        }
+        // Pushing down on the plate moves nothing.
+        let start = e.state().objects[1].position_m;
+        for _ in 0..10 {
+            e.step(&Action::position([0.0, -0.6, -1.0], GRIPPER_CLOSE))
+                .unwrap();
+        }
+        assert_eq!(e.state().objects[1].position_m, start);
+    }
+
+    #[test]
+    fn a_place_counts_once_let_go_on_top_and_its_grasp_as_a_subtask() {
+        use crate::collect::record_demo;
+        use crate::demo::StyleGap;
+        let mut e = env("cube_stacking", "blue_floral", Embodiment::Robot);
+        let episode = record_demo(&mut e, 3, StyleGap::FULL).unwrap();
+        assert_eq!(episode.success, Some(true));
+        assert_eq!(e.subtasks_done(), [true]);
+        let s = e.state();
+        let (red, blue) = (&s.objects[0], &s.objects[1]);
+        assert!(
+            (red.position_m[2] - blue.position_m[2] - 0.05).abs() < 0.01,
+            "{s:?}"
+        );
+        // Held above the blue cube, still closed: not placed; a new episode forgets the grasp.
+        e.reset(3).unwrap();
+        assert_eq!(e.subtasks_done(), [false]);
+        assert!(!e.success());
+        let step = e.step(&Action::position([0.0; 3], GRIPPER_CLOSE)).unwrap();
+        assert!(!step.success);
+        assert_eq!(e.subtasks_done(), [false]);
     }
 }

@@ -106,7 +106,7 @@ pub use play::PlayGenerator;
 pub use shape::Shape;
 pub use task::{
     is_task_file, Background, Catalog, FloralPalette, Interval, ObjectSpec, PlacementRange, Plate,
-    Rgb, SuccessSpec, TaskSpec, VariantSpec,
+    Rgb, SubtaskSpec, SuccessSpec, TaskSpec, VariantSpec, SUBTASK_SEPARATOR,
 };
 
 /// The revision of what the simulator produces. It is bumped whenever a change alters the data

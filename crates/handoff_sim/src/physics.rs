@@ -35,6 +35,8 @@ pub(crate) struct BodyInit {
     pub world_from_body: Pose,
     pub density_kg_m3: f32,
     pub friction: f32,
+    /// Fixed to the table (a plate to place things on).
+    pub fixed: bool,
 }
 
 /// The simulated world of one episode.
@@ -206,7 +208,12 @@ fn insert_table(world: &mut PhysicsWorld, plate: Option<Plate>) {
 }
 
 fn insert_object(world: &mut PhysicsWorld, init: &BodyInit) -> RigidBodyHandle {
-    let body = RigidBodyBuilder::dynamic()
+    let body = if init.fixed {
+        RigidBodyBuilder::fixed()
+    } else {
+        RigidBodyBuilder::dynamic()
+    };
+    let body = body
         .pose(init.world_from_body)
         .linear_damping(0.05)
         .angular_damping(0.2);
@@ -304,6 +311,7 @@ mod tests {
             world_from_body: Pose::from_translation(Vec3::new(x, y, z)),
             density_kg_m3: 600.0,
             friction: 0.9,
+            fixed: false,
         }
     }
 

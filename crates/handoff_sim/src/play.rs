@@ -97,8 +97,14 @@ impl PlayGenerator {
 
     fn choose(&mut self, state: &PrivilegedState) {
         let holding = self.closed && is_holding(state);
-        let reachable: Vec<usize> = (0..state.objects.len())
+        // What can be grasped (a fixed plate cannot) and what can be put things on.
+        let destinations: Vec<usize> = (0..state.objects.len())
             .filter(|&i| within_reach(state.objects[i].position_m))
+            .collect();
+        let reachable: Vec<usize> = destinations
+            .iter()
+            .copied()
+            .filter(|&i| !state.objects[i].fixed)
             .collect();
         let mut roll: f32 = self.rng.random();
         if reachable.is_empty() && !holding {
@@ -112,7 +118,7 @@ impl PlayGenerator {
         let reachable_object =
             || object.expect("reach and grasp are chosen only with an object in reach");
         self.speed = self.rng.random_range(0.4..1.0);
-        let stack_goal = held_object(state).and_then(|held| stack_goal(state, held, &reachable));
+        let stack_goal = held_object(state).and_then(|held| stack_goal(state, held, &destinations));
         let (primitive, steps) = if holding {
             match (roll, stack_goal) {
                 (r, Some(goal)) if r < 0.25 => (Primitive::Carry { goal }, 14),
@@ -261,9 +267,10 @@ fn held_object(state: &PrivilegedState) -> Option<usize> {
         })
 }
 
-/// A fingertip goal that puts the held object just above another reachable object (to stack it).
-fn stack_goal(state: &PrivilegedState, held: usize, reachable: &[usize]) -> Option<[f32; 3]> {
-    let below = reachable.iter().copied().find(|&i| i != held)?;
+/// A fingertip goal that puts the held object just above another object in reach (to stack it
+/// or put it on a plate).
+fn stack_goal(state: &PrivilegedState, held: usize, in_reach: &[usize]) -> Option<[f32; 3]> {
+    let below = in_reach.iter().copied().find(|&i| i != held)?;
     let o = &state.objects[below];
     let held_bottom_below_tcp = state.tcp_in_world_m[2]
         - (state.objects[held].position_m[2] - state.objects[held].half_extents_m[2]);

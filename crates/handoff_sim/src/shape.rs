@@ -56,6 +56,19 @@ impl Shape {
         }
     }
 
+    /// Whether a point (in the shape's frame) lies over its top face, seen from above.
+    pub(crate) fn covers_xy(&self, point_in_shape: Vec3) -> bool {
+        match *self {
+            Shape::Box { half_extents_m } => {
+                point_in_shape.x.abs() <= half_extents_m[0]
+                    && point_in_shape.y.abs() <= half_extents_m[1]
+            }
+            Shape::Sphere { radius_m } | Shape::Cylinder { radius_m, .. } => {
+                point_in_shape.x.hypot(point_in_shape.y) <= radius_m
+            }
+        }
+    }
+
     /// Radius of the circle that bounds the shape's footprint on the table.
     pub(crate) fn footprint_radius_m(&self) -> f32 {
         match *self {

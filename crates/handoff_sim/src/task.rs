@@ -15,7 +15,9 @@
 //!
 //! [success]                            # or { kind = "reach", object, max_distance_m }, or
 //!                                      # { kind = "transfer", object, min_lift_m,
-//!                                      #   region = { x_m, y_m } } (carried over the region)
+//!                                      #   region = { x_m, y_m } } (carried over the region),
+//!                                      # or { kind = "place", object, onto } (let go on top
+//!                                      #   of another object: stacking, pick-and-place)
 //! kind = "lift"
 //! object = "red_cube"
 //! min_lift_m = 0.05                    # rise of the object's centre above its rest height
@@ -33,8 +35,15 @@
 //!   { name = "red_cube", shape = "box", size_m = [0.05, 0.05, 0.05], color = [0.75, 0.07, 0.06],
 //!     placement = { x_m = [-0.15, 0.15], y_m = [-0.15, 0.15] }, yaw_deg = [-45.0, 45.0] },
 //! ]
+//!
+//! [[subtasks]]                         # optional: shorter tasks inside this one, judged in
+//! name = "grasp"                       # every rollout and known to the catalog as tasks of
+//! instruction = "Grasp the red cube."  # their own (`cube_grasping.grasp`): robot demos of
+//! success = { kind = "lift", object = "red_cube", min_lift_m = 0.05 }  # task generalization
 //! ```
-//! (Real files keep each inline table on one line, as TOML 1.0 requires.)
+//! (Real files keep each inline table on one line, as TOML 1.0 requires.) An object may also
+//! say `relative_to = "<earlier object>"` (its placement is then an offset from that object's
+//! start: objects a fixed distance apart) and `fixed = true` (a plate to put things on).
 use crate::error::{Result, SimError};
 use crate::shape::Shape;
 use handoff_core::ActionSpace;
@@ -42,7 +51,7 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 /// The builtin task files: (name, TOML text).
-const BUILTIN_TASKS: [(&str, &str); 3] = [
+const BUILTIN_TASKS: [(&str, &str); 5] = [
     (
         "reaching",
         include_str!("../../../configs/tasks/reaching.toml"),
@@ -54,6 +63,14 @@ const BUILTIN_TASKS: [(&str, &str); 3] = [
     (
         "plate_clearing",
         include_str!("../../../configs/tasks/plate_clearing.toml"),
+    ),
+    (
+        "cube_stacking",
+        include_str!("../../../configs/tasks/cube_stacking.toml"),
+    ),
+    (
+        "cube_pick_and_place",
+        include_str!("../../../configs/tasks/cube_pick_and_place.toml"),
     ),
 ];
 
@@ -81,7 +98,27 @@ pub struct TaskSpec {
     pub start: PlacementRange,
     /// The environment variants.
     pub variants: Vec<VariantSpec>,
+    /// Shorter tasks inside this one, in the order they happen (a grasp before the stacking):
+    /// each is judged on its own in every rollout of the full task, and the catalog also knows
+    /// each as a task of its own, `<task>.<subtask>` (robot demos that only grasp).
+    #[serde(default)]
+    pub subtasks: Vec<SubtaskSpec>,
 }
+
+/// A shorter task inside a task: the same scene and start, another instruction and criterion.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SubtaskSpec {
+    /// Subtask name (for example `grasp`), unique in the task.
+    pub name: String,
+    /// The instruction a person would be given for this part alone.
+    pub instruction: String,
+    /// How this part's success is judged.
+    pub success: SuccessSpec,
+}
+
+/// What separates a task's name from a subtask's in the catalog (`cube_stacking.grasp`).
+pub const SUBTASK_SEPARATOR: char = '.';
 
 /// How a task's success is judged from privileged state.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -111,6 +148,16 @@ pub enum SuccessSpec {
         /// Where its centre (x, y) must arrive, in metres (world frame; `z_m` is not allowed).
         region: PlacementRange,
     },
+    /// The object is put down on another and let go (cube stacking, pick-and-place): the
+    /// gripper open, the object's bottom within 1 cm of `onto`'s top and its centre over
+    /// `onto`'s top face.
+    Place {
+        /// The object to carry (an object name of every variant).
+        object: String,
+        /// The object to put it on (another object name of every variant; a plate to place
+        /// things on is a `fixed` object).
+        onto: String,
+    },
 }
 
 impl SuccessSpec {
@@ -119,7 +166,16 @@ impl SuccessSpec {
         match self {
             SuccessSpec::Reach { object, .. }
             | SuccessSpec::Lift { object, .. }
-            | SuccessSpec::Transfer { object, .. } => object,
+            | SuccessSpec::Transfer { object, .. }
+            | SuccessSpec::Place { object, .. } => object,
+        }
+    }
+
+    /// Every object the criterion names: the object, and for `place` the one it goes onto.
+    pub fn objects(&self) -> Vec<&str> {
+        match self {
+            SuccessSpec::Place { object, onto } => vec![object, onto],
+            other => vec![other.object()],
         }
     }
 
@@ -127,7 +183,9 @@ impl SuccessSpec {
     pub fn region(&self) -> Option<&PlacementRange> {
         match self {
             SuccessSpec::Transfer { region, .. } => Some(region),
-            SuccessSpec::Reach { .. } | SuccessSpec::Lift { .. } => None,
+            SuccessSpec::Reach { .. } | SuccessSpec::Lift { .. } | SuccessSpec::Place { .. } => {
+                None
+            }
         }
     }
 
@@ -152,6 +210,13 @@ impl SuccessSpec {
                 }
                 ("success.min_lift_m", *min_lift_m, 0.005, 0.25)
             }
+            SuccessSpec::Place { object, onto } if object == onto => {
+                return Err((
+                    "success.onto".into(),
+                    format!("must name another object than `object` (both are `{object}`)"),
+                ));
+            }
+            SuccessSpec::Place { .. } => return Ok(()),
         };
         if !(lo..=hi).contains(&value) {
             return Err((
@@ -338,6 +403,12 @@ pub struct ObjectSpec {
     /// The highest above its bottom that a hand can pinch it, metres (a folded towel or a
     /// sponge only low down); `None`: wherever the demonstrator's habit says.
     pub max_grip_height_m: Option<f32>,
+    /// The earlier object of the variant whose starting centre `placement` is relative to
+    /// (objects that start a fixed distance apart: the blue cube beside the red one); `None`:
+    /// `placement` is in table coordinates.
+    pub relative_to: Option<String>,
+    /// Fixed to the table (a plate to put things on): never moves, never grasped.
+    pub fixed: bool,
 }
 
 /// An object as a task file spells it.
@@ -357,6 +428,10 @@ struct ObjectFile {
     yaw_deg: Interval,
     #[serde(default)]
     max_grip_height_m: Option<f32>,
+    #[serde(default)]
+    relative_to: Option<String>,
+    #[serde(default)]
+    fixed: bool,
 }
 
 /// How a task file names an object's [`Shape`] (the file-format edge only).
@@ -396,6 +471,8 @@ impl TryFrom<ObjectFile> for ObjectSpec {
             placement: file.placement,
             yaw_deg: file.yaw_deg,
             max_grip_height_m: file.max_grip_height_m,
+            relative_to: file.relative_to,
+            fixed: file.fixed,
         })
     }
 }
@@ -454,6 +531,12 @@ impl TaskSpec {
         if self.name.trim().is_empty() {
             return Err(bad("name".into(), "must not be empty".into()));
         }
+        if self.name.contains(SUBTASK_SEPARATOR) {
+            return Err(bad(
+                "name".into(),
+                format!("must not contain `{SUBTASK_SEPARATOR}` (it separates subtask names)"),
+            ));
+        }
         if self.horizon == 0 || self.horizon > 10_000 {
             return Err(bad(
                 "horizon".into(),
@@ -461,6 +544,7 @@ impl TaskSpec {
             ));
         }
         self.success.validate().map_err(|(f, r)| bad(f, r))?;
+        self.validate_subtasks().map_err(|(f, r)| bad(f, r))?;
         validate_range("start.x_m", self.start.x_m, -0.35, 0.35).map_err(|(f, r)| bad(f, r))?;
         validate_range("start.y_m", self.start.y_m, -0.35, 0.35).map_err(|(f, r)| bad(f, r))?;
         let z = self.start.z_m.ok_or_else(|| {
@@ -484,17 +568,61 @@ impl TaskSpec {
                 ));
             }
             variant
-                .validate(i, self.success.object())
+                .validate(i, &self.criteria())
                 .map_err(|(f, r)| bad(f, r))?;
         }
         Ok(())
+    }
+
+    /// The task's criterion and its subtasks' criteria.
+    fn criteria(&self) -> Vec<&SuccessSpec> {
+        std::iter::once(&self.success)
+            .chain(self.subtasks.iter().map(|s| &s.success))
+            .collect()
+    }
+
+    fn validate_subtasks(&self) -> std::result::Result<(), FieldError> {
+        for (i, sub) in self.subtasks.iter().enumerate() {
+            let at = |f: &str| format!("subtasks[{i}].{f}");
+            if sub.name.trim().is_empty() || sub.name.contains(SUBTASK_SEPARATOR) {
+                return Err((
+                    at("name"),
+                    format!("must be a non-empty name without `{SUBTASK_SEPARATOR}`"),
+                ));
+            }
+            if self.subtasks[..i].iter().any(|s| s.name == sub.name) {
+                return Err((at("name"), format!("duplicate subtask `{}`", sub.name)));
+            }
+            sub.success
+                .validate()
+                .map_err(|(f, r)| (format!("subtasks[{i}].{f}"), r))?;
+        }
+        Ok(())
+    }
+
+    /// The task's subtask `name` as a task of its own: the same scene, start and horizon, the
+    /// subtask's instruction and criterion, named `<task>.<subtask>`.
+    pub fn subtask(&self, name: &str) -> Option<TaskSpec> {
+        let sub = self.subtasks.iter().find(|s| s.name == name)?;
+        Some(TaskSpec {
+            name: format!("{}{SUBTASK_SEPARATOR}{}", self.name, sub.name),
+            instruction: sub.instruction.clone(),
+            success: sub.success.clone(),
+            subtasks: vec![],
+            ..self.clone()
+        })
+    }
+
+    /// The subtask names, in file order.
+    pub fn subtask_names(&self) -> Vec<&str> {
+        self.subtasks.iter().map(|s| s.name.as_str()).collect()
     }
 }
 
 type FieldError = (String, String);
 
 impl VariantSpec {
-    fn validate(&self, i: usize, success_object: &str) -> std::result::Result<(), FieldError> {
+    fn validate(&self, i: usize, criteria: &[&SuccessSpec]) -> std::result::Result<(), FieldError> {
         let at = |f: &str| format!("variants[{i}].{f}");
         if self.name.trim().is_empty() {
             return Err((at("name"), "must not be empty".into()));
@@ -516,16 +644,35 @@ impl VariantSpec {
             object
                 .validate()
                 .map_err(|(f, r)| (at(&format!("objects[{j}].{f}")), r))?;
+            if let Some(base) = &object.relative_to {
+                if !self.objects[..j].iter().any(|o| o.name == *base) {
+                    return Err((
+                        at(&format!("objects[{j}].relative_to")),
+                        format!("`{base}` is not an object listed before `{}`", object.name),
+                    ));
+                }
+            }
         }
-        if !self.objects.iter().any(|o| o.name == success_object) {
-            let names: Vec<&str> = self.objects.iter().map(|o| o.name.as_str()).collect();
-            return Err((
-                at("objects"),
-                format!(
-                    "the success object `{success_object}` is missing (objects: {})",
-                    names.join(", ")
-                ),
-            ));
+        let names: Vec<&str> = self.objects.iter().map(|o| o.name.as_str()).collect();
+        for criterion in criteria {
+            for name in criterion.objects() {
+                if !names.contains(&name) {
+                    return Err((
+                        at("objects"),
+                        format!(
+                            "the success object `{name}` is missing (objects: {})",
+                            names.join(", ")
+                        ),
+                    ));
+                }
+            }
+            let carried = criterion.object();
+            if self.objects.iter().any(|o| o.name == carried && o.fixed) {
+                return Err((
+                    at("objects"),
+                    format!("the success object `{carried}` is fixed: it cannot be moved"),
+                ));
+            }
         }
         Ok(())
     }
@@ -628,7 +775,8 @@ pub struct Catalog {
 }
 
 impl Catalog {
-    /// The builtin tasks (`reaching`, `cube_grasping`, `plate_clearing`).
+    /// The builtin tasks (`reaching`, `cube_grasping`, `plate_clearing`, `cube_stacking`,
+    /// `cube_pick_and_place`) and their subtasks.
     pub fn builtin() -> Result<Catalog> {
         let tasks = BUILTIN_TASKS
             .iter()
@@ -637,7 +785,7 @@ impl Catalog {
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Catalog {
-            tasks,
+            tasks: tasks.iter().flat_map(with_subtasks).collect(),
             file_texts: Vec::new(),
         })
     }
@@ -650,8 +798,8 @@ impl Catalog {
         })?;
         let spec = TaskSpec::from_toml_str(&text, path)?;
         let name = spec.name.clone();
-        self.tasks.retain(|t| t.name != name);
-        self.tasks.push(spec);
+        self.tasks.retain(|t| parent_name(&t.name) != name);
+        self.tasks.extend(with_subtasks(&spec));
         self.file_texts.retain(|(n, _)| *n != name);
         self.file_texts.push((name.clone(), text));
         Ok(name)
@@ -662,7 +810,7 @@ impl Catalog {
     pub fn file_text(&self, name: &str) -> Option<&str> {
         self.file_texts
             .iter()
-            .find(|(n, _)| n == name)
+            .find(|(n, _)| n == parent_name(name))
             .map(|(_, text)| text.as_str())
     }
 
@@ -692,6 +840,18 @@ impl Catalog {
     }
 }
 
+/// A task and each of its subtasks as tasks of their own (`<task>.<subtask>`).
+fn with_subtasks(spec: &TaskSpec) -> Vec<TaskSpec> {
+    std::iter::once(spec.clone())
+        .chain(spec.subtasks.iter().filter_map(|s| spec.subtask(&s.name)))
+        .collect()
+}
+
+/// The task a catalog name belongs to: `cube_stacking` for `cube_stacking.grasp`.
+fn parent_name(name: &str) -> &str {
+    name.split(SUBTASK_SEPARATOR).next().unwrap_or(name)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -701,7 +861,15 @@ mod tests {
         let catalog = Catalog::builtin().unwrap();
         assert_eq!(
             catalog.names(),
-            vec!["reaching", "cube_grasping", "plate_clearing"]
+            vec![
+                "reaching",
+                "cube_grasping",
+                "plate_clearing",
+                "cube_stacking",
+                "cube_stacking.grasp",
+                "cube_pick_and_place",
+                "cube_pick_and_place.grasp"
+            ]
         );
         let reaching = catalog.task("reaching").unwrap();
         assert_eq!(
@@ -732,6 +900,83 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("purple") && err.contains("blue_cube"), "{err}");
+    }
+
+    #[test]
+    fn subtasks_are_tasks_of_their_own_in_the_same_scene() {
+        let catalog = Catalog::builtin().unwrap();
+        let stacking = catalog.task("cube_stacking").unwrap();
+        assert_eq!(stacking.subtask_names(), ["grasp"]);
+        let grasp = catalog.task("cube_stacking.grasp").unwrap();
+        assert_eq!(grasp.name, "cube_stacking.grasp");
+        assert!(matches!(grasp.success, SuccessSpec::Lift { .. }));
+        assert!(grasp.subtasks.is_empty());
+        assert_eq!(
+            (&grasp.variants, &grasp.start, grasp.horizon),
+            (&stacking.variants, &stacking.start, stacking.horizon)
+        );
+        assert!(stacking.subtask("lift").is_none());
+        // A task loaded from a file brings its subtasks, and its text keys them too.
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("stack.toml");
+        let text = BUILTIN_TASKS[3].1.replacen("cube_stacking", "my_stack", 1);
+        std::fs::write(&path, &text).unwrap();
+        let mut catalog = catalog;
+        assert_eq!(catalog.load_file(&path).unwrap(), "my_stack");
+        assert!(catalog.task("my_stack.grasp").is_ok());
+        assert_eq!(catalog.file_text("my_stack.grasp"), Some(text.as_str()));
+        assert_eq!(catalog.file_text("cube_stacking.grasp"), None);
+    }
+
+    #[test]
+    fn place_relative_and_fixed_objects_are_checked() {
+        let stacking = BUILTIN_TASKS[3].1;
+        let check = |text: String, needle: &str| {
+            let err = TaskSpec::from_toml_str(&text, Path::new("t.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("t.toml") && err.contains(needle), "{err}");
+        };
+        check(
+            stacking.replacen("onto = \"blue_cube\"", "onto = \"red_cube\"", 1),
+            "success.onto",
+        );
+        check(
+            stacking.replacen("onto = \"blue_cube\"", "onto = \"green_cube\"", 1),
+            "green_cube",
+        );
+        check(
+            stacking.replacen(
+                "relative_to = \"red_cube\"",
+                "relative_to = \"blue_cube\"",
+                1,
+            ),
+            "objects[1].relative_to",
+        );
+        check(
+            stacking.replacen(
+                "object = \"red_cube\", min_lift_m",
+                "object = \"cube\", min_lift_m",
+                1,
+            ),
+            "`cube` is missing",
+        );
+        check(
+            stacking.replacen("name = \"grasp\"", "name = \"grasp.it\"", 1),
+            "subtasks[0].name",
+        );
+        check(
+            stacking.replacen(
+                "[0.75, 0.07, 0.06],",
+                "[0.75, 0.07, 0.06], fixed = true,",
+                1,
+            ),
+            "is fixed",
+        );
+        check(
+            stacking.replacen("cube_stacking", "cube.stacking", 1),
+            "name",
+        );
     }
 
     #[test]

@@ -181,14 +181,20 @@ fn labels(page: &Page) -> Markup {
 
 fn table(t: &TaskTable) -> Markup {
     let ood = (
-        "out-of-distribution mean".to_string(),
+        format!("{} mean", t.pooled_name()),
         t.out_of_distribution.clone(),
     );
     html! {
         table {
             tr { th { "variant" } @for m in &t.methods { th { (m.label()) } } }
+            @if let Some((sub, rates)) = &t.robot_subtask {
+                tr class="robot" {
+                    td { (sub) " (the robot demos' task)" }
+                    @for r in rates { td { (r.text()) } }
+                }
+            }
             @for (v, rates) in t.rows.iter().chain(std::iter::once(&ood)) {
-                @let class = if *v == t.robot_variant { Some("robot") } else if *v == ood.0 { Some("ood") } else { None };
+                @let class = if *v == t.robot_variant && t.robot_subtask.is_none() { Some("robot") } else if *v == ood.0 { Some("ood") } else { None };
                 @let top = super::best(rates);
                 tr class=[class] {
                     td { (v) }
@@ -220,9 +226,17 @@ mod tests {
             seed: 0,
             success: true,
             steps: 1,
+            subtasks: Default::default(),
             gif: None,
         };
-        let table = task_table("t<1>", variant, &[variant.into()], &[Method::Ours], &[rec]);
+        let table = task_table(
+            "t<1>",
+            variant,
+            None,
+            &[variant.into()],
+            &[Method::Ours],
+            &[rec],
+        );
         Report {
             name: name.into(),
             tables: vec![table],

@@ -11,6 +11,7 @@ use crate::method::{Images, Method};
 pub use crate::rate::Rate;
 use handoff_learn::plot::{BarSeries, Bars, Chart, Marks, PALETTE};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 pub use html::{html, Page};
@@ -30,6 +31,9 @@ pub struct RolloutRecord {
     pub success: bool,
     /// Steps taken.
     pub steps: usize,
+    /// Whether each of the task's subtasks was done, by name (empty without subtasks).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub subtasks: BTreeMap<String, bool>,
     /// A GIF of the rollout, relative to the experiment folder, where one was kept.
     pub gif: Option<String>,
 }
@@ -44,6 +48,7 @@ impl RolloutRecord {
             seed: r.seed,
             success: r.success,
             steps: r.steps,
+            subtasks: r.subtasks,
             gif: r.gif,
         }
     }
@@ -58,28 +63,55 @@ pub struct TaskTable {
     pub robot_variant: String,
     /// Column order.
     pub methods: Vec<Method>,
+    /// Task generalization: the subtask the robot demos performed and, per method, how often
+    /// its policy did that subtask during the rollouts of the whole task (the paper's grey
+    /// italic row). `None`: the robot demos did the whole task.
+    pub robot_subtask: Option<(String, Vec<Rate>)>,
     /// Row per variant: name and one rate per method.
     pub rows: Vec<(String, Vec<Rate>)>,
-    /// Pooled over the variants the robot demos never showed, one per method.
+    /// One per method, pooled over what the robot demos never showed: the other variants
+    /// (environment generalization), or every variant when the robot demos did only a subtask
+    /// (task generalization: the whole task is new to them).
     pub out_of_distribution: Vec<Rate>,
 }
 
-/// Builds the table of one task from its rollout records.
+impl TaskTable {
+    /// The name of the pooled row.
+    fn pooled_name(&self) -> &'static str {
+        if self.robot_subtask.is_some() {
+            "whole task, every variant"
+        } else {
+            "out-of-distribution"
+        }
+    }
+}
+
+/// Builds the table of one task from its rollout records; `robot_subtask` names the subtask
+/// the robot demos performed (task generalization).
 pub fn task_table(
     task: &str,
     robot_variant: &str,
+    robot_subtask: Option<&str>,
     variants: &[String],
     methods: &[Method],
     records: &[RolloutRecord],
 ) -> TaskTable {
-    let of = |m: Method, keep: &dyn Fn(&str) -> bool| {
-        Rate::of(
-            records
-                .iter()
-                .filter(|r| r.task == task && r.method == m && keep(&r.variant))
-                .map(|r| r.success),
-        )
+    let of_method = |m: Method| {
+        records
+            .iter()
+            .filter(move |r| r.task == task && r.method == m && variants.contains(&r.variant))
     };
+    let of = |m: Method, keep: &dyn Fn(&str) -> bool| {
+        Rate::of(of_method(m).filter(|r| keep(&r.variant)).map(|r| r.success))
+    };
+    let robot_subtask = robot_subtask.map(|sub| {
+        let rates = methods
+            .iter()
+            .map(|&m| Rate::of(of_method(m).filter_map(|r| r.subtasks.get(sub).copied())))
+            .collect();
+        (sub.to_string(), rates)
+    });
+    let new_to_robot = |x: &str| robot_subtask.is_some() || x != robot_variant;
     let rows = variants
         .iter()
         .map(|v| {
@@ -89,18 +121,12 @@ pub fn task_table(
             )
         })
         .collect();
-    let out_of_distribution = methods
-        .iter()
-        .map(|&m| {
-            of(m, &|x| {
-                x != robot_variant && variants.iter().any(|v| v == x)
-            })
-        })
-        .collect();
+    let out_of_distribution = methods.iter().map(|&m| of(m, &new_to_robot)).collect();
     TaskTable {
         task: task.into(),
         robot_variant: robot_variant.into(),
         methods: methods.to_vec(),
+        robot_subtask,
         rows,
         out_of_distribution,
     }
@@ -314,12 +340,13 @@ fn terminal_table(s: &mut String, t: &TaskTable, prefix: &str) {
         let _ = write!(s, "{:>w$}", m.key());
     }
     let _ = writeln!(s);
-    let ood = (
-        "out-of-distribution".to_string(),
-        t.out_of_distribution.clone(),
-    );
-    for (v, rates) in t.rows.iter().chain(std::iter::once(&ood)) {
-        let name = if *v == t.robot_variant {
+    let ood = (t.pooled_name().to_string(), t.out_of_distribution.clone());
+    let subtask = t
+        .robot_subtask
+        .as_ref()
+        .map(|(sub, rates)| (format!("({sub}: robot demos' task)"), rates.clone()));
+    for (v, rates) in subtask.iter().chain(&t.rows).chain(std::iter::once(&ood)) {
+        let name = if *v == t.robot_variant && t.robot_subtask.is_none() {
             format!("{v} (robot)")
         } else {
             v.clone()
@@ -353,12 +380,21 @@ fn md_table(t: &TaskTable) -> String {
         "---|".repeat(t.methods.len())
     );
     let ood = (
-        "**out-of-distribution mean**".to_string(),
+        format!("**{} mean**", t.pooled_name()),
         t.out_of_distribution.clone(),
     );
+    if let Some((sub, rates)) = &t.robot_subtask {
+        // The paper's grey italic row: the robot demos' shorter task, never bold.
+        let cells: Vec<String> = rates.iter().map(|r| format!("*{}*", r.text())).collect();
+        let _ = writeln!(
+            s,
+            "| *{sub} (the robot demos' task)* | {} |",
+            cells.join(" | ")
+        );
+    }
     for (v, rates) in t.rows.iter().chain(std::iter::once(&ood)) {
         let top = best(rates);
-        let name = if *v == t.robot_variant {
+        let name = if *v == t.robot_variant && t.robot_subtask.is_none() {
             format!("*{v} (robot demos)*")
         } else {
             v.clone()
@@ -485,7 +521,14 @@ pub fn bar_chart(report: &Report) -> Chart {
         y_range: Some((0.0, 100.0)),
         y_grid: vec![0.0, 25.0, 50.0, 75.0, 100.0],
         marks: Marks::Bars(Bars {
-            groups: report.tables.iter().map(|t| t.task.clone()).collect(),
+            groups: report
+                .tables
+                .iter()
+                .map(|t| match t.robot_subtask {
+                    Some(_) => format!("{} (new task)", t.task),
+                    None => t.task.clone(),
+                })
+                .collect(),
             series,
         }),
     }
@@ -526,8 +569,41 @@ mod tests {
             seed: 0,
             success,
             steps: 3,
+            subtasks: BTreeMap::new(),
             gif: None,
         }
+    }
+
+    #[test]
+    fn task_generalization_tables_show_the_subtask_and_pool_every_variant() {
+        let with_grasp = |method, success, grasp| RolloutRecord {
+            subtasks: [("grasp".to_string(), grasp)].into(),
+            ..rec(method, "base", success)
+        };
+        let records = vec![
+            with_grasp(Method::Robot, false, true),
+            with_grasp(Method::Robot, false, true),
+            with_grasp(Method::Ours, true, true),
+            with_grasp(Method::Ours, false, false),
+        ];
+        let variants = vec!["base".to_string()];
+        let methods = [Method::Robot, Method::Ours];
+        let t = task_table("t", "base", Some("grasp"), &variants, &methods, &records);
+        let (sub, grasp) = t.robot_subtask.as_ref().unwrap();
+        assert_eq!(sub, "grasp");
+        assert_eq!((grasp[0].mean_pct, grasp[1].mean_pct), (100.0, 50.0));
+        // The robot demos never did the whole task: every variant is out of distribution.
+        assert_eq!(t.out_of_distribution[0].n, 2);
+        assert_eq!(t.out_of_distribution[1].mean_pct, 50.0);
+        let md = md_table(&t);
+        assert!(
+            md.contains("| *grasp (the robot demos' task)* | *100.0"),
+            "{md}"
+        );
+        assert!(md.contains("whole task, every variant"), "{md}");
+        let env_gen = task_table("t", "base", None, &variants, &methods, &records);
+        assert!(env_gen.robot_subtask.is_none());
+        assert_eq!(env_gen.out_of_distribution[0].n, 0);
     }
 
     #[test]
@@ -548,6 +624,7 @@ mod tests {
         let t = task_table(
             "t",
             "base",
+            None,
             &variants,
             &[Method::Robot, Method::Ours],
             &records,
@@ -573,7 +650,8 @@ mod tests {
             rec(Method::HumanOnly, "new", true),
         ];
         let variants = vec!["base".to_string(), "new".to_string()];
-        let table = |methods: &[Method]| task_table("t", "base", &variants, methods, &records);
+        let table =
+            |methods: &[Method]| task_table("t", "base", None, &variants, methods, &records);
         let mut report = Report {
             name: "r".into(),
             tables: vec![table(&[Method::Ours])],
