@@ -325,6 +325,12 @@ impl ExperimentSpec {
             let name = catalog
                 .resolve(&t.task, base)
                 .map_err(|e| bad(format!("tasks: {e}")))?;
+            if plan.tasks.iter().any(|p| p.task == name) {
+                return Err(bad(format!(
+                    "task {name} is listed twice: an experiment names its folders after each \
+                     task, so run the second one from a spec of its own"
+                )));
+            }
             let t = TaskSpec {
                 task: name,
                 ..t.clone()

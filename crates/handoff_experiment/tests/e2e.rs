@@ -378,4 +378,7 @@ fn task_generalization_robot_demos_do_the_subtask_and_the_report_shows_it() {
             .replace("blue_floral", "white"),
     );
     assert!(e.contains("robot_subtask") && e.contains("none"), "{e}");
+    let tasks = TASK_GEN.split_once("[[tasks]]").unwrap().1;
+    let e = plan_error(&format!("{TASK_GEN}\n[[tasks]]{tasks}"));
+    assert!(e.contains("cube_stacking is listed twice"), "{e}");
 }

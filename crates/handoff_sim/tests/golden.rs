@@ -92,3 +92,19 @@ fn golden_human_plate_clearing_towel() {
         &scene("plate_clearing", "blue_towel", Embodiment::Human, 5),
     );
 }
+
+#[test]
+fn golden_robot_cube_stacking() {
+    check(
+        "cube_stacking_blue_floral_robot.png",
+        &scene("cube_stacking", "blue_floral", Embodiment::Robot, 0),
+    );
+}
+
+#[test]
+fn golden_human_cube_pick_and_place() {
+    check(
+        "cube_pick_and_place_white_human.png",
+        &scene("cube_pick_and_place", "white", Embodiment::Human, 3),
+    );
+}
