@@ -371,17 +371,32 @@ fn train_options(stage: &Stage, resumable: bool) -> RunOptions {
 /// Every job of the experiment, in phase order (and within a phase, task by task in plan order).
 pub fn plan_jobs(plan: &Plan, dir: &ExperimentDir) -> Result<Vec<Job>> {
     let mut jobs = vec![];
+    let mut shared: Vec<(String, SharedPlay)> = vec![];
     for task in &plan.tasks {
-        TaskJobs {
+        let from = task
+            .play_from
+            .as_ref()
+            .and_then(|f| shared.iter().find(|(t, _)| t == f))
+            .map(|(_, s)| s.clone());
+        let own = TaskJobs {
             plan,
             dir,
             task,
             jobs: &mut jobs,
         }
-        .plan()?;
+        .plan(from)?;
+        shared.push((task.task.clone(), own));
     }
     jobs.sort_by_key(Job::phase);
     Ok(jobs)
+}
+
+/// A task's play stage and the inverse models trained on it, which a later task with
+/// `play_from` uses instead of its own.
+#[derive(Clone, Default)]
+struct SharedPlay {
+    play: Option<Stage>,
+    idms: Vec<(Images, Stage)>,
 }
 
 /// Plans the jobs of one task.
@@ -393,13 +408,21 @@ struct TaskJobs<'a> {
 }
 
 impl TaskJobs<'_> {
-    fn plan(mut self) -> Result<()> {
-        let needed = |d: DataKind| self.plan.methods.iter().any(|&m| needs_data(m, d));
-        let data: Vec<(DataKind, Stage)> = DataKind::ALL
+    /// Plans the task's jobs, on `from`'s play and inverse models where it shares them; returns
+    /// the play and inverse models it used.
+    fn plan(mut self, from: Option<SharedPlay>) -> Result<SharedPlay> {
+        let shares = from.is_some();
+        let needed = |d: DataKind| {
+            !(shares && d == DataKind::Play) && self.plan.methods.iter().any(|&m| needs_data(m, d))
+        };
+        let mut data: Vec<(DataKind, Stage)> = DataKind::ALL
             .into_iter()
             .filter(|&d| needed(d))
             .map(|d| Ok((d, self.collect(d)?)))
             .collect::<Result<_>>()?;
+        if let Some(play) = from.as_ref().and_then(|f| f.play.clone()) {
+            data.push((DataKind::Play, play));
+        }
         let data_stage = |d: DataKind| data.iter().find(|(k, _)| *k == d).map(|(_, s)| s);
         let (mut idms, mut labeled) = (vec![], vec![]);
         for images in self.plan.idm_images() {
@@ -407,10 +430,20 @@ impl TaskJobs<'_> {
             let (play, human) = play
                 .zip(human)
                 .expect("the inverse model's data is planned");
-            let idm = self.idm(images, play)?;
+            let shared = from
+                .as_ref()
+                .and_then(|f| f.idms.iter().find(|(i, _)| *i == images));
+            let idm = match shared {
+                Some((_, idm)) => idm.clone(),
+                None => self.idm(images, play)?,
+            };
             labeled.push((images, self.label(images, &idm, human)?));
             idms.push((images, idm));
         }
+        let own = SharedPlay {
+            play: data_stage(DataKind::Play).cloned(),
+            idms: idms.clone(),
+        };
         let uses = |s: Source| self.plan.methods.iter().any(|m| m.uses(s));
         let translated = match (&self.plan.cyclegan, uses(Source::TranslatedHuman)) {
             (Some(config), true) => {
@@ -456,7 +489,7 @@ impl TaskJobs<'_> {
             let bc = self.bc(method, &sources)?;
             self.eval(method, &bc)?;
         }
-        Ok(())
+        Ok(own)
     }
 
     fn push(&mut self, job: Job) -> Stage {

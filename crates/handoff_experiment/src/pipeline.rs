@@ -93,6 +93,9 @@ fn add_task(
     }
     for images in plan.idm_images() {
         report.labels.push(label_quality(name, images, dir)?);
+        if task.play_from.is_some() {
+            continue; // the inverse model is the other task's, and its curve is shown there
+        }
         let run = dir.idm(name, images);
         report.loss_curves.push(loss_curve(
             format!("{name} inverse model ({})", images.name()),

@@ -35,10 +35,19 @@ pub struct TaskSpec {
     pub human_variants: Vec<String>,
     /// Human demos per human variant.
     pub human_demos_per_variant: usize,
-    /// Variants the robot play data covers.
+    /// Variants the robot play data covers (none with `play_from`).
+    #[serde(default)]
     pub play_variants: Vec<String>,
-    /// Steps of robot play.
+    /// Steps of robot play (0 with `play_from`).
+    #[serde(default)]
     pub play_steps: usize,
+    /// Train on the play data of this earlier task of the spec instead of collecting its own:
+    /// its play, its inverse models (so the labels come from them) and its CycleGAN's robot
+    /// domain. The paper shares each play set between an environment-generalization and a
+    /// task-generalization experiment (reaching with cube stacking, cube grasping with cube
+    /// pick-and-place).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub play_from: Option<String>,
     /// Variants the policies are evaluated in (default: the robot variant and the human variants).
     #[serde(default)]
     pub eval_variants: Vec<String>,
@@ -209,6 +218,8 @@ pub struct TaskPlan {
     pub robot_variant: String,
     /// The subtask the robot demos perform (task generalization), if not the whole task.
     pub robot_subtask: Option<String>,
+    /// The earlier task whose play data and inverse models this one shares, if any.
+    pub play_from: Option<String>,
     /// Every dataset it may collect, in [`DataKind::ALL`] order.
     pub collections: [Collection; 4],
     /// Where and how often every policy is evaluated.
@@ -411,7 +422,33 @@ impl ExperimentSpec {
                 )
             })
         });
-        if needs_play && (t.play_steps == 0 || t.play_variants.is_empty()) {
+        if let Some(from) = &t.play_from {
+            let Some(source) = plan.tasks.iter().find(|p| p.task == *from) else {
+                return Err(format!(
+                    "task {}: play_from {from:?} is not a task listed before it",
+                    t.task
+                ));
+            };
+            if source.play_from.is_some() {
+                return Err(format!(
+                    "task {}: play_from {from:?} shares another task's play itself; name that task",
+                    t.task
+                ));
+            }
+            let source_space = catalog.task(&source.task).map_err(|e| e.to_string())?;
+            if source_space.action_space != task.action_space {
+                return Err(format!(
+                    "task {}: play_from {from:?} acts in another action space",
+                    t.task
+                ));
+            }
+            if t.play_steps != 0 || !t.play_variants.is_empty() {
+                return Err(format!(
+                    "task {}: its play comes from {from}; remove play_steps and play_variants",
+                    t.task
+                ));
+            }
+        } else if needs_play && (t.play_steps == 0 || t.play_variants.is_empty()) {
             return Err(format!(
                 "task {}: robot_play and the inverse model need play_steps and play_variants",
                 t.task
@@ -425,6 +462,7 @@ impl ExperimentSpec {
                 .map(|text| format!("{:016x}", crate::stage::fnv1a(text.as_bytes()))),
             robot_variant: t.robot_variant.clone(),
             robot_subtask: t.robot_subtask.clone(),
+            play_from: t.play_from.clone(),
             collections: DataKind::ALL.map(|data| collection(t, data, self.seed)),
             eval: EvalSpec {
                 task: t.task.clone(),

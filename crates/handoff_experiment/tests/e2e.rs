@@ -382,3 +382,79 @@ fn task_generalization_robot_demos_do_the_subtask_and_the_report_shows_it() {
     let e = plan_error(&format!("{TASK_GEN}\n[[tasks]]{tasks}"));
     assert!(e.contains("cube_stacking is listed twice"), "{e}");
 }
+
+/// Cube grasping's play and inverse model serve cube pick-and-place, as in the paper.
+const SHARED_PLAY: &str = r#"
+name = "toy_shared_play"
+seed = 2
+methods = ["robot_play", "ours"]
+
+[idm]
+config = "toy_idm.toml"
+
+[bc]
+config = "toy_bc.toml"
+
+[[tasks]]
+task = "cube_grasping"
+robot_variant = "white"
+robot_demos = 1
+human_variants = ["green_plate"]
+human_demos_per_variant = 1
+play_variants = ["white", "green_plate"]
+play_steps = 60
+trials = 1
+
+[[tasks]]
+task = "cube_pick_and_place"
+robot_subtask = "grasp"
+play_from = "cube_grasping"
+robot_variant = "white"
+robot_demos = 1
+human_variants = ["white"]
+human_demos_per_variant = 1
+trials = 1
+"#;
+
+#[test]
+fn a_task_can_share_an_earlier_tasks_play_and_inverse_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(dir.path(), SHARED_PLAY);
+    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
+    let plan = ExperimentSpec::from_file(&path)
+        .unwrap()
+        .plan(&path, &mut catalog)
+        .unwrap();
+    let out = dir.path().join("out");
+    let outcome = run_experiment(&plan, &catalog, &out).unwrap();
+    let ran = |stage: &str| outcome.ran.iter().any(|s| s == stage);
+    assert!(
+        ran("train inverse model cube_grasping (masked)"),
+        "{:?}",
+        outcome.ran
+    );
+    assert!(ran("label human demos cube_pick_and_place (masked)"));
+    assert!(!ran("train inverse model cube_pick_and_place (masked)"));
+    assert!(!ran("collect cube_pick_and_place play"));
+    assert!(!out.join("data/cube_pick_and_place/play").exists());
+    let labels: Vec<&str> = outcome
+        .report
+        .labels
+        .iter()
+        .map(|l| l.task.as_str())
+        .collect();
+    assert_eq!(labels, ["cube_grasping", "cube_pick_and_place"]);
+    assert_eq!(outcome.report.tables.len(), 2);
+
+    let e = plan_error(
+        &SHARED_PLAY.replace("play_from = \"cube_grasping\"", "play_from = \"reaching\""),
+    );
+    assert!(e.contains("play_from") && e.contains("reaching"), "{e}");
+    let e = plan_error(&SHARED_PLAY.replace(
+        "play_from = \"cube_grasping\"",
+        "play_from = \"cube_grasping\"\nplay_steps = 60",
+    ));
+    assert!(e.contains("remove play_steps"), "{e}");
+    let e = plan_error(&SHARED_PLAY.replace("play_from = \"cube_grasping\"\n", ""));
+    assert!(e.contains("need play_steps"), "{e}");
+}
