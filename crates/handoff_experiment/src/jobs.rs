@@ -385,7 +385,7 @@ pub fn plan_jobs(plan: &Plan, dir: &ExperimentDir) -> Result<Vec<Job>> {
             jobs: &mut jobs,
         }
         .plan(from)?;
-        shared.push((task.task.clone(), own));
+        shared.push((task.id.clone(), own));
     }
     jobs.sort_by_key(Job::phase);
     Ok(jobs)
@@ -465,7 +465,7 @@ impl TaskJobs<'_> {
             false => None,
         };
         for &method in &self.plan.methods {
-            let task = &self.task.task;
+            let task = &self.task.id;
             let sources = method.recipe().sources.iter().map(|&s| match s {
                 Source::RobotDemos => data_stage(DataKind::RobotDemos).map(|d| (d, d.dir.clone())),
                 Source::Play => data_stage(DataKind::Play).map(|d| (d, d.dir.clone())),
@@ -506,9 +506,9 @@ impl TaskJobs<'_> {
             sim_revision: handoff_sim::SIM_REVISION,
             task_file: self.task.task_file.as_deref(),
         };
-        let dir = self.dir.data(&self.task.task, data);
+        let dir = self.dir.data(&self.task.id, data);
         let stage = Stage::new(dir, &inputs, DATASET_OUTPUTS)?;
-        let name = format!("collect {} {}", self.task.task, data.name());
+        let name = format!("collect {} {}", self.task.id, data.name());
         let work = Work::Collect(collection.clone());
         Ok(self.push(Job::new(name, stage, &[], work)))
     }
@@ -519,8 +519,8 @@ impl TaskJobs<'_> {
             config: &config,
             play: &play.key,
         };
-        let stage = Stage::new(self.dir.idm(&self.task.task, images), &inputs, RUN_OUTPUTS)?;
-        let name = format!("train inverse model {} ({})", self.task.task, images.name());
+        let stage = Stage::new(self.dir.idm(&self.task.id, images), &inputs, RUN_OUTPUTS)?;
+        let name = format!("train inverse model {} ({})", self.task.id, images.name());
         let play_dir = play.dir.clone();
         let work = Work::TrainIdm {
             config,
@@ -534,13 +534,13 @@ impl TaskJobs<'_> {
             idm: &idm.key,
             human: &human.key,
         };
-        let dir = self.dir.labels(&self.task.task, images);
+        let dir = self.dir.labels(&self.task.id, images);
         let stage = Stage::new(dir, &inputs, LABEL_OUTPUTS)?;
-        let name = format!("label human demos {} ({})", self.task.task, images.name());
+        let name = format!("label human demos {} ({})", self.task.id, images.name());
         let work = Work::Label {
             idm: idm.dir.clone(),
             human: human.dir.clone(),
-            dataset: self.dir.labeled_dataset(&self.task.task, images),
+            dataset: self.dir.labeled_dataset(&self.task.id, images),
         };
         Ok(self.push(Job::new(name, stage, &[idm, human], work)))
     }
@@ -556,8 +556,8 @@ impl TaskJobs<'_> {
             play: &play.key,
             human: &human.key,
         };
-        let stage = Stage::new(self.dir.cyclegan(&self.task.task), &inputs, RUN_OUTPUTS)?;
-        let name = format!("train CycleGAN {}", self.task.task);
+        let stage = Stage::new(self.dir.cyclegan(&self.task.id), &inputs, RUN_OUTPUTS)?;
+        let name = format!("train CycleGAN {}", self.task.id);
         let work = Work::TrainCycleGan {
             config: config.clone(),
             play: play.dir.clone(),
@@ -571,7 +571,7 @@ impl TaskJobs<'_> {
             cyclegan: &cyclegan.key,
             human: &human.key,
         };
-        let task = &self.task.task;
+        let task = &self.task.id;
         let stage = Stage::new(self.dir.translated(task), &inputs, TRANSLATE_OUTPUTS)?;
         let name = format!("translate human demos {task} (CycleGAN)");
         let work = Work::Translate {
@@ -589,7 +589,7 @@ impl TaskJobs<'_> {
             idm: &idm.key,
             human: &translated.key,
         };
-        let task = &self.task.task;
+        let task = &self.task.id;
         let stage = Stage::new(self.dir.translated_labels(task), &inputs, LABEL_OUTPUTS)?;
         let name = format!("label translated human demos {task} (unmasked)");
         let work = Work::Label {
@@ -602,12 +602,12 @@ impl TaskJobs<'_> {
 
     fn true_label(&mut self, human: &Stage) -> Result<Stage> {
         let inputs = Inputs::TrueLabel { human: &human.key };
-        let dir = self.dir.true_labels(&self.task.task);
+        let dir = self.dir.true_labels(&self.task.id);
         let stage = Stage::new(dir, &inputs, TRUE_LABEL_OUTPUTS)?;
-        let name = format!("label human demos {} (true labels)", self.task.task);
+        let name = format!("label human demos {} (true labels)", self.task.id);
         let work = Work::TrueLabel {
             human: human.dir.clone(),
-            dataset: self.dir.true_labeled_dataset(&self.task.task),
+            dataset: self.dir.true_labeled_dataset(&self.task.id),
         };
         Ok(self.push(Job::new(name, stage, &[human], work)))
     }
@@ -620,8 +620,8 @@ impl TaskJobs<'_> {
             config: &config,
             data: sources.iter().map(|s| s.0.key.as_str()).collect(),
         };
-        let stage = Stage::new(self.dir.bc(&self.task.task, method), &inputs, RUN_OUTPUTS)?;
-        let name = format!("train BC {} {}", self.task.task, method.label());
+        let stage = Stage::new(self.dir.bc(&self.task.id, method), &inputs, RUN_OUTPUTS)?;
+        let name = format!("train BC {} {}", self.task.id, method.label());
         let data = sources.iter().map(|s| s.1.clone()).collect();
         let needs: Vec<&Stage> = sources.iter().map(|s| s.0).collect();
         let work = Work::TrainBc { config, data };
@@ -635,9 +635,9 @@ impl TaskJobs<'_> {
             eval: spec,
             task_file: self.task.task_file.as_deref(),
         };
-        let dir = self.dir.eval(&self.task.task, method);
+        let dir = self.dir.eval(&self.task.id, method);
         let stage = Stage::new(dir, &inputs, EVAL_OUTPUTS)?;
-        let name = format!("evaluate {} {}", self.task.task, method.label());
+        let name = format!("evaluate {} {}", self.task.id, method.label());
         let work = Work::Evaluate {
             method,
             spec: spec.clone(),

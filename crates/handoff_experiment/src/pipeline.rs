@@ -68,12 +68,16 @@ fn add_task(
     task: &TaskPlan,
     dir: &ExperimentDir,
 ) -> Result<Vec<RolloutRecord>> {
-    let name = &task.task;
+    let name = &task.id;
     let mut records: Vec<RolloutRecord> = vec![];
     for &m in &plan.methods {
         records.extend(read_json::<Vec<RolloutRecord>>(
             &dir.eval(name, m).join(ROLLOUTS_FILE),
         )?);
+    }
+    // Records name the entry (its id), so two entries of one task stay apart.
+    for r in &mut records {
+        r.task.clone_from(name);
     }
     let (diagnostics, paper): (Vec<Method>, Vec<Method>) =
         plan.methods.iter().partition(|m| m.is_diagnostic());

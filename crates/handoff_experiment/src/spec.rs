@@ -27,6 +27,11 @@ pub struct TaskSpec {
     /// Task name from the catalog, or the path of a task file (ending in `.toml`, relative to
     /// the spec file).
     pub task: String,
+    /// This entry's name in the experiment: its folders, stage names, table heading and
+    /// `play_from` target (default: the task's name). Two entries of one task (its environment-
+    /// and its task-generalization experiment) need different ids.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub id: Option<String>,
     /// The one variant the robot demos are collected in.
     pub robot_variant: String,
     /// Number of robot demos.
@@ -209,8 +214,11 @@ impl Collection {
 /// One task, resolved: its collections and its evaluation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TaskPlan {
-    /// Task name.
+    /// Task name (in the catalog).
     pub task: String,
+    /// The entry's name in the experiment (the spec's `id`, or the task name): folders, stage
+    /// names, tables.
+    pub id: String,
     /// For a task loaded from a file, the FNV-1a hash of the file's text (hex): collection and
     /// evaluation stages key on it, so editing the file reruns them. `None` for builtin tasks.
     pub task_file: Option<String>,
@@ -336,14 +344,25 @@ impl ExperimentSpec {
             let name = catalog
                 .resolve(&t.task, base)
                 .map_err(|e| bad(format!("tasks: {e}")))?;
-            if plan.tasks.iter().any(|p| p.task == name) {
+            let id = t.id.clone().unwrap_or_else(|| name.clone());
+            if id.is_empty()
+                || !id
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            {
                 return Err(bad(format!(
-                    "task {name} is listed twice: an experiment names its folders after each \
-                     task, so run the second one from a spec of its own"
+                    "task {name}: id {id:?} must be letters, digits, `_` or `-` (it names folders)"
+                )));
+            }
+            if plan.tasks.iter().any(|p| p.id == id) {
+                return Err(bad(format!(
+                    "task {id} is listed twice: an experiment names its folders after each \
+                     entry, so give the second one an `id` of its own"
                 )));
             }
             let t = TaskSpec {
                 task: name,
+                id: Some(id),
                 ..t.clone()
             };
             let task = self.task_plan(&t, &plan, catalog).map_err(bad)?;
@@ -423,9 +442,9 @@ impl ExperimentSpec {
             })
         });
         if let Some(from) = &t.play_from {
-            let Some(source) = plan.tasks.iter().find(|p| p.task == *from) else {
+            let Some(source) = plan.tasks.iter().find(|p| p.id == *from) else {
                 return Err(format!(
-                    "task {}: play_from {from:?} is not a task listed before it",
+                    "task {}: play_from {from:?} is not a task (or id) listed before it",
                     t.task
                 ));
             };
@@ -457,6 +476,7 @@ impl ExperimentSpec {
         check_networks(plan, &t.task, task.action_space.dim())?;
         Ok(TaskPlan {
             task: t.task.clone(),
+            id: t.id.clone().unwrap_or_else(|| t.task.clone()),
             task_file: catalog
                 .file_text(&t.task)
                 .map(|text| format!("{:016x}", crate::stage::fnv1a(text.as_bytes()))),

@@ -381,6 +381,18 @@ fn task_generalization_robot_demos_do_the_subtask_and_the_report_shows_it() {
     let tasks = TASK_GEN.split_once("[[tasks]]").unwrap().1;
     let e = plan_error(&format!("{TASK_GEN}\n[[tasks]]{tasks}"));
     assert!(e.contains("cube_stacking is listed twice"), "{e}");
+    // An id of its own lets one task appear twice, in folders of their own.
+    let twice = format!("{TASK_GEN}\n[[tasks]]\nid = \"stacking_again\"{tasks}");
+    let path = write_spec(dir.path(), &twice);
+    let plan = ExperimentSpec::from_file(&path)
+        .unwrap()
+        .plan(&path, &mut catalog)
+        .unwrap();
+    let ids: Vec<&str> = plan.tasks.iter().map(|t| t.id.as_str()).collect();
+    assert_eq!(ids, ["cube_stacking", "stacking_again"]);
+    assert_eq!(plan.tasks[1].task, "cube_stacking");
+    let e = plan_error(&twice.replace("stacking_again", "stacking/again"));
+    assert!(e.contains("id \"stacking/again\""), "{e}");
 }
 
 /// Cube grasping's play and inverse model serve cube pick-and-place, as in the paper.

@@ -19,7 +19,7 @@ pub use html::{html, Page};
 /// One closed-loop rollout, as recorded by the evaluation stage.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RolloutRecord {
-    /// Task name.
+    /// Task name (in an experiment's report and `rollouts.json`: the task's entry, its `id`).
     pub task: String,
     /// The method whose policy acted.
     pub method: Method,
