@@ -259,9 +259,16 @@ impl SimEnv {
     fn build_scene(&self) -> Scene {
         let mut prims = Vec::with_capacity(self.variant.objects.len() + 12);
         for (i, object) in self.variant.objects.iter().enumerate() {
-            let color = Vec3::from(object.color);
             let world_from_object = self.physics.world_from_object(i);
-            prims.push(Prim::new(object.shape, &world_from_object, color, false));
+            for part in &object.parts {
+                let world_from_part = if part.offset_m == [0.0; 3] {
+                    world_from_object
+                } else {
+                    world_from_object * Pose::from_translation(Vec3::from(part.offset_m))
+                };
+                let color = Vec3::from(part.color);
+                prims.push(Prim::new(part.shape, &world_from_part, color, false));
+            }
         }
         if let Some(plate) = self.variant.background.plate() {
             let [x, y] = plate.center_m;
@@ -340,7 +347,11 @@ impl SimEnv {
         let z =
             self.variant.background.support_height_at_m(xy.x, xy.y) + spec.shape.half_height_m();
         BodyInit {
-            shape: spec.shape,
+            parts: spec
+                .parts
+                .iter()
+                .map(|p| (p.shape, Vec3::from(p.offset_m)))
+                .collect(),
             world_from_body: Pose::from_parts(
                 Vec3::new(xy.x, xy.y, z),
                 Rotation::from_rotation_z(yaw),

@@ -105,8 +105,8 @@ pub use physics::{PHYSICS_DT_S, WORKSPACE_MAX, WORKSPACE_MIN};
 pub use play::PlayGenerator;
 pub use shape::Shape;
 pub use task::{
-    is_task_file, Background, Catalog, FloralPalette, Interval, ObjectSpec, PlacementRange, Plate,
-    Rgb, SubtaskSpec, SuccessSpec, TaskSpec, VariantSpec, SUBTASK_SEPARATOR,
+    is_task_file, Background, Catalog, FloralPalette, Interval, ObjectPart, ObjectSpec,
+    PlacementRange, Plate, Rgb, SubtaskSpec, SuccessSpec, TaskSpec, VariantSpec, SUBTASK_SEPARATOR,
 };
 
 /// The revision of what the simulator produces. It is bumped whenever a change alters the data

@@ -29,9 +29,10 @@ pub const WORKSPACE_MIN: [f32; 3] = [-0.40, -0.40, 0.012];
 pub const WORKSPACE_MAX: [f32; 3] = [0.40, 0.40, 0.36];
 
 /// A movable object to insert.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub(crate) struct BodyInit {
-    pub shape: Shape,
+    /// Its solids: each shape and where it sits in the body's frame.
+    pub parts: Vec<(Shape, Vec3)>,
     pub world_from_body: Pose,
     pub density_kg_m3: f32,
     pub friction: f32,
@@ -217,10 +218,25 @@ fn insert_object(world: &mut PhysicsWorld, init: &BodyInit) -> RigidBodyHandle {
         .pose(init.world_from_body)
         .linear_damping(0.05)
         .angular_damping(0.2);
-    let collider = collider(&init.shape)
-        .density(init.density_kg_m3)
-        .friction(init.friction);
-    world.insert(body, collider).0
+    let part = |(shape, offset): &(Shape, Vec3)| {
+        let c = collider(shape)
+            .density(init.density_kg_m3)
+            .friction(init.friction);
+        if *offset == Vec3::ZERO {
+            c
+        } else {
+            c.translation(*offset)
+        }
+    };
+    let (first, rest) = init
+        .parts
+        .split_first()
+        .expect("task validation gives every object a part");
+    let handle = world.insert(body, part(first)).0;
+    for p in rest {
+        world.insert_collider(part(p), Some(handle));
+    }
+    handle
 }
 
 fn insert_wrist(world: &mut PhysicsWorld, hand: &HandModel, tcp_in_world: Vec3) -> RigidBodyHandle {
@@ -305,9 +321,12 @@ mod tests {
 
     fn cube_at(x: f32, y: f32, z: f32) -> BodyInit {
         BodyInit {
-            shape: Shape::Box {
-                half_extents_m: [0.025; 3],
-            },
+            parts: vec![(
+                Shape::Box {
+                    half_extents_m: [0.025; 3],
+                },
+                Vec3::ZERO,
+            )],
             world_from_body: Pose::from_translation(Vec3::new(x, y, z)),
             density_kg_m3: 600.0,
             friction: 0.9,

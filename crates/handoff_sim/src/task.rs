@@ -382,16 +382,23 @@ pub enum FloralPalette {
 
 /// One movable object. In task files its geometry is spelled `shape = "box"` or
 /// `shape = "cylinder"` plus `size_m`, the full size (x, y, z) in metres (a cylinder's x and y
-/// sizes are its diameter and must match); parsing turns the two into one [`Shape`].
+/// sizes are its diameter and must match), and `color`; parsing turns them into one [`Shape`].
+/// A compound object (a toy, an open box) lists `parts` instead, each with its own shape, size,
+/// colour and `offset_m` from the object's origin; the object's frame is then centred on the
+/// parts' bounding box.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(try_from = "ObjectFile")]
 pub struct ObjectSpec {
     /// Object name, unique in the variant (the success criterion refers to it).
     pub name: String,
-    /// The object's geometry, centred on the object's origin.
+    /// The object's geometry, centred on the object's origin: its one shape, or the bounding
+    /// box of its parts (what placement, reaching and placing go by).
     pub shape: Shape,
-    /// The object's colour.
+    /// The object's colour (a compound object's first part's).
     pub color: Rgb,
+    /// The solids the object is made of (one, the `shape` itself, for a simple object): what
+    /// the physics collides and the renderer draws.
+    pub parts: Vec<ObjectPart>,
     /// Density, in kg/m³ (wood ≈ 600, foam sponge ≈ 80).
     pub density_kg_m3: f32,
     /// Friction coefficient.
@@ -411,14 +418,41 @@ pub struct ObjectSpec {
     pub fixed: bool,
 }
 
+/// One solid of an object, in the object's frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectPart {
+    /// The part's geometry, centred on its own origin.
+    pub shape: Shape,
+    /// Where the part's origin sits in the object's frame, metres.
+    pub offset_m: [f32; 3],
+    /// The part's colour.
+    pub color: Rgb,
+}
+
+/// An object part as a task file spells it.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PartFile {
+    shape: ShapeName,
+    size_m: [f32; 3],
+    color: Rgb,
+    #[serde(default)]
+    offset_m: [f32; 3],
+}
+
 /// An object as a task file spells it.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ObjectFile {
     name: String,
-    shape: ShapeName,
-    size_m: [f32; 3],
-    color: Rgb,
+    #[serde(default)]
+    shape: Option<ShapeName>,
+    #[serde(default)]
+    size_m: Option<[f32; 3]>,
+    #[serde(default)]
+    color: Option<Rgb>,
+    #[serde(default)]
+    parts: Option<Vec<PartFile>>,
     #[serde(default = "default_density")]
     density_kg_m3: f32,
     #[serde(default = "default_friction")]
@@ -442,30 +476,91 @@ enum ShapeName {
     Cylinder,
 }
 
+/// The [`Shape`] a task file's `shape` and `size_m` spell.
+fn shape_of(name: ShapeName, size_m: [f32; 3], object: &str) -> std::result::Result<Shape, String> {
+    let [x, y, z] = size_m;
+    match name {
+        ShapeName::Box => Ok(Shape::Box {
+            half_extents_m: size_m.map(|s| s * 0.5),
+        }),
+        ShapeName::Cylinder if (x - y).abs() > 1e-6 => Err(format!(
+            "object `{object}`: field `size_m`: a cylinder needs equal x and y sizes (its diameter), got {size_m:?}"
+        )),
+        ShapeName::Cylinder => Ok(Shape::Cylinder {
+            radius_m: x * 0.5,
+            half_height_m: z * 0.5,
+        }),
+    }
+}
+
+/// The object's parts, re-centred on their bounding box, and that box.
+fn compound(
+    parts: Vec<PartFile>,
+    object: &str,
+) -> std::result::Result<(Vec<ObjectPart>, Shape), String> {
+    if parts.is_empty() || parts.len() > 12 {
+        return Err(format!(
+            "object `{object}`: field `parts`: needs 1 to 12 parts, got {}",
+            parts.len()
+        ));
+    }
+    let mut solids = parts
+        .into_iter()
+        .map(|p| {
+            Ok(ObjectPart {
+                shape: shape_of(p.shape, p.size_m, object)?,
+                offset_m: p.offset_m,
+                color: p.color,
+            })
+        })
+        .collect::<std::result::Result<Vec<_>, String>>()?;
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for part in &solids {
+        let half = part.shape.half_extents().to_array();
+        for axis in 0..3 {
+            lo[axis] = lo[axis].min(part.offset_m[axis] - half[axis]);
+            hi[axis] = hi[axis].max(part.offset_m[axis] + half[axis]);
+        }
+    }
+    let center: [f32; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
+    for part in &mut solids {
+        part.offset_m = std::array::from_fn(|a| part.offset_m[a] - center[a]);
+    }
+    let half_extents_m = std::array::from_fn(|a| 0.5 * (hi[a] - lo[a]));
+    Ok((solids, Shape::Box { half_extents_m }))
+}
+
 impl TryFrom<ObjectFile> for ObjectSpec {
     type Error = String;
 
     fn try_from(file: ObjectFile) -> std::result::Result<ObjectSpec, String> {
-        let [x, y, z] = file.size_m;
-        let shape = match file.shape {
-            ShapeName::Box => Shape::Box {
-                half_extents_m: file.size_m.map(|s| s * 0.5),
-            },
-            ShapeName::Cylinder if (x - y).abs() > 1e-6 => {
+        let name = file.name;
+        let (parts, shape, color) = match (file.parts, file.shape, file.size_m, file.color) {
+            (Some(parts), None, None, None) => {
+                let (parts, bounds) = compound(parts, &name)?;
+                let color = parts[0].color;
+                (parts, bounds, color)
+            }
+            (None, Some(shape), Some(size_m), Some(color)) => {
+                let shape = shape_of(shape, size_m, &name)?;
+                let part = ObjectPart {
+                    shape,
+                    offset_m: [0.0; 3],
+                    color,
+                };
+                (vec![part], shape, color)
+            }
+            _ => {
                 return Err(format!(
-                    "object `{}`: field `size_m`: a cylinder needs equal x and y sizes (its diameter), got {:?}",
-                    file.name, file.size_m
+                    "object `{name}`: give either `shape`, `size_m` and `color`, or `parts`"
                 ))
             }
-            ShapeName::Cylinder => Shape::Cylinder {
-                radius_m: x * 0.5,
-                half_height_m: z * 0.5,
-            },
         };
         Ok(ObjectSpec {
-            name: file.name,
+            name,
             shape,
-            color: file.color,
+            color,
+            parts,
             density_kg_m3: file.density_kg_m3,
             friction: file.friction,
             placement: file.placement,
@@ -692,6 +787,17 @@ impl ObjectSpec {
             }
         }
         validate_color("color", self.color)?;
+        for (i, part) in self.parts.iter().enumerate() {
+            for (axis, size) in part.shape.size_m().iter().enumerate() {
+                if !(0.002..=0.3).contains(size) {
+                    return Err((
+                        format!("parts[{i}].size_m[{axis}]"),
+                        format!("must be in [0.002, 0.3] m, got {size}"),
+                    ));
+                }
+            }
+            validate_color(&format!("parts[{i}].color"), part.color)?;
+        }
         if !(10.0..=20_000.0).contains(&self.density_kg_m3) {
             return Err((
                 "density_kg_m3".into(),
@@ -926,6 +1032,55 @@ mod tests {
         assert!(catalog.task("my_stack.grasp").is_ok());
         assert_eq!(catalog.file_text("my_stack.grasp"), Some(text.as_str()));
         assert_eq!(catalog.file_text("cube_stacking.grasp"), None);
+    }
+
+    #[test]
+    fn compound_objects_centre_their_parts_on_the_bounding_box() {
+        let toy = r#"{ name = "red_cube", parts = [
+            { shape = "box", size_m = [0.04, 0.03, 0.04], color = [0.1, 0.1, 0.1] },
+            { shape = "cylinder", size_m = [0.03, 0.03, 0.02], color = [0.9, 0.8, 0.7], offset_m = [0.0, 0.0, 0.03] },
+          ], placement = { x_m = [-0.1, 0.1], y_m = [-0.1, 0.1] } },"#
+            .replace('\n', " ");
+        let text = BUILTIN_TASKS[1].1.replacen(
+            "{ name = \"red_cube\", shape = \"box\", size_m = [0.05, 0.05, 0.05], color = [0.75, 0.07, 0.06], placement = { x_m = [-0.15, 0.15], y_m = [-0.15, 0.15] }, yaw_deg = [-45.0, 45.0] },",
+            &toy,
+            1,
+        );
+        let task = TaskSpec::from_toml_str(&text, Path::new("toy.toml")).unwrap();
+        let object = &task.variants[0].objects[0];
+        assert_eq!(object.parts.len(), 2);
+        // z runs from -0.02 (the body's bottom) to 0.04 (the head's top): centre 0.01.
+        let half = object.shape.half_extents().to_array();
+        assert!(
+            (half[2] - 0.03).abs() < 1e-6 && (half[0] - 0.02).abs() < 1e-6,
+            "{half:?}"
+        );
+        assert!((object.parts[0].offset_m[2] + 0.01).abs() < 1e-6);
+        assert!((object.parts[1].offset_m[2] - 0.02).abs() < 1e-6);
+        assert_eq!(object.color, [0.1, 0.1, 0.1]);
+        let both = text.replacen("parts = [", "color = [0.0, 0.0, 0.0], parts = [", 1);
+        let err = TaskSpec::from_toml_str(&both, Path::new("both.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("either") && err.contains("parts"), "{err}");
+        let empty = text.replacen(
+            "size_m = [0.03, 0.03, 0.02]",
+            "size_m = [0.03, 0.03, 0.0005]",
+            1,
+        );
+        let err = TaskSpec::from_toml_str(&empty, Path::new("thin.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("parts[1].size_m[2]"), "{err}");
+        // The simulator builds it: it rests on its bottom and shows both colours.
+        let mut env = crate::SimEnv::new(&task, "white", handoff_core::Embodiment::Robot).unwrap();
+        use handoff_core::Env;
+        env.reset(0).unwrap();
+        let state = env.state();
+        assert!(
+            (state.objects[0].position_m[2] - 0.03).abs() < 2e-3,
+            "{state:?}"
+        );
     }
 
     #[test]
