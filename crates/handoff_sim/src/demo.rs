@@ -12,12 +12,14 @@
 //! person who moves exactly like the scripted expert (the paper's demonstrators were the same
 //! people who teleoperated the robot), 1 (the default) the full style above; in between, every
 //! habit, the pace, the slow-down near the goal, the pauses and the tremor are interpolated.
-use crate::env::{ObjectState, PrivilegedState, MAX_STEP_M};
+use crate::env::{ObjectState, PrivilegedState, MAX_ROTATION_STEP_RAD, MAX_STEP_M};
 use crate::task::SuccessSpec;
 use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Action, Embodiment, GRIPPER_CLOSE, GRIPPER_OPEN};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rapier3d::glamx::EulerRot;
+use rapier3d::math::Rotation;
 
 /// How differently the simulated person demonstrates from the robot expert, within [0, 1]:
 /// 0 moves exactly like the expert, 1 is the full human style (slower, bell-shaped speed,
@@ -219,13 +221,23 @@ impl Demonstrator {
         self.aim_offset = [draw(ex), draw(ey)];
     }
 
-    /// The next action given the world's privileged state.
+    /// The next action given the world's privileged state. In a 6-DoF task (the state says how
+    /// the wrist is turned) the action also turns the wrist back upright, where every grasp and
+    /// placement is made.
     pub fn act(&mut self, state: &PrivilegedState) -> Action {
-        match self.success {
+        let mut action = match self.success {
             SuccessSpec::Reach { .. } => self.reach(state),
             SuccessSpec::Lift { .. } | SuccessSpec::Transfer { .. } => self.grasp(state),
             SuccessSpec::Place { .. } => self.place(state),
+        };
+        if let Some(rotation) = state.wrist_rotation {
+            let gap = self.style.gap().value();
+            let turn = upright_turn(rotation).map(|r| {
+                (self.pace * r + self.rng.random_range(-0.06..0.06) * gap).clamp(-1.0, 1.0)
+            });
+            action.delta_rotation = Some(turn);
         }
+        action
     }
 
     /// A grasp, then: lift until the object clears its support, carry it over the support,
@@ -439,6 +451,15 @@ impl Demonstrator {
         let near = gap.mix(1.0, 0.45) * distance + gap.mix(0.0, 0.002);
         near.min(self.pace * MAX_STEP_M).min(distance)
     }
+}
+
+/// The rotation action (roll, pitch, yaw in units of the largest step) that turns a wrist at
+/// `rotation` (a quaternion x, y, z, w) back upright, each component within [-1, 1].
+pub(crate) fn upright_turn(rotation: [f32; 4]) -> [f32; 3] {
+    let current = Rotation::from_array(rotation).normalize();
+    // The env applies a turn on the left (`turn * current`), so the turn upright is the inverse.
+    let (yaw, pitch, roll) = current.inverse().to_euler(EulerRot::ZYX);
+    [roll, pitch, yaw].map(|a| (a / MAX_ROTATION_STEP_RAD).clamp(-1.0, 1.0))
 }
 
 fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {

@@ -56,6 +56,9 @@ pub struct PrivilegedState {
     pub target: usize,
     /// Index in `objects` of the object a `place` criterion puts the target on.
     pub onto: Option<usize>,
+    /// The wrist's orientation as a quaternion (x, y, z, w), for 6-DoF tasks; `None` for
+    /// 3-DoF tasks, whose wrist never turns.
+    pub wrist_rotation: Option<[f32; 4]>,
     /// Height of the support under the objects' starting area (a plate's top or 0), metres.
     pub support_height_m: f32,
 }
@@ -165,6 +168,8 @@ impl SimEnv {
                 _ => None,
             },
             support_height_m: self.variant.background.support_height_m(),
+            wrist_rotation: (self.task.action_space == ActionSpace::PositionRotation)
+                .then(|| self.physics.world_from_wrist().rotation.to_array()),
         }
     }
 
@@ -302,14 +307,23 @@ impl SimEnv {
             .iter()
             .map(|o| o.world_from_body.translation.z)
             .collect();
-        self.physics = Physics::new(
+        let rotation = match &self.task.start_rotation {
+            Some(r) => {
+                let [roll, pitch, yaw] =
+                    [r.roll_deg, r.pitch_deg, r.yaw_deg].map(|d| uniform(&mut rng, d).to_radians());
+                Rotation::from_euler(rapier3d::glamx::EulerRot::ZYX, yaw, pitch, roll)
+            }
+            None => Rotation::IDENTITY,
+        };
+        let world_from_tcp = Pose::from_parts(tcp_in_world, rotation);
+        self.physics = Physics::new_posed(
             &self.hand,
             &inits,
             self.variant.background.plate(),
-            tcp_in_world,
+            world_from_tcp,
             CONTROL_PERIOD_S,
         );
-        self.world_from_wrist_target = Pose::from_translation(tcp_in_world);
+        self.world_from_wrist_target = world_from_tcp;
     }
 
     fn place_objects(&self, rng: &mut ChaCha8Rng) -> Vec<BodyInit> {

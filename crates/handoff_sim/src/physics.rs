@@ -53,13 +53,25 @@ pub(crate) struct Physics {
 }
 
 impl Physics {
-    /// Builds the world with the wrist's TCP at `tcp_in_world`, fingers open, stepping
-    /// `control_dt_s` per [`Physics::advance`].
+    /// Builds the world with the wrist's TCP at `tcp_in_world`, upright, fingers open,
+    /// stepping `control_dt_s` per [`Physics::advance`].
     pub fn new(
         hand: &HandModel,
         objects: &[BodyInit],
         plate: Option<Plate>,
         tcp_in_world: Vec3,
+        control_dt_s: f32,
+    ) -> Physics {
+        let world_from_tcp = Pose::from_translation(tcp_in_world);
+        Physics::new_posed(hand, objects, plate, world_from_tcp, control_dt_s)
+    }
+
+    /// [`Physics::new`] with the wrist at `world_from_tcp` (turned, for 6-DoF tasks).
+    pub fn new_posed(
+        hand: &HandModel,
+        objects: &[BodyInit],
+        plate: Option<Plate>,
+        world_from_tcp: Pose,
         control_dt_s: f32,
     ) -> Physics {
         let mut world = PhysicsWorld::new();
@@ -73,8 +85,8 @@ impl Physics {
             .iter()
             .map(|o| insert_object(&mut world, o))
             .collect();
-        let wrist = insert_wrist(&mut world, hand, tcp_in_world);
-        let (fingers, joints) = insert_fingers(&mut world, hand, wrist, tcp_in_world);
+        let wrist = insert_wrist(&mut world, hand, world_from_tcp);
+        let (fingers, joints) = insert_fingers(&mut world, hand, wrist, world_from_tcp);
         let substeps = (control_dt_s / PHYSICS_DT_S).round().max(1.0) as usize;
         Physics {
             world,
@@ -239,9 +251,13 @@ fn insert_object(world: &mut PhysicsWorld, init: &BodyInit) -> RigidBodyHandle {
     handle
 }
 
-fn insert_wrist(world: &mut PhysicsWorld, hand: &HandModel, tcp_in_world: Vec3) -> RigidBodyHandle {
+fn insert_wrist(
+    world: &mut PhysicsWorld,
+    hand: &HandModel,
+    world_from_tcp: Pose,
+) -> RigidBodyHandle {
     let wrist =
-        world.insert_body(RigidBodyBuilder::kinematic_position_based().translation(tcp_in_world));
+        world.insert_body(RigidBodyBuilder::kinematic_position_based().pose(world_from_tcp));
     for part in &hand.palm {
         world.insert_collider(part_collider(part, 1000.0), Some(wrist));
     }
@@ -252,16 +268,17 @@ fn insert_fingers(
     world: &mut PhysicsWorld,
     hand: &HandModel,
     wrist: RigidBodyHandle,
-    tcp_in_world: Vec3,
+    world_from_tcp: Pose,
 ) -> ([RigidBodyHandle; 2], [ImpulseJointHandle; 2]) {
     let sides = [(1.0f32, &hand.finger), (-1.0f32, &hand.thumb)];
     let mut bodies = [wrist; 2];
     let mut joints = Vec::with_capacity(2);
     for (i, (sign, parts)) in sides.into_iter().enumerate() {
-        let origin = tcp_in_world + Vec3::new(0.0, sign * hand.open_offset_m, hand.finger_height_m);
+        let local = Vec3::new(0.0, sign * hand.open_offset_m, hand.finger_height_m);
+        let origin = world_from_tcp.transform_point(local);
         let body = world.insert_body(
             RigidBodyBuilder::dynamic()
-                .translation(origin)
+                .pose(Pose::from_parts(origin, world_from_tcp.rotation))
                 .gravity_scale(0.0)
                 .can_sleep(false),
         );

@@ -67,7 +67,23 @@ impl PlayGenerator {
         self.steps_left = self.steps_left.saturating_sub(1);
         let action = self.primitive_action(state);
         self.closed = action.closes();
-        self.with_noise(action)
+        let action = self.with_noise(action);
+        match state.wrist_rotation {
+            Some(rotation) => self.with_turn(action, rotation),
+            None => action,
+        }
+    }
+
+    /// A 6-DoF play action: the teleoperator turns the wrist about at random, drifting back
+    /// upright (the primitives' own turn, where they have one, is kept).
+    fn with_turn(&mut self, action: Action, rotation: [f32; 4]) -> Action {
+        let upright = crate::demo::upright_turn(rotation);
+        let base = action.delta_rotation.unwrap_or(upright.map(|r| 0.3 * r));
+        let turn = base.map(|r| (r + self.rng.random_range(-0.5..0.5)).clamp(-1.0, 1.0));
+        Action {
+            delta_rotation: Some(turn),
+            ..action
+        }
     }
 
     fn finished(&self, state: &PrivilegedState) -> bool {

@@ -96,6 +96,9 @@ pub struct TaskSpec {
     pub success: SuccessSpec,
     /// Where the end-effector (the point between the fingertips) starts.
     pub start: PlacementRange,
+    /// How the wrist starts turned, for 6-DoF tasks (absent: upright, camera facing +x).
+    #[serde(default)]
+    pub start_rotation: Option<StartRotation>,
     /// The environment variants.
     pub variants: Vec<VariantSpec>,
     /// Shorter tasks inside this one, in the order they happen (a grasp before the stacking):
@@ -115,6 +118,22 @@ pub struct SubtaskSpec {
     pub instruction: String,
     /// How this part's success is judged.
     pub success: SuccessSpec,
+}
+
+/// The ranges of the wrist's starting rotation, in degrees (extrinsic roll about x, pitch
+/// about y, yaw about z, applied in that order), for 6-DoF tasks.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartRotation {
+    /// Roll about the world x axis, degrees.
+    #[serde(default)]
+    pub roll_deg: Interval,
+    /// Pitch about the world y axis, degrees (positive tilts the camera down).
+    #[serde(default)]
+    pub pitch_deg: Interval,
+    /// Yaw about the world z axis, degrees.
+    #[serde(default)]
+    pub yaw_deg: Interval,
 }
 
 /// What separates a task's name from a subtask's in the catalog (`cube_stacking.grasp`).
@@ -649,6 +668,22 @@ impl TaskSpec {
             )
         })?;
         validate_range("start.z_m", z, 0.02, 0.35).map_err(|(f, r)| bad(f, r))?;
+        if let Some(r) = &self.start_rotation {
+            if self.action_space != ActionSpace::PositionRotation {
+                return Err(bad(
+                    "start_rotation".into(),
+                    "needs action_space = \"position_rotation\" (a 3-DoF wrist never turns)".into(),
+                ));
+            }
+            for (field, range) in [
+                ("roll_deg", r.roll_deg),
+                ("pitch_deg", r.pitch_deg),
+                ("yaw_deg", r.yaw_deg),
+            ] {
+                validate_range(&format!("start_rotation.{field}"), range, -90.0, 90.0)
+                    .map_err(|(f, r)| bad(f, r))?;
+            }
+        }
         if self.variants.is_empty() {
             return Err(bad(
                 "variants".into(),

@@ -128,3 +128,50 @@ fn demonstrator_success_rates() {
         "below 95 % first-attempt success: {below:#?}"
     );
 }
+
+/// A 6-DoF task whose wrist starts turned: both demonstrators turn it back upright while they
+/// approach, and still grasp.
+#[test]
+fn six_dof_demonstrators_turn_the_wrist_upright_and_grasp() {
+    let text = include_str!("../../../configs/tasks/cube_grasping.toml")
+        .replacen(
+            "action_space = \"position\"",
+            "action_space = \"position_rotation\"",
+            1,
+        )
+        .replacen(
+            "[start]",
+            "[start_rotation]\nroll_deg = [-10.0, 10.0]\npitch_deg = [10.0, 25.0]\nyaw_deg = [-30.0, 30.0]\n\n[start]",
+            1,
+        );
+    let task =
+        handoff_sim::TaskSpec::from_toml_str(&text, std::path::Path::new("six_dof.toml")).unwrap();
+    for embodiment in [Embodiment::Robot, Embodiment::Human] {
+        let mut env = SimEnv::new(&task, "white", embodiment).unwrap();
+        let mut ok = 0;
+        for i in 0..10 {
+            env.reset(episode_seed(77, i)).unwrap();
+            let turned = env.state().wrist_rotation.unwrap();
+            assert!(turned[3] < 0.999, "the wrist starts turned: {turned:?}");
+            let e = record_demo(&mut env, episode_seed(77, i), StyleGap::FULL).unwrap();
+            ok += u32::from(e.success == Some(true));
+            let action = |s: &handoff_core::Step| s.action.or(s.true_action).unwrap();
+            assert!(e.steps.iter().all(|s| action(s).delta_rotation.is_some()));
+            let w = env.state().wrist_rotation.unwrap()[3].abs();
+            assert!(w > 0.99, "{embodiment:?}: still turned at the end ({w})");
+        }
+        assert!(ok >= 9, "{embodiment:?}: {ok}/10");
+    }
+    // Play turns the wrist too (the inverse model sees rotations to label).
+    let mut env = SimEnv::new(&task, "white", Embodiment::Robot).unwrap();
+    let play = handoff_sim::record_play(&mut env, 80, 5).unwrap();
+    let turns: Vec<[f32; 3]> = play
+        .steps
+        .iter()
+        .map(|s| s.action.unwrap().delta_rotation.unwrap())
+        .collect();
+    assert!(
+        turns.iter().any(|t| t.iter().any(|v| v.abs() > 0.3)),
+        "{turns:?}"
+    );
+}
