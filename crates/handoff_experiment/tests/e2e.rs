@@ -470,3 +470,50 @@ fn a_task_can_share_an_earlier_tasks_play_and_inverse_model() {
     let e = plan_error(&SHARED_PLAY.replace("play_from = \"cube_grasping\"\n", ""));
     assert!(e.contains("need play_steps"), "{e}");
 }
+
+/// Toy packing at toy size: 6-DoF actions through play, the inverse model, labels and policies.
+const SIX_DOF: &str = r#"
+name = "toy_six_dof"
+seed = 4
+methods = ["robot", "ours"]
+
+[idm]
+config = "toy_idm.toml"
+
+[bc]
+config = "toy_bc.toml"
+
+[[tasks]]
+task = "toy_packing"
+robot_variant = "black_suit_vampire"
+robot_demos = 1
+human_variants = ["white_mummy"]
+human_demos_per_variant = 1
+play_variants = ["black_suit_vampire", "white_mummy", "skull"]
+play_steps = 60
+eval_variants = ["black_suit_vampire", "santa_claus"]
+trials = 1
+"#;
+
+#[test]
+fn a_six_dof_experiment_runs_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(dir.path(), SIX_DOF);
+    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
+    let plan = ExperimentSpec::from_file(&path)
+        .unwrap()
+        .plan(&path, &mut catalog)
+        .unwrap();
+    let out = dir.path().join("out");
+    let outcome = run_experiment(&plan, &catalog, &out).unwrap();
+    let table = &outcome.report.tables[0];
+    assert_eq!(table.rows.len(), 2);
+    assert!(table
+        .rows
+        .iter()
+        .all(|(_, rates)| rates.iter().all(|r| r.n == 1)));
+    let labels = &outcome.report.labels[0];
+    assert_eq!(labels.l1.len(), 7, "x, y, z, roll, pitch, yaw, gripper");
+    let model = std::fs::read_to_string(out.join("bc/toy_packing/ours/model.toml")).unwrap();
+    assert!(model.contains("position_rotation"), "{model}");
+}

@@ -1,5 +1,6 @@
-//! Control steps per second on one core for the cube-grasping scene: each step is the physics
-//! of one 0.2 s control period (40 rapier steps of 5 ms) plus one rendered 100×100 frame.
+//! Control steps per second on one core for cube-grasping and toy-packing scenes: each step is
+//! the physics of one 0.2 s control period (40 rapier steps of 5 ms) plus one rendered 100×100
+//! frame.
 //!
 //! Run with `cargo bench --profile dev -p handoff_sim`. Besides wall-clock time it reports the
 //! thread's CPU time (from `/proc/thread-self/stat`), which stays meaningful when other work
@@ -15,21 +16,24 @@ const STEPS: usize = 2000;
 
 fn main() -> Result<(), SimError> {
     let catalog = Catalog::builtin()?;
-    let task = catalog.task("cube_grasping")?;
     let scenes = [
-        ("white", Embodiment::Robot),
-        ("rainbow_floral", Embodiment::Robot),
-        ("blue_plate", Embodiment::Robot),
-        ("white", Embodiment::Human),
-        ("blue_plate", Embodiment::Human),
+        ("cube_grasping", "white", Embodiment::Robot),
+        ("cube_grasping", "rainbow_floral", Embodiment::Robot),
+        ("cube_grasping", "blue_plate", Embodiment::Robot),
+        ("cube_grasping", "white", Embodiment::Human),
+        ("cube_grasping", "blue_plate", Embodiment::Human),
+        // 6-DoF, the wall, the open box (five parts) and a compound toy.
+        ("toy_packing", "black_suit_vampire", Embodiment::Robot),
+        ("toy_packing", "green_christmas_tree", Embodiment::Human),
     ];
     // `cargo bench ... -- rainbow` runs only the scenes whose name contains "rainbow".
     let filters: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| !a.starts_with('-'))
         .collect();
-    for (variant, embodiment) in scenes {
-        let name = format!("cube_grasping/{variant} {embodiment:?}");
+    for (task, variant, embodiment) in scenes {
+        let name = format!("{task}/{variant} {embodiment:?}");
+        let task = catalog.task(task)?;
         if !filters.is_empty() && !filters.iter().any(|f| name.contains(f.as_str())) {
             continue;
         }

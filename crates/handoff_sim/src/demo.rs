@@ -167,6 +167,8 @@ const CARRY_MARGIN_M: f32 = 0.03;
 const PLACE_CLEARANCE_M: f32 = 0.03;
 /// Height of an object's bottom above its support at which it is let go, metres.
 const RELEASE_HEIGHT_M: f32 = 0.008;
+/// Height of an object's bottom above an open box's rim at which it is dropped in, metres.
+const DROP_HEIGHT_M: f32 = 0.02;
 
 /// The fingertip height above the object's bottom for a grasp: the habit's, but no higher than
 /// the object allows (`max_grip_height_m` of the task file: a towel is pinched low).
@@ -268,11 +270,16 @@ impl Demonstrator {
         let horizontal = off[0].hypot(off[1]);
         let dropped = distance(object.position_m, tcp) > 0.05;
         let release_steps = self.habits.squeeze_steps.max(1);
+        // Into an open box: let go a little above its rim, so the object drops inside.
+        let release_height_m = match self.success {
+            SuccessSpec::Place { inside: true, .. } => DROP_HEIGHT_M,
+            _ => RELEASE_HEIGHT_M,
+        };
         self.phase = match self.phase {
             Phase::Lift | Phase::Carry | Phase::Lower if dropped => Phase::Reopen(0),
             Phase::Lift if bottom > support_top + PLACE_CLEARANCE_M => Phase::Carry,
             Phase::Carry if horizontal < 0.006 => Phase::Lower,
-            Phase::Lower if bottom <= support_top + RELEASE_HEIGHT_M => Phase::Release(0),
+            Phase::Lower if bottom <= support_top + release_height_m => Phase::Release(0),
             Phase::Release(n) if n + 1 >= release_steps => Phase::Retreat(0),
             Phase::Release(n) => Phase::Release(n + 1),
             Phase::Retreat(n) if n >= 2 => {
@@ -288,7 +295,7 @@ impl Demonstrator {
                 Action::position(self.move_towards(tcp, to), GRIPPER_CLOSE)
             }
             Phase::Lower => {
-                let down = bottom - (support_top + 0.5 * RELEASE_HEIGHT_M);
+                let down = bottom - (support_top + 0.5 * release_height_m);
                 let to = [tcp[0] + off[0], tcp[1] + off[1], tcp[2] - down];
                 Action::position(self.move_towards(tcp, to), GRIPPER_CLOSE)
             }
@@ -341,7 +348,14 @@ impl Demonstrator {
                 } else {
                     tcp[2].max(hover)
                 };
-                Action::position(self.move_towards(tcp, [x, y, z_goal]), GRIPPER_OPEN)
+                // Over whatever fixed object (a wall) stands in the way: climb first.
+                let clear = clearance_z(state, tcp, [x, y]);
+                let goal = if tcp[2] < clear - 0.01 {
+                    [tcp[0], tcp[1], clear]
+                } else {
+                    [x, y, z_goal.max(clear)]
+                };
+                Action::position(self.move_towards(tcp, goal), GRIPPER_OPEN)
             }
             Phase::Descend => {
                 Action::position(self.move_towards(tcp, [x, y, grasp_z]), GRIPPER_OPEN)
@@ -451,6 +465,38 @@ impl Demonstrator {
         let near = gap.mix(1.0, 0.45) * distance + gap.mix(0.0, 0.002);
         near.min(self.pace * MAX_STEP_M).min(distance)
     }
+}
+
+/// How far above a fixed obstacle's top the fingertips pass, metres.
+const OBSTACLE_MARGIN_M: f32 = 0.05;
+
+/// The height the fingertips must keep to pass from `from` to `to` (x, y) over the fixed
+/// objects in between (a wall; not the target, nor what it goes onto): the tallest one's top
+/// plus a margin, or 0 where none is in the way.
+fn clearance_z(state: &PrivilegedState, from: [f32; 3], to: [f32; 2]) -> f32 {
+    state
+        .objects
+        .iter()
+        .enumerate()
+        .filter(|(i, o)| o.fixed && *i != state.target && Some(*i) != state.onto)
+        .filter(|(_, o)| {
+            let reach = o.half_extents_m[0].hypot(o.half_extents_m[1]) + OBSTACLE_MARGIN_M;
+            segment_distance([from[0], from[1]], to, [o.position_m[0], o.position_m[1]]) < reach
+        })
+        .map(|(_, o)| o.position_m[2] + o.half_extents_m[2] + OBSTACLE_MARGIN_M)
+        .fold(0.0, f32::max)
+}
+
+/// Distance from point `p` to the segment `a`–`b` in the plane.
+fn segment_distance(a: [f32; 2], b: [f32; 2], p: [f32; 2]) -> f32 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let length2 = dx * dx + dy * dy;
+    let t = if length2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / length2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a[0] + t * dx - p[0]).hypot(a[1] + t * dy - p[1])
 }
 
 /// The rotation action (roll, pitch, yaw in units of the largest step) that turns a wrist at

@@ -219,7 +219,7 @@ impl SimEnv {
             SuccessSpec::Lift { min_lift_m, .. } => {
                 world_from_object.translation.z - self.rest_heights_m[target] >= *min_lift_m
             }
-            SuccessSpec::Place { onto, .. } => {
+            SuccessSpec::Place { onto, inside, .. } => {
                 let support = self.index_of(onto);
                 let world_from_support = self.physics.world_from_object(support);
                 let at = world_from_object.translation;
@@ -228,9 +228,11 @@ impl SimEnv {
                 let bottom = at.z - self.variant.objects[target].shape.half_height_m();
                 let top = world_from_support.translation.z + support_shape.half_height_m();
                 let released = !self.previous_action.is_some_and(|a| a.closes());
-                released
-                    && (bottom - top).abs() <= PLACE_TOLERANCE_M
-                    && support_shape.covers_xy(over)
+                let resting = match inside {
+                    true => at.z < top,
+                    false => (bottom - top).abs() <= PLACE_TOLERANCE_M,
+                };
+                released && resting && support_shape.covers_xy(over)
             }
             SuccessSpec::Transfer {
                 min_lift_m, region, ..

@@ -17,7 +17,8 @@
 //!                                      # { kind = "transfer", object, min_lift_m,
 //!                                      #   region = { x_m, y_m } } (carried over the region),
 //!                                      # or { kind = "place", object, onto } (let go on top
-//!                                      #   of another object: stacking, pick-and-place)
+//!                                      #   of another object: stacking, pick-and-place; with
+//!                                      #   inside = true: dropped into it, an open box)
 //! kind = "lift"
 //! object = "red_cube"
 //! min_lift_m = 0.05                    # rise of the object's centre above its rest height
@@ -51,7 +52,7 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 /// The builtin task files: (name, TOML text).
-const BUILTIN_TASKS: [(&str, &str); 5] = [
+const BUILTIN_TASKS: [(&str, &str); 6] = [
     (
         "reaching",
         include_str!("../../../configs/tasks/reaching.toml"),
@@ -71,6 +72,10 @@ const BUILTIN_TASKS: [(&str, &str); 5] = [
     (
         "cube_pick_and_place",
         include_str!("../../../configs/tasks/cube_pick_and_place.toml"),
+    ),
+    (
+        "toy_packing",
+        include_str!("../../../configs/tasks/toy_packing.toml"),
     ),
 ];
 
@@ -176,6 +181,10 @@ pub enum SuccessSpec {
         /// The object to put it on (another object name of every variant; a plate to place
         /// things on is a `fixed` object).
         onto: String,
+        /// Into `onto` instead (an open box): let go with its centre over `onto`'s footprint
+        /// and below its rim, dropped in from just above the rim.
+        #[serde(default)]
+        inside: bool,
     },
 }
 
@@ -193,7 +202,7 @@ impl SuccessSpec {
     /// Every object the criterion names: the object, and for `place` the one it goes onto.
     pub fn objects(&self) -> Vec<&str> {
         match self {
-            SuccessSpec::Place { object, onto } => vec![object, onto],
+            SuccessSpec::Place { object, onto, .. } => vec![object, onto],
             other => vec![other.object()],
         }
     }
@@ -229,7 +238,7 @@ impl SuccessSpec {
                 }
                 ("success.min_lift_m", *min_lift_m, 0.005, 0.25)
             }
-            SuccessSpec::Place { object, onto } if object == onto => {
+            SuccessSpec::Place { object, onto, .. } if object == onto => {
                 return Err((
                     "success.onto".into(),
                     format!("must name another object than `object` (both are `{object}`)"),
@@ -1006,10 +1015,13 @@ mod tests {
                 "reaching",
                 "cube_grasping",
                 "plate_clearing",
+                "plate_clearing.grasp",
                 "cube_stacking",
                 "cube_stacking.grasp",
                 "cube_pick_and_place",
-                "cube_pick_and_place.grasp"
+                "cube_pick_and_place.grasp",
+                "toy_packing",
+                "toy_packing.grasp"
             ]
         );
         let reaching = catalog.task("reaching").unwrap();
@@ -1024,6 +1036,11 @@ mod tests {
         );
         let grasping = catalog.task("cube_grasping").unwrap();
         assert_eq!(grasping.variants.len(), 7);
+        // Toy packing: the paper's twelve evaluation toys and six more seen only in play.
+        let toys = catalog.task("toy_packing").unwrap();
+        assert_eq!(toys.variants.len(), 18);
+        assert_eq!(toys.action_space, ActionSpace::PositionRotation);
+        assert!(toys.variants.iter().all(|v| v.objects.iter().any(|o| o.parts.len() > 1)));
     }
 
     #[test]

@@ -2,23 +2,25 @@
 //!
 //! Regenerate after an intended change to the renderer or the scenes with
 //! `HANDOFF_UPDATE_GOLDEN=1 cargo test -p handoff_sim --test golden` and commit the PNGs.
-use handoff_core::{Action, Embodiment, Env, Frame};
+use handoff_core::{Action, ActionSpace, Embodiment, Env, Frame};
 use handoff_sim::{Catalog, SimEnv};
 use std::path::PathBuf;
 
 /// The frame after `reset(seed)` and three fixed actions (down and towards +x, then close).
 fn scene(task: &str, variant: &str, embodiment: Embodiment, seed: u64) -> Frame {
     let catalog = Catalog::builtin().unwrap();
-    let mut env = SimEnv::new(catalog.task(task).unwrap(), variant, embodiment).unwrap();
+    let task = catalog.task(task).unwrap();
+    let mut env = SimEnv::new(task, variant, embodiment).unwrap();
     env.reset(seed).unwrap();
     let mut frame = None;
     for gripper in [1.0, 1.0, -1.0] {
-        frame = Some(
-            env.step(&Action::position([0.3, -0.2, -0.6], gripper))
-                .unwrap()
-                .observation
-                .image,
-        );
+        let action = Action {
+            // 6-DoF tasks also tip the camera down a little each step.
+            delta_rotation: (task.action_space == ActionSpace::PositionRotation)
+                .then_some([0.0, 0.3, 0.0]),
+            ..Action::position([0.3, -0.2, -0.6], gripper)
+        };
+        frame = Some(env.step(&action).unwrap().observation.image);
     }
     frame.unwrap()
 }
@@ -106,5 +108,13 @@ fn golden_human_cube_pick_and_place() {
     check(
         "cube_pick_and_place_white_human.png",
         &scene("cube_pick_and_place", "white", Embodiment::Human, 3),
+    );
+}
+
+#[test]
+fn golden_robot_toy_packing() {
+    check(
+        "toy_packing_black_suit_vampire_robot.png",
+        &scene("toy_packing", "black_suit_vampire", Embodiment::Robot, 1),
     );
 }
