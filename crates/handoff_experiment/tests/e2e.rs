@@ -151,6 +151,27 @@ fn write_spec(dir: &Path, text: &str) -> std::path::PathBuf {
     p
 }
 
+/// Plans and runs the spec `text` (beside copies of the toy configs) in a temporary folder;
+/// returns the folder (keep it alive), the experiment folder and the outcome.
+fn run_spec(
+    text: &str,
+) -> (
+    tempfile::TempDir,
+    std::path::PathBuf,
+    handoff_experiment::Outcome,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(dir.path(), text);
+    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
+    let plan = ExperimentSpec::from_file(&path)
+        .unwrap()
+        .plan(&path, &mut catalog)
+        .unwrap();
+    let out = dir.path().join("out");
+    let outcome = run_experiment(&plan, &catalog, &out).unwrap();
+    (dir, out, outcome)
+}
+
 fn plan_error(text: &str) -> String {
     let dir = tempfile::tempdir().unwrap();
     let mut catalog = handoff_sim::Catalog::builtin().unwrap();
@@ -430,15 +451,7 @@ trials = 1
 
 #[test]
 fn a_task_can_share_an_earlier_tasks_play_and_inverse_model() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = write_spec(dir.path(), SHARED_PLAY);
-    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
-    let plan = ExperimentSpec::from_file(&path)
-        .unwrap()
-        .plan(&path, &mut catalog)
-        .unwrap();
-    let out = dir.path().join("out");
-    let outcome = run_experiment(&plan, &catalog, &out).unwrap();
+    let (_dir, out, outcome) = run_spec(SHARED_PLAY);
     let ran = |stage: &str| outcome.ran.iter().any(|s| s == stage);
     assert!(
         ran("train inverse model cube_grasping (masked)"),
@@ -497,15 +510,7 @@ trials = 1
 
 #[test]
 fn a_six_dof_experiment_runs_end_to_end() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = write_spec(dir.path(), SIX_DOF);
-    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
-    let plan = ExperimentSpec::from_file(&path)
-        .unwrap()
-        .plan(&path, &mut catalog)
-        .unwrap();
-    let out = dir.path().join("out");
-    let outcome = run_experiment(&plan, &catalog, &out).unwrap();
+    let (_dir, out, outcome) = run_spec(SIX_DOF);
     let table = &outcome.report.tables[0];
     assert_eq!(table.rows.len(), 2);
     assert!(table

@@ -1040,7 +1040,10 @@ mod tests {
         let toys = catalog.task("toy_packing").unwrap();
         assert_eq!(toys.variants.len(), 18);
         assert_eq!(toys.action_space, ActionSpace::PositionRotation);
-        assert!(toys.variants.iter().all(|v| v.objects.iter().any(|o| o.parts.len() > 1)));
+        assert!(toys
+            .variants
+            .iter()
+            .all(|v| v.objects.iter().any(|o| o.parts.len() > 1)));
     }
 
     #[test]
