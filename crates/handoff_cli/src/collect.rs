@@ -46,6 +46,13 @@ pub struct Args {
     /// pinch and a longer squeeze); in between, each habit is interpolated.
     #[arg(long, value_parser = parse_style_gap)]
     style_gap: Option<StyleGap>,
+    /// Demos that begin only once this subtask of the task is done (`grasp`: the person picks
+    /// the object up, then records the rest), for the `--after-fraction` of the episodes.
+    #[arg(long)]
+    after_subtask: Option<String>,
+    /// The fraction of episodes that `--after-subtask` cuts, 0 to 1 (spread evenly).
+    #[arg(long, default_value_t = 1.0, requires = "after_subtask")]
+    after_fraction: f32,
     /// Extra task TOML files to load besides the built-in ones.
     #[arg(long = "task-file")]
     task_files: Vec<PathBuf>,
@@ -113,6 +120,13 @@ pub fn run(args: Args) -> Result<()> {
     let mut request = CollectRequest::new(&task_name, &names, embodiment, kind, amount, args.seed);
     let gap = args.style_gap.unwrap_or_default();
     request.style_gap = gap;
+    request.after_subtask = args
+        .after_subtask
+        .clone()
+        .map(|subtask| handoff_sim::AfterSubtask {
+            subtask,
+            fraction: args.after_fraction,
+        });
     let started = Instant::now();
     let bar = progress(amount);
     let episodes = handoff_sim::collect(&catalog, &request, &|ep: &Episode| match amount {

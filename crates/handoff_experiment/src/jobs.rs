@@ -272,6 +272,13 @@ fn collect(catalog: &Catalog, c: &Collection, dir: &Path) -> Result<()> {
     let amount = c.amount.to_sim();
     let mut request = CollectRequest::new(&c.task, &names, c.embodiment, c.kind, amount, c.seed);
     request.style_gap = c.style_gap();
+    request.after_subtask =
+        c.after_subtask
+            .as_ref()
+            .map(|(subtask, fraction)| handoff_sim::AfterSubtask {
+                subtask: subtask.clone(),
+                fraction: *fraction,
+            });
     let what = c.data.name();
     let bar = crate::progress::bar(c.amount.count() as u64, &format!("collect {what}"));
     let episodes = handoff_sim::collect(catalog, &request, &|ep| {

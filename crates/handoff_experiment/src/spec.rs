@@ -67,6 +67,11 @@ pub struct TaskSpec {
     /// demos do the whole task (environment generalization).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robot_subtask: Option<String>,
+    /// With `robot_subtask`: the fraction of human demos that begin only once that subtask is
+    /// done (the paper's human videos of "the portions of the task that follow the grasp"; the
+    /// rest show the whole task). Absent: every human demo shows the whole task.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub human_after_subtask: Option<f32>,
 }
 
 impl TaskSpec {
@@ -200,6 +205,10 @@ pub struct Collection {
     /// stage keys of specs that do not set it are unchanged).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub style_gap: Option<f32>,
+    /// Human demos that begin after a subtask: its name and the fraction of them (absent:
+    /// every demo whole, so the stage keys of specs that do not set it are unchanged).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub after_subtask: Option<(String, f32)>,
 }
 
 impl Collection {
@@ -427,6 +436,19 @@ impl ExperimentSpec {
                 ));
             }
         }
+        match (t.human_after_subtask, &t.robot_subtask) {
+            (Some(f), _) if !(0.0..=1.0).contains(&f) => {
+                return Err(format!(
+                    "task {}: human_after_subtask {f} must be within [0, 1]",
+                    t.task
+                ))
+            }
+            (Some(_), None) => return Err(format!(
+                "task {}: human_after_subtask needs robot_subtask (the part the human demos skip)",
+                t.task
+            )),
+            _ => {}
+        }
         if let Some(gap) = t.human_style_gap.filter(|g| StyleGap::new(*g).is_none()) {
             return Err(format!(
                 "task {}: human_style_gap {gap} must be within [0, 1]",
@@ -542,6 +564,10 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
             .filter(|_| data == DataKind::HumanDemos)
             .and_then(StyleGap::new)
             .and_then(StyleGap::recorded),
+        after_subtask: match (data, &t.robot_subtask, t.human_after_subtask) {
+            (DataKind::HumanDemos, Some(sub), Some(f)) => Some((sub.clone(), f)),
+            _ => None,
+        },
     }
 }
 

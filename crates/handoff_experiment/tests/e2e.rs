@@ -391,6 +391,29 @@ fn task_generalization_robot_demos_do_the_subtask_and_the_report_shows_it() {
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("| *grasp (the robot demos' task)* |"), "{md}");
 
+    // Most human demos may begin after the grasp: only their collection's key changes.
+    let after = TASK_GEN.replace(
+        "robot_subtask = \"grasp\"",
+        "robot_subtask = \"grasp\"\nhuman_after_subtask = 0.7",
+    );
+    let path = write_spec(dir.path(), &after);
+    let cut = ExperimentSpec::from_file(&path)
+        .unwrap()
+        .plan(&path, &mut catalog)
+        .unwrap();
+    for (whole, cut) in plan.tasks[0]
+        .collections
+        .iter()
+        .zip(&cut.tasks[0].collections)
+    {
+        let human = whole.data == handoff_experiment::DataKind::HumanDemos;
+        assert_eq!(whole.after_subtask, None);
+        assert_eq!(cut.after_subtask, human.then(|| ("grasp".to_string(), 0.7)));
+    }
+    let e = plan_error(&after.replace("robot_subtask = \"grasp\"\n", ""));
+    assert!(e.contains("human_after_subtask needs robot_subtask"), "{e}");
+    let e = plan_error(&after.replace("= 0.7", "= 1.7"));
+    assert!(e.contains("human_after_subtask 1.7"), "{e}");
     let e = plan_error(&TASK_GEN.replace("robot_subtask = \"grasp\"", "robot_subtask = \"stack\""));
     assert!(e.contains("robot_subtask") && e.contains("grasp"), "{e}");
     let e = plan_error(

@@ -52,6 +52,29 @@ pub struct CollectRequest {
     pub play_episode_steps: usize,
     /// How far the human demonstrator's style is from the robot expert's (human demos only).
     pub style_gap: StyleGap,
+    /// Demos that begin only once a subtask is done, for some of the episodes (`None`: every
+    /// demo is recorded whole).
+    pub after_subtask: Option<AfterSubtask>,
+}
+
+/// Demos recorded only from the moment a subtask is done: the paper's human videos of "the
+/// portions of the task that follow the grasp" (the person picks the object up, then starts
+/// recording).
+#[derive(Clone, Debug, PartialEq)]
+pub struct AfterSubtask {
+    /// The subtask's name in the task (for example `grasp`).
+    pub subtask: String,
+    /// The fraction of episodes that begin after it, within [0, 1], spread evenly over the
+    /// episodes (the rest are recorded whole).
+    pub fraction: f32,
+}
+
+impl AfterSubtask {
+    /// Whether episode `index` is one that begins after the subtask.
+    fn cuts(&self, index: usize) -> bool {
+        let f = f64::from(self.fraction.clamp(0.0, 1.0));
+        ((index + 1) as f64 * f).floor() > (index as f64 * f).floor()
+    }
 }
 
 impl CollectRequest {
@@ -74,6 +97,7 @@ impl CollectRequest {
             threads: 0,
             play_episode_steps: PLAY_EPISODE_STEPS,
             style_gap: StyleGap::FULL,
+            after_subtask: None,
         }
     }
 }
@@ -155,6 +179,19 @@ impl<'a> Plan<'a> {
         if matches!(req.amount, Amount::Episodes(0) | Amount::Steps(0)) {
             return Err(bad("amount", "must be at least 1"));
         }
+        if let Some(after) = &req.after_subtask {
+            if req.kind != EpisodeKind::Demo {
+                return Err(bad("after_subtask", "applies to demos only"));
+            }
+            if !task.subtask_names().contains(&after.subtask.as_str()) {
+                let known = task.subtask_names().join(", ");
+                let reason = format!("no subtask `{}` (the task's: {known})", after.subtask);
+                return Err(bad("after_subtask", &reason));
+            }
+            if !(0.0..=1.0).contains(&after.fraction) {
+                return Err(bad("after_subtask.fraction", "must be within [0, 1]"));
+            }
+        }
         Ok(Plan {
             task,
             variants,
@@ -213,6 +250,15 @@ impl<'a> Plan<'a> {
         }
     }
 
+    /// The index of the subtask episode `index` begins after, if it is one that does.
+    fn from_subtask(&self, index: usize) -> Option<usize> {
+        let after = self.req.after_subtask.as_ref().filter(|a| a.cuts(index))?;
+        self.task
+            .subtask_names()
+            .iter()
+            .position(|n| *n == after.subtask)
+    }
+
     fn run_episode(&self, env: &mut SimEnv, index: usize) -> Result<Episode> {
         let seed = episode_seed(self.req.seed, index as u64);
         match self.req.kind {
@@ -220,14 +266,16 @@ impl<'a> Plan<'a> {
             EpisodeKind::Demo => {
                 let attempt_seed =
                     |attempt| derive_seed(seed, SeedStream::CollectionRetry { attempt });
+                let from = self.from_subtask(index);
+                let gap = self.req.style_gap;
                 for attempt in 0..DEMO_ATTEMPTS - 1 {
-                    let episode = record_demo(env, attempt_seed(attempt), self.req.style_gap)?;
+                    let episode = record_demo_from(env, attempt_seed(attempt), gap, from)?;
                     if episode.success == Some(true) {
                         return Ok(episode);
                     }
                 }
                 // The last attempt is kept whether it succeeds or not.
-                record_demo(env, attempt_seed(DEMO_ATTEMPTS - 1), self.req.style_gap)
+                record_demo_from(env, attempt_seed(DEMO_ATTEMPTS - 1), gap, from)
             }
         }
     }
@@ -264,20 +312,38 @@ fn worker(
 /// Runs one scripted demonstration from `seed` until success or the task's horizon (a human
 /// demonstrator `gap` away from the expert's style; the robot's expert ignores it).
 pub fn record_demo(env: &mut SimEnv, seed: u64, gap: StyleGap) -> Result<Episode> {
+    record_demo_from(env, seed, gap, None)
+}
+
+/// [`record_demo`], keeping only the steps after the task's subtask `from` (an index into its
+/// subtasks) is first done, where one is given and the rest holds at least two steps.
+pub fn record_demo_from(
+    env: &mut SimEnv,
+    seed: u64,
+    gap: StyleGap,
+    from: Option<usize>,
+) -> Result<Episode> {
     let style = DemoStyle::of(env.embodiment(), gap);
     let mut expert = Demonstrator::new(style, &env.task().success, seed);
     let mut observation = env.reset(seed)?;
     let mut steps = Vec::with_capacity(env.task().horizon);
     let mut success = false;
+    let mut start = 0;
     for _ in 0..env.task().horizon {
         let action = expert.act(&env.state());
         let outcome = env.step(&action)?;
         steps.push(labelled_step(env.embodiment(), observation, action));
         observation = outcome.observation;
+        if start == 0 && from.is_some_and(|i| env.subtasks_done().get(i) == Some(&true)) {
+            start = steps.len();
+        }
         if outcome.success {
             success = true;
             break;
         }
+    }
+    if start > 0 && steps.len() >= start + 2 {
+        steps.drain(..start);
     }
     Ok(episode(env, steps, Some(success)))
 }
@@ -382,6 +448,57 @@ mod tests {
                 .steps
                 .iter()
                 .all(|s| s.action.is_none() && s.true_action.is_some()));
+        }
+    }
+
+    #[test]
+    fn demos_after_a_subtask_begin_with_it_done() {
+        let catalog = Catalog::builtin().unwrap();
+        let mut req = CollectRequest::new(
+            "cube_stacking",
+            &["blue_floral"],
+            Embodiment::Human,
+            EpisodeKind::Demo,
+            Amount::Episodes(4),
+            5,
+        );
+        let whole = collect(&catalog, &req, &|_| {}).unwrap();
+        req.after_subtask = Some(AfterSubtask {
+            subtask: "grasp".into(),
+            fraction: 0.5,
+        });
+        let cut = collect(&catalog, &req, &|_| {}).unwrap();
+        for (i, (w, c)) in whole.iter().zip(&cut).enumerate() {
+            assert_eq!(c.success, Some(true));
+            if i % 2 == 0 {
+                assert_eq!(w, c, "episode {i} is whole");
+            } else {
+                // The same demo from the step after the lift: its last steps are the whole one's.
+                assert!(
+                    c.len() + 5 < w.len(),
+                    "episode {i}: {} of {}",
+                    c.len(),
+                    w.len()
+                );
+                assert_eq!(c.steps[..], w.steps[w.len() - c.len()..]);
+                assert_eq!(
+                    c.steps[0].observation.grasp_state,
+                    handoff_core::GRIPPER_CLOSE
+                );
+            }
+        }
+        for (subtask, fraction, kind) in [
+            ("stack", 0.5, EpisodeKind::Demo),
+            ("grasp", 1.5, EpisodeKind::Demo),
+            ("grasp", 0.5, EpisodeKind::Play),
+        ] {
+            req.after_subtask = Some(AfterSubtask {
+                subtask: subtask.into(),
+                fraction,
+            });
+            req.kind = kind;
+            let e = collect(&catalog, &req, &|_| {}).unwrap_err().to_string();
+            assert!(e.contains("after_subtask"), "{e}");
         }
     }
 
