@@ -251,7 +251,7 @@ impl<'a> Plan<'a> {
     }
 
     /// The index of the subtask episode `index` begins after, if it is one that does.
-    fn from_subtask(&self, index: usize) -> Option<usize> {
+    fn subtask_to_skip(&self, index: usize) -> Option<usize> {
         let after = self.req.after_subtask.as_ref().filter(|a| a.cuts(index))?;
         self.task
             .subtask_names()
@@ -266,7 +266,7 @@ impl<'a> Plan<'a> {
             EpisodeKind::Demo => {
                 let attempt_seed =
                     |attempt| derive_seed(seed, SeedStream::CollectionRetry { attempt });
-                let from = self.from_subtask(index);
+                let from = self.subtask_to_skip(index);
                 let gap = self.req.style_gap;
                 for attempt in 0..DEMO_ATTEMPTS - 1 {
                     let episode = record_demo_from(env, attempt_seed(attempt), gap, from)?;
