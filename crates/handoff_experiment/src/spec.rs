@@ -443,10 +443,12 @@ impl ExperimentSpec {
                     t.task
                 ))
             }
-            (Some(_), None) => return Err(format!(
+            (Some(_), None) => {
+                return Err(format!(
                 "task {}: human_after_subtask needs robot_subtask (the part the human demos skip)",
                 t.task
-            )),
+            ))
+            }
             _ => {}
         }
         if let Some(gap) = t.human_style_gap.filter(|g| StyleGap::new(*g).is_none()) {

@@ -31,7 +31,8 @@ fn shipped_experiment_presets_plan() {
             "plate_clearing",
             "quick",
             "recordings",
-            "task_generalization"
+            "task_generalization",
+            "toy_packing"
         ]
     );
 }
