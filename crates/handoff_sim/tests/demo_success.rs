@@ -43,7 +43,12 @@ fn all_variants(catalog: &Catalog) -> Vec<(String, String)> {
 #[test]
 fn demonstrators_solve_every_variant() {
     let catalog = Catalog::builtin().unwrap();
-    for (task, variant) in all_variants(&catalog) {
+    // Subtasks (`cube_stacking.grasp`) are the same scenes with a shorter criterion: the whole
+    // tasks cover them here; the full measurement below includes them.
+    let whole = all_variants(&catalog)
+        .into_iter()
+        .filter(|(task, _)| !task.contains(handoff_sim::SUBTASK_SEPARATOR));
+    for (task, variant) in whole {
         for embodiment in [Embodiment::Robot, Embodiment::Human] {
             let (ok, _) = rate(&catalog, &task, &variant, embodiment, 3, StyleGap::FULL);
             assert!(ok >= 2, "{task}/{variant}/{embodiment:?}: {ok}/3 successes");
