@@ -44,7 +44,10 @@
 //! ```
 //! (Real files keep each inline table on one line, as TOML 1.0 requires.) An object may also
 //! say `relative_to = "<earlier object>"` (its placement is then an offset from that object's
-//! start: objects a fixed distance apart) and `fixed = true` (a plate to put things on).
+//! start: objects a fixed distance apart) and `fixed = true` (a plate to put things on, a
+//! wall), and may be a compound, `parts = [{ shape, size_m, color, offset_m }, ...]` instead of
+//! one `shape`, `size_m` and `color` (a toy, an open box). A 6-DoF task may turn the wrist at
+//! the start: `[start_rotation]` with `roll_deg`, `pitch_deg`, `yaw_deg` ranges.
 use crate::error::{Result, SimError};
 use crate::shape::Shape;
 use handoff_core::ActionSpace;
