@@ -1,7 +1,8 @@
 //! Scripted demonstrators that act from privileged state.
 //!
 //! The robot expert moves at full speed along straight lines: above the target, down, close,
-//! lift (grasping) or straight to just above the target (reaching). The human demonstrator solves
+//! lift (grasping; then over the support, down, open for a placement) or straight to just above
+//! the target (reaching), climbing first over any fixed obstacle in the way. The human demonstrator solves
 //! the same tasks in its own style: a bell-shaped speed profile (slow start, slow finish), the
 //! occasional pause, hand tremor, a diagonal descent, a pinch about halfway up the object, a
 //! little off centre (so the closing fingers push the object into place), and a longer squeeze
@@ -108,7 +109,7 @@ enum Phase {
     Retreat(u8),
 }
 
-/// A scripted demonstrator for the `reach`, `lift` and `transfer` criteria.
+/// A scripted demonstrator for the `reach`, `lift`, `transfer` and `place` criteria.
 #[derive(Clone, Debug)]
 pub struct Demonstrator {
     style: DemoStyle,
@@ -267,28 +268,14 @@ impl Demonstrator {
         let off = [0, 1].map(|i| {
             support.position_m[i] + 0.5 * self.aim_offset[i] - tcp[i] - self.hold_offset_m[i]
         });
-        let horizontal = off[0].hypot(off[1]);
-        let dropped = distance(object.position_m, tcp) > 0.05;
-        let release_steps = self.habits.squeeze_steps.max(1);
         // Into an open box: let go a little above its rim, so the object drops inside.
         let release_height_m = match self.success {
             SuccessSpec::Place { inside: true, .. } => DROP_HEIGHT_M,
             _ => RELEASE_HEIGHT_M,
         };
-        self.phase = match self.phase {
-            Phase::Lift | Phase::Carry | Phase::Lower if dropped => Phase::Reopen(0),
-            Phase::Lift if bottom > support_top + PLACE_CLEARANCE_M => Phase::Carry,
-            Phase::Carry if horizontal < 0.006 => Phase::Lower,
-            Phase::Lower if bottom <= support_top + release_height_m => Phase::Release(0),
-            Phase::Release(n) if n + 1 >= release_steps => Phase::Retreat(0),
-            Phase::Release(n) => Phase::Release(n + 1),
-            Phase::Retreat(n) if n >= 2 => {
-                self.new_aim();
-                Phase::Approach
-            }
-            Phase::Retreat(n) => Phase::Retreat(n + 1),
-            phase => phase,
-        };
+        let dropped = distance(object.position_m, tcp) > 0.05;
+        let above = bottom - support_top;
+        self.phase = self.next_place_phase(off[0].hypot(off[1]), above, release_height_m, dropped);
         match self.phase {
             Phase::Carry => {
                 let to = [tcp[0] + off[0], tcp[1] + off[1], tcp[2]];
@@ -399,6 +386,33 @@ impl Demonstrator {
             mid(region.x_m) + self.aim_offset[0],
             mid(region.y_m) + self.aim_offset[1],
         ])
+    }
+
+    /// The phase after this one while placing, given how far the held object is from over its
+    /// support (`horizontal`), how high its bottom is above the support's top (`above`), the
+    /// height to let go at, and whether it has left the fingers.
+    fn next_place_phase(
+        &mut self,
+        horizontal: f32,
+        above: f32,
+        release_height_m: f32,
+        dropped: bool,
+    ) -> Phase {
+        let release_steps = self.habits.squeeze_steps.max(1);
+        match self.phase {
+            Phase::Lift | Phase::Carry | Phase::Lower if dropped => Phase::Reopen(0),
+            Phase::Lift if above > PLACE_CLEARANCE_M => Phase::Carry,
+            Phase::Carry if horizontal < 0.006 => Phase::Lower,
+            Phase::Lower if above <= release_height_m => Phase::Release(0),
+            Phase::Release(n) if n + 1 >= release_steps => Phase::Retreat(0),
+            Phase::Release(n) => Phase::Release(n + 1),
+            Phase::Retreat(n) if n >= 2 => {
+                self.new_aim();
+                Phase::Approach
+            }
+            Phase::Retreat(n) => Phase::Retreat(n + 1),
+            phase => phase,
+        }
     }
 
     fn next_phase(
