@@ -138,6 +138,13 @@ pub fn run(args: Args) -> Result<()> {
     let info = DatasetInfo {
         provenance: None,
         style_gap: gap.recorded(),
+        after_subtask: request
+            .after_subtask
+            .as_ref()
+            .map(|a| handoff_core::AfterSubtaskInfo {
+                subtask: a.subtask.clone(),
+                fraction: a.fraction,
+            }),
         fps: handoff_sim::CONTROL_HZ as u32,
         action_space: task.action_space,
         embodiment,

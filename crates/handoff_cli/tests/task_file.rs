@@ -2,7 +2,7 @@
 //! collected, trained on and evaluated through the shipped binary, named by its path.
 mod common;
 
-use common::{handoff, ok, repo, s};
+use common::{handoff, ok, refused, repo, s};
 use std::path::PathBuf;
 
 /// A lift task of a yellow block on an off-centre plate: nothing like it is built in.
@@ -85,4 +85,49 @@ fn a_task_file_is_collected_trained_on_and_evaluated_without_a_rebuild() {
         !out.status.success() && stderr.contains("cube_grasping"),
         "{stderr}"
     );
+}
+
+/// Human demos that begin after the grasp: `collect` cuts them and records it in
+/// `meta/info.json`, which is checked when the dataset is read again.
+#[test]
+fn demos_after_a_subtask_are_recorded_and_checked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("stack");
+    let args = [
+        "collect",
+        "--task",
+        "cube_stacking",
+        "--embodiment",
+        "human",
+        "--episodes",
+        "2",
+        "--after-subtask",
+        "grasp",
+        "--after-fraction",
+        "0.5",
+        "--out",
+        s(&out),
+    ];
+    ok(&args);
+    let info_path = out.join("meta/info.json");
+    let info = std::fs::read_to_string(&info_path).unwrap();
+    assert!(
+        info.contains("\"after_subtask\"") && info.contains("\"subtask\": \"grasp\""),
+        "{info}"
+    );
+    std::fs::write(
+        &info_path,
+        info.replace("\"fraction\": 0.5", "\"fraction\": 2.0"),
+    )
+    .unwrap();
+    refused(
+        &["show", s(&out), "--out", s(&tmp.path().join("show"))],
+        "handoff.after_subtask",
+    );
+    let other = tmp.path().join("other");
+    let mut bad = args.to_vec();
+    bad[8] = "stack";
+    bad[12] = s(&other);
+    refused(&bad, "after_subtask");
+    assert!(!other.exists(), "nothing written for a refused request");
 }

@@ -25,7 +25,7 @@ pub use data::{
 };
 pub use error::{CoreError, Result};
 pub use format::{
-    Dataset, DatasetInfo, EpisodeSource, Provenance, WriteMode, FORMAT_VERSION, IMAGE_KEY,
-    TRUE_ACTION_KEY,
+    AfterSubtaskInfo, Dataset, DatasetInfo, EpisodeSource, Provenance, WriteMode, FORMAT_VERSION,
+    IMAGE_KEY, TRUE_ACTION_KEY,
 };
 pub use traits::{Env, Policy, StepOutcome};

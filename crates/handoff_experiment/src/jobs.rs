@@ -291,6 +291,12 @@ fn collect(catalog: &Catalog, c: &Collection, dir: &Path) -> Result<()> {
     let info = DatasetInfo {
         provenance: None,
         style_gap: c.style_gap,
+        after_subtask: c.after_subtask.as_ref().map(|(subtask, fraction)| {
+            handoff_core::AfterSubtaskInfo {
+                subtask: subtask.clone(),
+                fraction: *fraction,
+            }
+        }),
         fps: handoff_sim::CONTROL_HZ as u32,
         action_space: task.action_space,
         embodiment: c.embodiment,

@@ -66,6 +66,7 @@ mod tests {
         let info = handoff_core::DatasetInfo {
             provenance: None,
             style_gap: None,
+            after_subtask: None,
             fps: handoff_sim::CONTROL_HZ as u32,
             action_space: task.action_space,
             embodiment: Embodiment::Human,

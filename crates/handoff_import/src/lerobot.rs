@@ -613,6 +613,7 @@ fn dataset_info(
             height: IMAGE_SIZE,
         },
         style_gap: None,
+        after_subtask: None,
         provenance: Some(Provenance {
             importer: "handoff import lerobot".into(),
             episodes: sources,

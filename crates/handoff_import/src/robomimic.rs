@@ -297,6 +297,7 @@ fn info(opts: &RobomimicImport, task: String, sources: Vec<EpisodeSource>) -> Da
             height: IMAGE_SIZE,
         },
         style_gap: None,
+        after_subtask: None,
         provenance: Some(Provenance {
             importer: "handoff import robomimic".into(),
             episodes: sources,

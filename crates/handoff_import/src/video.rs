@@ -500,6 +500,7 @@ fn dataset_info(
             height: IMAGE_SIZE,
         },
         style_gap: None,
+        after_subtask: None,
         provenance: Some(Provenance {
             importer: "handoff import video".into(),
             episodes: sources,

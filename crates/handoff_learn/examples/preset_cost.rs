@@ -111,6 +111,7 @@ fn dataset(episodes: usize, steps: usize, seed: u64) -> Dataset {
         info: DatasetInfo {
             provenance: None,
             style_gap: None,
+            after_subtask: None,
             fps: 10,
             action_space: ActionSpace::Position,
             embodiment: Embodiment::Robot,

@@ -48,6 +48,7 @@ fn dataset() -> Dataset {
         info: DatasetInfo {
             provenance: None,
             style_gap: None,
+            after_subtask: None,
             fps: 10,
             action_space: ActionSpace::Position,
             embodiment: Embodiment::Robot,

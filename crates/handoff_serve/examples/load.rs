@@ -335,6 +335,7 @@ fn cpu_sized_run(dir: &Path) -> PathBuf {
     let info = DatasetInfo {
         provenance: None,
         style_gap: None,
+        after_subtask: None,
         fps: 5,
         action_space: ActionSpace::Position,
         embodiment: Embodiment::Robot,

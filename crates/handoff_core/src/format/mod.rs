@@ -108,6 +108,20 @@ pub struct DatasetInfo {
     /// (0 to 1), where it was not the default full gap; absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub style_gap: Option<f32>,
+    /// Simulated demos of which a share begins only once a subtask is done (the human videos
+    /// of "the portions of the task that follow the grasp"); absent: every episode whole.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub after_subtask: Option<AfterSubtaskInfo>,
+}
+
+/// Which subtask a share of a dataset's demos begins after, and how large the share is.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AfterSubtaskInfo {
+    /// The subtask's name in the task (`grasp`).
+    pub subtask: String,
+    /// The fraction of episodes that begin after it, within [0, 1].
+    pub fraction: f32,
 }
 
 /// Where an imported dataset's episodes came from: the recordings it was converted from, so a

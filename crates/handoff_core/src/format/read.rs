@@ -88,6 +88,15 @@ fn check_info(info: &Info, path: &Path) -> Result<DatasetInfo> {
         let reason = format!("{gap} is not within [0, 1]");
         return Err(CoreError::field(path, "handoff.style_gap", reason));
     }
+    if let Some(after) = &meta.after_subtask {
+        if after.subtask.is_empty() || !(0.0..=1.0).contains(&after.fraction) {
+            let reason = format!(
+                "subtask {:?} with fraction {}: needs a name and a fraction within [0, 1]",
+                after.subtask, after.fraction
+            );
+            return Err(CoreError::field(path, "handoff.after_subtask", reason));
+        }
+    }
     let expected = features(
         &meta,
         info.features.contains_key(ACTION_KEY),

@@ -13,6 +13,7 @@ pub fn tiny(episodes: usize, len: usize, actions: bool, truths: bool) -> Dataset
     let info = DatasetInfo {
         provenance: None,
         style_gap: None,
+        after_subtask: None,
         fps: 5,
         action_space: ActionSpace::Position,
         embodiment: if actions {

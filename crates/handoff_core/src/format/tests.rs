@@ -518,6 +518,7 @@ mod properties {
                     info: DatasetInfo {
                         provenance: None,
                         style_gap: None,
+                        after_subtask: None,
                         fps,
                         action_space: ActionSpace::Position,
                         embodiment: if robot {

@@ -86,6 +86,7 @@ pub fn dataset(
     let info = DatasetInfo {
         provenance: None,
         style_gap: None,
+        after_subtask: None,
         fps: 10,
         action_space: ActionSpace::Position,
         embodiment,

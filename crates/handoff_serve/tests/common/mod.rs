@@ -77,6 +77,7 @@ pub fn demos(episodes: usize, steps: usize, seed: u64) -> Dataset {
     let info = DatasetInfo {
         provenance: None,
         style_gap: None,
+        after_subtask: None,
         fps: 10,
         action_space: ActionSpace::Position,
         embodiment: Embodiment::Robot,
