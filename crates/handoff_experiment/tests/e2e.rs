@@ -161,15 +161,21 @@ fn run_spec(
     handoff_experiment::Outcome,
 ) {
     let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let catalog = handoff_sim::Catalog::builtin().unwrap();
+    let outcome = run_experiment(&plan_of(text), &catalog, &out).unwrap();
+    (dir, out, outcome)
+}
+
+/// Plans the spec `text` (beside copies of the toy configs, against the builtin tasks).
+fn plan_of(text: &str) -> handoff_experiment::Plan {
+    let dir = tempfile::tempdir().unwrap();
     let path = write_spec(dir.path(), text);
     let mut catalog = handoff_sim::Catalog::builtin().unwrap();
-    let plan = ExperimentSpec::from_file(&path)
+    ExperimentSpec::from_file(&path)
         .unwrap()
         .plan(&path, &mut catalog)
-        .unwrap();
-    let out = dir.path().join("out");
-    let outcome = run_experiment(&plan, &catalog, &out).unwrap();
-    (dir, out, outcome)
+        .unwrap()
 }
 
 fn plan_error(text: &str) -> String {
@@ -292,15 +298,6 @@ fn a_spec_names_a_task_file_and_its_stages_key_on_the_file_text() {
 #[test]
 fn a_style_gap_changes_the_human_demos_only_and_is_checked() {
     let good = std::fs::read_to_string(spec_path()).unwrap();
-    let plan_of = |text: &str| {
-        let dir = tempfile::tempdir().unwrap();
-        let path = write_spec(dir.path(), text);
-        let mut catalog = handoff_sim::Catalog::builtin().unwrap();
-        ExperimentSpec::from_file(&path)
-            .unwrap()
-            .plan(&path, &mut catalog)
-            .unwrap()
-    };
     let with_gap = |gap: &str| {
         good.replace(
             "trials = 1\n",
@@ -354,12 +351,8 @@ trials = 2
 #[test]
 fn task_generalization_robot_demos_do_the_subtask_and_the_report_shows_it() {
     let dir = tempfile::tempdir().unwrap();
-    let path = write_spec(dir.path(), TASK_GEN);
-    let mut catalog = handoff_sim::Catalog::builtin().unwrap();
-    let plan = ExperimentSpec::from_file(&path)
-        .unwrap()
-        .plan(&path, &mut catalog)
-        .unwrap();
+    let catalog = handoff_sim::Catalog::builtin().unwrap();
+    let plan = plan_of(TASK_GEN);
     let tasks: Vec<&str> = plan.tasks[0]
         .collections
         .iter()
@@ -396,11 +389,7 @@ fn task_generalization_robot_demos_do_the_subtask_and_the_report_shows_it() {
         "robot_subtask = \"grasp\"",
         "robot_subtask = \"grasp\"\nhuman_after_subtask = 0.7",
     );
-    let path = write_spec(dir.path(), &after);
-    let cut = ExperimentSpec::from_file(&path)
-        .unwrap()
-        .plan(&path, &mut catalog)
-        .unwrap();
+    let cut = plan_of(&after);
     for (whole, cut) in plan.tasks[0]
         .collections
         .iter()
@@ -427,11 +416,7 @@ fn task_generalization_robot_demos_do_the_subtask_and_the_report_shows_it() {
     assert!(e.contains("cube_stacking is listed twice"), "{e}");
     // An id of its own lets one task appear twice, in folders of their own.
     let twice = format!("{TASK_GEN}\n[[tasks]]\nid = \"stacking_again\"{tasks}");
-    let path = write_spec(dir.path(), &twice);
-    let plan = ExperimentSpec::from_file(&path)
-        .unwrap()
-        .plan(&path, &mut catalog)
-        .unwrap();
+    let plan = plan_of(&twice);
     let ids: Vec<&str> = plan.tasks.iter().map(|t| t.id.as_str()).collect();
     assert_eq!(ids, ["cube_stacking", "stacking_again"]);
     assert_eq!(plan.tasks[1].task, "cube_stacking");
