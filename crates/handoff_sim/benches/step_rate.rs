@@ -45,11 +45,12 @@ fn main() -> Result<(), SimError> {
             .map(|c| format!(", {:>5.0} by thread CPU time", rate(c)))
             .unwrap_or_default();
         println!(
-            "{name:<36}: {:>5.0} control steps/s wall clock{cpu}; per episode median {:>5.0}, best {:>5.0} (one core, {} steps)",
+            "{name:<36}: {:>5.0} control steps/s wall clock{cpu}; per episode median {:>5.0}, best {:>5.0} (one core, {} steps; frames hash {:016x})",
             rate(timing.wall),
             timing.median_episode_rate(),
             timing.best_episode_rate(),
-            timing.steps
+            timing.steps,
+            timing.frames_hash
         );
     }
     if filters.is_empty() || filters.iter().any(|f| f == "collect") {
@@ -89,6 +90,9 @@ struct Timing {
     cpu: Option<Duration>,
     /// Steps per second of each episode (wall clock), to see through interference from other work.
     episode_rates: Vec<f64>,
+    /// FNV-1a hash of every rendered frame: a renderer change that claims to leave the images
+    /// as they were must leave it as it was.
+    frames_hash: u64,
 }
 
 impl Timing {
@@ -103,20 +107,23 @@ impl Timing {
     }
 }
 
-/// Runs expert episodes (the task's horizon each) for `steps` steps, timing only `Env::step`.
+/// Runs expert episodes (the task's horizon each) for `steps` steps, timing the expert and
+/// `Env::step` (frames are hashed after each episode, outside the timing).
 fn run(env: &mut SimEnv, task: &TaskSpec, steps: usize) -> Result<Timing, SimError> {
     let mut wall = Duration::ZERO;
     let mut cpu = Some(Duration::ZERO);
     let mut done = 0;
     let mut episode = 0u64;
     let mut episode_rates = Vec::new();
+    let mut frames_hash = 0xcbf2_9ce4_8422_2325_u64;
     while done < steps {
         env.reset(episode)?;
         let mut expert = Demonstrator::new(DemoStyle::Robot, &task.success, episode);
+        let mut frames = Vec::with_capacity(task.horizon);
         let (wall_start, cpu_start) = (Instant::now(), thread_cpu_time());
         for _ in 0..task.horizon {
             let action = expert.act(&env.state());
-            env.step(&action)?;
+            frames.push(env.step(&action)?.observation.image);
             done += 1;
         }
         let elapsed = wall_start.elapsed();
@@ -126,6 +133,9 @@ fn run(env: &mut SimEnv, task: &TaskSpec, steps: usize) -> Result<Timing, SimErr
             (Some(total), Some(a), Some(b)) => Some(total + b.saturating_sub(a)),
             _ => None,
         };
+        for &byte in frames.iter().flat_map(|f| f.pixels()) {
+            frames_hash = (frames_hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+        }
         episode += 1;
     }
     Ok(Timing {
@@ -133,6 +143,7 @@ fn run(env: &mut SimEnv, task: &TaskSpec, steps: usize) -> Result<Timing, SimErr
         wall,
         cpu,
         episode_rates,
+        frames_hash,
     })
 }
 

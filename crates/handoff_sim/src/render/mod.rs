@@ -4,8 +4,11 @@
 //! one ray through its centre; pixels whose hit (primitive or shadow) differs from a neighbour's
 //! are re-sampled with four more rays, which anti-aliases edges at a fraction of the cost of full
 //! supersampling. Light is ambient plus one directional light from above with cast shadows. Every
-//! primitive's screen-space bounding rectangle is computed once per frame, so a ray only tests the
-//! primitives that can cover its pixel; shadow rays reject casters by a bounding sphere first.
+//! primitive's screen-space bounding rectangle (its box clipped at the camera plane) is computed
+//! once per frame, so a ray only tests the primitives that can cover its pixel, nearest first,
+//! and stops at the first one that cannot come closer than its best hit; shadow rays reject
+//! casters by their rectangle in the light's view, then by a bounding sphere. None of this
+//! changes an image: the benchmark's frame hashes check it.
 pub(crate) mod texture;
 
 use crate::embodiment::{CameraMount, ColorResponse};
@@ -72,20 +75,26 @@ impl Prim {
         }
     }
 
+    /// The eight corners of the primitive's oriented bounding box, in world coordinates.
+    fn corners(&self) -> [Vec3; 8] {
+        let half = self.half_box();
+        std::array::from_fn(|corner| {
+            let sign = |bit: usize| if corner & bit == 0 { -1.0 } else { 1.0 };
+            self.center
+                + self.world_from_local
+                    * Vec3::new(sign(1) * half.x, sign(2) * half.y, sign(4) * half.z)
+        })
+    }
+
     /// The table rectangle [x0, x1, y0, y1] that the primitive's shadow can fall on.
     fn shadow_footprint(&self, light: Vec3) -> [f32; 4] {
-        let half = self.half_box();
         let mut r = [
             f32::INFINITY,
             f32::NEG_INFINITY,
             f32::INFINITY,
             f32::NEG_INFINITY,
         ];
-        for corner in 0..8 {
-            let sign = |bit: usize| if corner & bit == 0 { -1.0 } else { 1.0 };
-            let p = self.center
-                + self.world_from_local
-                    * Vec3::new(sign(1) * half.x, sign(2) * half.y, sign(4) * half.z);
+        for p in self.corners() {
             let on_table = p - light * (p.z.max(0.0) / light.z);
             r = [
                 r[0].min(on_table.x),
@@ -97,25 +106,30 @@ impl Prim {
         r
     }
 
+    /// The rectangle its bounding box covers seen along the light, and how far towards the
+    /// light it reaches: a shadow ray from a point outside these bounds cannot meet it.
+    fn light_bounds(&self) -> LightBounds {
+        let mut b = LightBounds {
+            u: [f32::INFINITY, f32::NEG_INFINITY],
+            v: [f32::INFINITY, f32::NEG_INFINITY],
+            towards_light: f32::NEG_INFINITY,
+        };
+        for p in self.corners() {
+            let (u, v, l) = light_coordinates(p);
+            b.u = [b.u[0].min(u), b.u[1].max(u)];
+            b.v = [b.v[0].min(v), b.v[1].max(v)];
+            b.towards_light = b.towards_light.max(l);
+        }
+        let margin = 1e-4;
+        b.u = [b.u[0] - margin, b.u[1] + margin];
+        b.v = [b.v[0] - margin, b.v[1] + margin];
+        b.towards_light += margin;
+        b
+    }
+
     /// Half extents of the primitive's oriented bounding box.
     fn half_box(&self) -> Vec3 {
         self.shape.half_extents()
-    }
-
-    /// Distance along the (unit) ray to the first hit in front of `origin`, with the world normal.
-    #[inline(always)]
-    fn intersect(&self, origin: Vec3, dir: Vec3) -> Option<(f32, Vec3)> {
-        let o = self.local_from_world * (origin - self.center);
-        let d = self.local_from_world * dir;
-        let (t, n) = match self.shape {
-            Shape::Box { half_extents_m } => intersect_box(o, d, Vec3::from(half_extents_m))?,
-            Shape::Sphere { radius_m } => intersect_sphere(o, d, radius_m)?,
-            Shape::Cylinder {
-                radius_m,
-                half_height_m,
-            } => intersect_cylinder(o, d, radius_m, half_height_m)?,
-        };
-        Some((t, self.world_from_local * n))
     }
 
     /// True when the ray from `origin` along `dir` may come within the bounding sphere.
@@ -127,6 +141,33 @@ impl Prim {
             return false;
         }
         to_center.length_squared() - along * along.max(0.0) <= self.bound_radius * self.bound_radius
+    }
+
+    /// Distance along the (unit) ray to the first hit in front of `origin`, with the world normal.
+    #[inline(always)]
+    fn intersect(&self, origin: Vec3, dir: Vec3) -> Option<(f32, Vec3)> {
+        let (t, n) = self.intersect_local(self.local_point(origin), dir)?;
+        Some((t, self.world_from_local * n))
+    }
+
+    /// A world point in the primitive's frame.
+    #[inline(always)]
+    fn local_point(&self, p: Vec3) -> Vec3 {
+        self.local_from_world * (p - self.center)
+    }
+
+    /// [`Prim::intersect`] from an origin already in the primitive's frame; the normal stays in it.
+    #[inline(always)]
+    fn intersect_local(&self, o: Vec3, dir: Vec3) -> Option<(f32, Vec3)> {
+        let d = self.local_from_world * dir;
+        match self.shape {
+            Shape::Box { half_extents_m } => intersect_box(o, d, Vec3::from(half_extents_m)),
+            Shape::Sphere { radius_m } => intersect_sphere(o, d, radius_m),
+            Shape::Cylinder {
+                radius_m,
+                half_height_m,
+            } => intersect_cylinder(o, d, radius_m, half_height_m),
+        }
     }
 }
 
@@ -257,29 +298,45 @@ impl Camera {
         (self.forward + self.right * u + self.up * v).normalize()
     }
 
-    /// A conservative pixel rectangle [x0, x1, y0, y1] covering `prim` (the projection of its
-    /// oriented bounding box), or the whole image when the box reaches behind the camera.
+    /// A conservative pixel rectangle [x0, x1, y0, y1] covering `prim`: the projection of its
+    /// oriented bounding box, clipped where it reaches behind the camera (empty when all of it does).
     fn bounds(&self, prim: &Prim, size: f32) -> [f32; 4] {
-        let half = prim.half_box();
+        // Any hit lies at least 1e-5 along a ray whose forward component is cos(fov / 2) or more:
+        // clipping at a smaller depth keeps every visible point.
+        const NEAR: f32 = 1e-6;
+        let camera_coords = prim.corners().map(|p| {
+            let rel = p - self.eye;
+            Vec3::new(rel.dot(self.right), rel.dot(self.up), rel.dot(self.forward))
+        });
         let (mut x0, mut x1, mut y0, mut y1) = (
             f32::INFINITY,
             f32::NEG_INFINITY,
             f32::INFINITY,
             f32::NEG_INFINITY,
         );
-        for corner in 0..8 {
-            let sign = |bit: usize| if corner & bit == 0 { -1.0 } else { 1.0 };
-            let local = Vec3::new(sign(1) * half.x, sign(2) * half.y, sign(4) * half.z);
-            let rel = prim.center + prim.world_from_local * local - self.eye;
-            let z = rel.dot(self.forward);
-            if z < 1e-3 {
-                return [-1e9, 1e9, -1e9, 1e9];
-            }
-            let (u, v) = (rel.dot(self.right) / z, rel.dot(self.up) / z);
+        let mut cover = |c: Vec3| {
+            let (u, v) = (c.x / c.z, c.y / c.z);
             x0 = x0.min(u);
             x1 = x1.max(u);
             y0 = y0.min(v);
             y1 = y1.max(v);
+        };
+        for (corner, &c) in camera_coords.iter().enumerate() {
+            if c.z >= NEAR {
+                cover(c);
+                continue;
+            }
+            // Where each edge from this corner crosses the near plane.
+            for bit in [1, 2, 4] {
+                let other = camera_coords[corner ^ bit];
+                if other.z >= NEAR {
+                    let f = (NEAR - c.z) / (other.z - c.z);
+                    cover(c + (other - c) * f);
+                }
+            }
+        }
+        if x0 > x1 {
+            return [1.0, 0.0, 1.0, 0.0];
         }
         let to_px = |t: f32| (t / self.tan_half_fov + 1.0) * 0.5 * size;
         let to_py = |t: f32| (1.0 - t / self.tan_half_fov) * 0.5 * size;
@@ -342,6 +399,36 @@ pub(crate) struct Scene {
 /// Unit vector towards the light (above, slightly to the front-left): (0.32, 0.22, 1) normalized.
 const LIGHT: Vec3 = Vec3::new(0.298_299, 0.205_081, 0.932_185);
 
+/// Two unit vectors perpendicular to the light and to each other: the axes of the light's view.
+const LIGHT_U: Vec3 = Vec3::new(0.954_472, -0.064_093, -0.291_333);
+const LIGHT_V: Vec3 = Vec3::new(0.0, 0.976_649, -0.214_863);
+
+/// A point's coordinates across the light (u, v) and along it (towards the light).
+#[inline]
+fn light_coordinates(p: Vec3) -> (f32, f32, f32) {
+    (p.dot(LIGHT_U), p.dot(LIGHT_V), p.dot(LIGHT))
+}
+
+/// What a shadow caster covers in the light's view (see [`Prim::light_bounds`]).
+#[derive(Clone, Copy, Debug)]
+struct LightBounds {
+    u: [f32; 2],
+    v: [f32; 2],
+    towards_light: f32,
+}
+
+impl LightBounds {
+    /// Whether a shadow ray from the point at light coordinates `(u, v, l)` may meet the caster.
+    #[inline]
+    fn may_block(&self, (u, v, l): (f32, f32, f32)) -> bool {
+        u >= self.u[0]
+            && u <= self.u[1]
+            && v >= self.v[0]
+            && v <= self.v[1]
+            && l <= self.towards_light
+    }
+}
+
 fn light_dir() -> Vec3 {
     LIGHT
 }
@@ -353,6 +440,12 @@ pub(crate) struct Renderer {
     linear: Vec<Vec3>,
     ids: Vec<u16>,
     rects: Vec<[f32; 4]>,
+    /// Per primitive, a lower bound on the distance from the eye to any of its points.
+    nearest: Vec<f32>,
+    /// Primitive indices, nearest first.
+    order: Vec<u16>,
+    /// The eye in each primitive's frame.
+    eyes: Vec<Vec3>,
     row_prims: Vec<u16>,
     casters: Vec<Caster>,
     /// Unit pixel-centre ray directions in camera coordinates (right, up, forward), for `rays_fov`.
@@ -360,11 +453,12 @@ pub(crate) struct Renderer {
     rays_fov: f32,
 }
 
-/// A shadow-casting primitive and the table rectangle its shadow can reach.
+/// A shadow-casting primitive and what it covers in the light's view.
 #[derive(Clone, Copy, Debug)]
 struct Caster {
     prim: u16,
     footprint: [f32; 4],
+    bounds: LightBounds,
 }
 
 /// One sample's result: linear colour and hit id (primitive index + 1, table 0, shadow bit).
@@ -381,6 +475,9 @@ impl Renderer {
             linear: vec![Vec3::ZERO; size * size],
             ids: vec![0; size * size],
             rects: Vec::new(),
+            nearest: Vec::new(),
+            order: Vec::new(),
+            eyes: Vec::new(),
             row_prims: Vec::new(),
             casters: Vec::new(),
             rays: Vec::new(),
@@ -399,8 +496,20 @@ impl Renderer {
         self.rects.clear();
         self.rects
             .extend(scene.prims.iter().map(|p| camera.bounds(p, size_f)));
+        self.nearest.clear();
+        self.nearest.extend(scene.prims.iter().map(|p| {
+            // A margin far above rounding error keeps the bound below any computed hit.
+            (p.center - camera.eye).length() - p.bound_radius - 1e-4
+        }));
+        self.eyes.clear();
+        self.eyes
+            .extend(scene.prims.iter().map(|p| p.local_point(camera.eye)));
+        self.order.clear();
+        self.order.extend(0..scene.prims.len() as u16);
+        let nearest = &self.nearest;
+        self.order
+            .sort_by(|&a, &b| nearest[a as usize].total_cmp(&nearest[b as usize]));
         self.casters.clear();
-        let light = light_dir();
         for (i, p) in scene
             .prims
             .iter()
@@ -409,7 +518,8 @@ impl Renderer {
         {
             self.casters.push(Caster {
                 prim: i as u16,
-                footprint: p.shadow_footprint(light),
+                footprint: p.shadow_footprint(LIGHT),
+                bounds: p.light_bounds(),
             });
         }
         self.primary_pass(scene, camera);
@@ -458,9 +568,10 @@ impl Renderer {
         for row in 0..self.size {
             let py = row as f32 + 0.5;
             self.row_prims.clear();
-            for (i, r) in self.rects.iter().enumerate() {
+            for &i in &self.order {
+                let r = self.rects[i as usize];
                 if py >= r[2] && py <= r[3] {
-                    self.row_prims.push(i as u16);
+                    self.row_prims.push(i);
                 }
             }
             for col in 0..self.size {
@@ -469,6 +580,8 @@ impl Renderer {
                     scene,
                     camera,
                     rects: &self.rects,
+                    nearest: &self.nearest,
+                    eyes: &self.eyes,
                     casters: &self.casters,
                 };
                 let d = self.rays[row * self.size + col];
@@ -482,7 +595,6 @@ impl Renderer {
 
     fn edge_pass(&mut self, scene: &Scene, camera: &Camera) {
         let n = self.size;
-        let all: Vec<u16> = (0..scene.prims.len() as u16).collect();
         let mut edges = Vec::new();
         for row in 0..n {
             for col in 0..n {
@@ -495,13 +607,17 @@ impl Renderer {
             scene,
             camera,
             rects: &self.rects,
+            nearest: &self.nearest,
+            eyes: &self.eyes,
             casters: &self.casters,
         };
         for (row, col) in edges {
             let mut sum = self.linear[row * n + col];
             for [dx, dy] in EDGE_SAMPLES {
                 let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
-                sum += view.trace(&all, px, py, camera.ray(px, py, n as f32)).color;
+                sum += view
+                    .trace(&self.order, px, py, camera.ray(px, py, n as f32))
+                    .color;
             }
             self.linear[row * n + col] = sum / (1 + EDGE_SAMPLES.len()) as f32;
         }
@@ -525,6 +641,8 @@ struct View<'a> {
     scene: &'a Scene,
     camera: &'a Camera,
     rects: &'a [[f32; 4]],
+    nearest: &'a [f32],
+    eyes: &'a [Vec3],
     casters: &'a [Caster],
 }
 
@@ -539,15 +657,21 @@ impl View<'_> {
             f32::INFINITY
         };
         let mut best: Option<(usize, Vec3)> = None;
+        // Candidates come nearest first: once one cannot come closer than the best hit, none can.
+        // Ties go to the lower index, as if every candidate were tried in index order.
         for &i in candidates {
-            let r = self.rects[i as usize];
+            let i = i as usize;
+            if self.nearest[i] > best_t {
+                break;
+            }
+            let r = self.rects[i];
             if px < r[0] || px > r[1] || py < r[2] || py > r[3] {
                 continue;
             }
-            if let Some((t, n)) = self.scene.prims[i as usize].intersect(camera.eye, dir) {
-                if t < best_t {
+            if let Some((t, n)) = self.scene.prims[i].intersect_local(self.eyes[i], dir) {
+                if t < best_t || (t == best_t && best.is_some_and(|(b, _)| i < b)) {
                     best_t = t;
-                    best = Some((i as usize, n));
+                    best = Some((i, n));
                 }
             }
         }
@@ -559,7 +683,10 @@ impl View<'_> {
         }
         let point = camera.eye + dir * best_t;
         match best {
-            Some((i, normal)) => self.shade_prim(i, point, normal),
+            Some((i, normal)) => {
+                let normal = self.scene.prims[i].world_from_local * normal;
+                self.shade_prim(i, point, normal)
+            }
             None => {
                 let albedo = match &self.scene.table {
                     TableLook::Plain(c) => *c,
@@ -620,10 +747,14 @@ impl View<'_> {
     /// True when a shadow caster (other than `skip`) blocks the light from `point`.
     #[inline]
     fn shadowed(&self, point: Vec3, light: Vec3, skip: Option<usize>) -> bool {
+        let at = light_coordinates(point);
         self.casters.iter().any(|c| {
             let i = c.prim as usize;
             let p = &self.scene.prims[i];
-            Some(i) != skip && p.may_block(point, light) && p.intersect(point, light).is_some()
+            Some(i) != skip
+                && c.bounds.may_block(at)
+                && p.may_block(point, light)
+                && p.intersect(point, light).is_some()
         })
     }
 }
@@ -748,5 +879,79 @@ mod tests {
             .filter(|p| p[0] > 30 && p[0] < 150)
             .count();
         assert!(intermediate > 20, "only {intermediate} blended edge pixels");
+    }
+
+    /// A box reaching behind the camera, seen from beside it.
+    fn straddling_box() -> (Prim, Camera) {
+        let pose = Pose::from_parts(Vec3::new(0.03, 0.06, 0.38), Rotation::from_rotation_z(0.4));
+        let prim = Prim::new(
+            Shape::Box {
+                half_extents_m: [0.2, 0.02, 0.05],
+            },
+            &pose,
+            Vec3::ONE,
+            false,
+        );
+        (prim, looking_down(0.4))
+    }
+
+    #[test]
+    fn clipped_bounds_cover_every_hit_and_skip_what_is_behind() {
+        let (prim, camera) = straddling_box();
+        let r = camera.bounds(&prim, 100.0);
+        assert!(
+            r[1] - r[0] < 1e8,
+            "a box behind the camera plane was not clipped: {r:?}"
+        );
+        let mut hits = 0;
+        for row in 0..100 {
+            for col in 0..100 {
+                let (px, py) = (col as f32 + 0.5, row as f32 + 0.5);
+                if prim
+                    .intersect(camera.eye, camera.ray(px, py, 100.0))
+                    .is_some()
+                {
+                    hits += 1;
+                    assert!(
+                        px >= r[0] && px <= r[1] && py >= r[2] && py <= r[3],
+                        "({px}, {py}) outside {r:?}"
+                    );
+                }
+            }
+        }
+        assert!(hits > 100, "the box covers only {hits} pixels");
+        let behind = Prim::new(
+            Shape::Sphere { radius_m: 0.05 },
+            &Pose::from_translation(Vec3::new(0.0, 0.0, 0.6)),
+            Vec3::ONE,
+            false,
+        );
+        let r = camera.bounds(&behind, 100.0);
+        assert!(r[0] > r[1], "a primitive behind the camera gets {r:?}");
+    }
+
+    #[test]
+    fn light_bounds_hold_every_shadow_ray_that_meets_the_caster() {
+        let (prim, _) = straddling_box();
+        let bounds = prim.light_bounds();
+        let (mut blocked, mut rejected) = (0, 0);
+        for i in 0..60 {
+            for j in 0..60 {
+                for z in [0.0, 0.1, 0.3] {
+                    let point = Vec3::new(-0.6 + 0.02 * i as f32, -0.6 + 0.02 * j as f32, z);
+                    let may = bounds.may_block(light_coordinates(point));
+                    if prim.intersect(point, LIGHT).is_some() {
+                        blocked += 1;
+                        assert!(may, "{point:?} is shadowed but outside the bounds");
+                    } else if !may {
+                        rejected += 1;
+                    }
+                }
+            }
+        }
+        assert!(
+            blocked > 50 && rejected > 5000,
+            "{blocked} blocked, {rejected} rejected"
+        );
     }
 }
