@@ -4,7 +4,8 @@
 //! `cargo bench --profile dev -p handoff_learn --bench train_speed --features mimalloc` (the allocator
 //! the `handoff` binary ships with; leave the feature out to measure glibc malloc).
 //! Environment: `BENCH_STEPS` (timed steps, default 3), `BENCH_PRESET` (`paper` or `cpu`, default
-//! both), `BENCH_BATCH` (batch size, default 64), `RAYON_NUM_THREADS` (threads of the Flex kernels).
+//! both), `BENCH_BATCH` (batch size, default 64), `BENCH_NETS` (`idm`, `bc` or both, default
+//! both; for profiling one network), `RAYON_NUM_THREADS` (threads of the Flex kernels).
 //! The PyTorch side is `scripts/bench_torch.py`; `scripts/bench_train.sh` runs both.
 use burn::module::Module;
 use burn::optim::GradientsParams;
@@ -95,8 +96,13 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
         shift: idm.shift,
         samples: PhantomData,
     };
-    let rate = time_steps(&task, net.init(&device), &pair_refs, steps, &mut rng);
-    println!("handoff {name} idm train samples_per_s {rate:.2}");
+    if wanted("idm") {
+        let rate = time_steps(&task, net.init(&device), &pair_refs, steps, &mut rng);
+        println!("handoff {name} idm train samples_per_s {rate:.2}");
+    }
+    if !wanted("bc") {
+        return;
+    }
 
     let samples: Vec<BcSample> = (0..batch)
         .map(|i| BcSample {
@@ -131,6 +137,11 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
         "handoff {name} bc infer_batch1_ms {:.2}",
         start.elapsed().as_secs_f64() * 1000.0 / n as f64
     );
+}
+
+/// Whether `BENCH_NETS` (default: every network) names `net`.
+fn wanted(net: &str) -> bool {
+    std::env::var("BENCH_NETS").map_or(true, |nets| nets.split(',').any(|n| n.trim() == net))
 }
 
 fn main() {

@@ -153,6 +153,10 @@ fn cases() -> Vec<Conv> {
             .stride([3, 1])
             .padding([(2, 2), (2, 2)])
             .dilation([2, 1]),
+        // A width stride other than 1 and 2 (the strided gather's general path).
+        Conv::new(2, 3, [7, 11], 2, [2, 3])
+            .stride([2, 3])
+            .padding([(0, 0), (1, 1)]),
         // Groups.
         Conv {
             groups: 2,
