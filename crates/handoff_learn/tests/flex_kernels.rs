@@ -167,10 +167,22 @@ fn cases() -> Vec<Conv> {
     ]
 }
 
+/// Single samples large enough (over 2^20 multiply-adds) that the forward pass splits them into
+/// bands of output rows across threads.
+fn single_sample_cases() -> Vec<Conv> {
+    vec![
+        Conv::new(1, 8, [34, 64], 16, [3, 3]).stride([1, 2]),
+        Conv {
+            groups: 2,
+            ..Conv::new(1, 8, [48, 48], 16, [3, 3]).padding([(1, 2), (0, 1)])
+        },
+    ]
+}
+
 #[test]
 fn conv2d_forward_matches_the_definition_on_both_devices() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    for case in cases() {
+    for case in cases().into_iter().chain(single_sample_cases()) {
         let (x, w, b) = (
             random(case.x_len(), &mut rng),
             random(case.w_len(), &mut rng),
@@ -358,4 +370,26 @@ fn batch_norm_with_given_statistics_normalizes_by_them() {
         })
         .collect();
     assert_close(&values(y), &want, 1e-5, "eval batch norm");
+}
+
+#[test]
+fn few_rows_against_a_long_inner_dimension_match_an_f64_product() {
+    // Batch-1 inference through a wide feed-forward layer: the product is split along its inner
+    // dimension across threads.
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (k, n) = (20_003, 7);
+    for m in [1, 3] {
+        let (a, b) = (random(m * k, &mut rng), random(k * n, &mut rng));
+        let want: Vec<f64> = (0..m * n)
+            .map(|i| {
+                let (r, c) = (i / n, i % n);
+                (0..k)
+                    .map(|j| f64::from(a[r * k + j]) * f64::from(b[j * n + c]))
+                    .sum()
+            })
+            .collect();
+        let device = inference_device();
+        let got = tensor(&a, [m, k], &device).matmul(tensor(&b, [k, n], &device));
+        assert_close(&values(got), &want, 1e-3, &format!("{m} x {k} x {n}"));
+    }
 }
