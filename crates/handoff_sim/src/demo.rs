@@ -168,6 +168,8 @@ const CARRY_MARGIN_M: f32 = 0.03;
 const PLACE_CLEARANCE_M: f32 = 0.03;
 /// Height of an object's bottom above its support at which it is let go, metres.
 const RELEASE_HEIGHT_M: f32 = 0.008;
+/// How much wider than shut on nothing the fingers stand while they hold something, metres.
+const HOLDING_MARGIN_M: f32 = 0.004;
 /// Height of an object's bottom above an open box's rim at which it is dropped in, metres.
 const DROP_HEIGHT_M: f32 = 0.02;
 
@@ -273,7 +275,12 @@ impl Demonstrator {
             SuccessSpec::Place { inside: true, .. } => DROP_HEIGHT_M,
             _ => RELEASE_HEIGHT_M,
         };
-        let dropped = distance(object.position_m, tcp) > 0.05;
+        // Let go of, or slipped out: far from the fingertips. A tall toy held low swings its
+        // centre further while the fingers still close on it, so that counts only once they
+        // have shut on nothing or it is out of any hand's reach.
+        let away = distance(object.position_m, tcp);
+        let holding = state.finger_offset_m > state.closed_finger_offset_m + HOLDING_MARGIN_M;
+        let dropped = away > 0.05 && !(holding && away < 0.10);
         let above = bottom - support_top;
         self.phase = self.next_place_phase(off[0].hypot(off[1]), above, release_height_m, dropped);
         match self.phase {

@@ -50,6 +50,8 @@ pub struct PrivilegedState {
     pub tcp_in_world_m: [f32; 3],
     /// Offset of each finger from the wrist axis, metres (small when closed).
     pub finger_offset_m: f32,
+    /// The finger offset of this hand closed on nothing, metres.
+    pub closed_finger_offset_m: f32,
     /// The movable objects, in task-file order.
     pub objects: Vec<ObjectState>,
     /// Index in `objects` of the object the success criterion is about.
@@ -161,6 +163,7 @@ impl SimEnv {
         PrivilegedState {
             tcp_in_world_m: self.physics.world_from_wrist().translation.to_array(),
             finger_offset_m: self.physics.finger_offset_m(),
+            closed_finger_offset_m: self.hand.closed_offset_m,
             objects,
             target: self.target,
             onto: match &self.task.success {
