@@ -115,4 +115,7 @@ pub use task::{
 ///
 /// 2: same camera model on both embodiments, human forearm mount moved and tilted so that a held
 /// object shows under the mask, human pinch halfway up and off centre, play varies its habits.
-pub const SIM_REVISION: u32 = 2;
+/// 3: toy packing's toys weigh 2,000 kg/m³ (were 1,000); a placing demonstrator keeps hold of a
+/// tall toy whose centre swings away while the fingers still close on it. The builtin task files
+/// are part of what this covers: a test fails when their text changes without a bump.
+pub const SIM_REVISION: u32 = 3;

@@ -959,7 +959,8 @@ impl Catalog {
     }
 
     /// The TOML text of a task loaded from a file; `None` for a builtin task, whose text is
-    /// compiled in and covered by [`crate::SIM_REVISION`]. Cached experiment stages key on it.
+    /// compiled in and covered by [`crate::SIM_REVISION`] (a test pins the builtin texts to the
+    /// revision). Cached experiment stages key on it.
     pub fn file_text(&self, name: &str) -> Option<&str> {
         self.file_texts
             .iter()
@@ -1405,5 +1406,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(missing.contains("nope.toml"), "{missing}");
+    }
+
+    /// The builtin task files are compiled in and keyed by [`crate::SIM_REVISION`] alone, so
+    /// editing one must come with a bump (or cached experiment stages would reuse data of the old
+    /// text). On a deliberate change: bump `SIM_REVISION`, then set both values here.
+    #[test]
+    fn builtin_task_files_change_only_with_the_simulator_revision() {
+        let hash = BUILTIN_TASKS
+            .iter()
+            .fold(0xcbf2_9ce4_8422_2325_u64, |h, (name, text)| {
+                name.bytes()
+                    .chain(text.bytes())
+                    .fold(h, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+            });
+        assert_eq!(
+            (crate::SIM_REVISION, hash),
+            (3, 0x5819_c4a7_b14b_537f),
+            "the builtin task files changed: bump SIM_REVISION and set the pair here to (new revision, {hash:#018x})"
+        );
     }
 }
