@@ -595,14 +595,6 @@ impl Renderer {
 
     fn edge_pass(&mut self, scene: &Scene, camera: &Camera) {
         let n = self.size;
-        let mut edges = Vec::new();
-        for row in 0..n {
-            for col in 0..n {
-                if self.is_edge(row, col) {
-                    edges.push((row, col));
-                }
-            }
-        }
         let view = View {
             scene,
             camera,
@@ -611,16 +603,35 @@ impl Renderer {
             eyes: &self.eyes,
             casters: &self.casters,
         };
-        for (row, col) in edges {
-            let mut sum = self.linear[row * n + col];
-            for [dx, dy] in EDGE_SAMPLES {
-                let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
-                sum += view
-                    .trace(&self.order, px, py, camera.ray(px, py, n as f32))
-                    .color;
+        // The primitives whose rectangle meets this row's band of the image (every edge sample
+        // of the row lies within it), nearest first; built only for rows with an edge.
+        let mut band = std::mem::take(&mut self.row_prims);
+        for row in 0..n {
+            let mut built = false;
+            for col in 0..n {
+                if !self.is_edge(row, col) {
+                    continue;
+                }
+                if !built {
+                    let (top, bottom) = (row as f32, row as f32 + 1.0);
+                    band.clear();
+                    band.extend(self.order.iter().copied().filter(|&i| {
+                        let r = self.rects[i as usize];
+                        r[2] <= bottom && r[3] >= top
+                    }));
+                    built = true;
+                }
+                let mut sum = self.linear[row * n + col];
+                for [dx, dy] in EDGE_SAMPLES {
+                    let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
+                    sum += view
+                        .trace(&band, px, py, camera.ray(px, py, n as f32))
+                        .color;
+                }
+                self.linear[row * n + col] = sum / (1 + EDGE_SAMPLES.len()) as f32;
             }
-            self.linear[row * n + col] = sum / (1 + EDGE_SAMPLES.len()) as f32;
         }
+        self.row_prims = band;
     }
 
     #[inline]
