@@ -14,6 +14,7 @@
 mod data;
 mod error;
 mod format;
+pub mod hash;
 pub mod media;
 pub mod output;
 pub mod seed;

@@ -130,12 +130,8 @@ impl Stage {
     }
 }
 
-/// 64-bit FNV-1a: stable across platforms and Rust versions (unlike `DefaultHasher`).
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
+/// 64-bit FNV-1a, which stage keys hash with (handoff_core's).
+pub use handoff_core::hash::fnv1a;
 
 /// Reads a JSON record written by an earlier stage.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
@@ -208,13 +204,6 @@ mod tests {
         std::fs::write(a.path("out.txt"), "x").unwrap();
         a.mark_done(serde_json::Value::Null, 0.5).unwrap();
         assert!(!a.was_started().unwrap(), "a finished stage is not resumed");
-    }
-
-    #[test]
-    fn fnv1a_matches_the_published_test_vectors() {
-        assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
-        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
-        assert_eq!(fnv1a(b"foobar"), 0x8594_4171_f739_67e8);
     }
 
     #[test]

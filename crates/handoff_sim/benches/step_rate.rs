@@ -5,6 +5,7 @@
 //! Run with `cargo bench --profile dev -p handoff_sim`. Besides wall-clock time it reports the
 //! thread's CPU time (from `/proc/thread-self/stat`), which stays meaningful when other work
 //! shares the machine's cores.
+use handoff_core::hash::{fnv1a_extend, FNV1A_START};
 use handoff_core::{Embodiment, Env, EpisodeKind};
 use handoff_sim::{
     collect, Amount, Catalog, CollectRequest, DemoStyle, Demonstrator, SimEnv, SimError, TaskSpec,
@@ -115,7 +116,7 @@ fn run(env: &mut SimEnv, task: &TaskSpec, steps: usize) -> Result<Timing, SimErr
     let mut done = 0;
     let mut episode = 0u64;
     let mut episode_rates = Vec::new();
-    let mut frames_hash = 0xcbf2_9ce4_8422_2325_u64;
+    let mut frames_hash = FNV1A_START;
     while done < steps {
         env.reset(episode)?;
         let mut expert = Demonstrator::new(DemoStyle::Robot, &task.success, episode);
@@ -133,8 +134,8 @@ fn run(env: &mut SimEnv, task: &TaskSpec, steps: usize) -> Result<Timing, SimErr
             (Some(total), Some(a), Some(b)) => Some(total + b.saturating_sub(a)),
             _ => None,
         };
-        for &byte in frames.iter().flat_map(|f| f.pixels()) {
-            frames_hash = (frames_hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+        for frame in &frames {
+            frames_hash = fnv1a_extend(frames_hash, frame.pixels());
         }
         episode += 1;
     }

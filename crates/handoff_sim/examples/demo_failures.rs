@@ -3,6 +3,7 @@
 //! prints the fingertips', target's and support's positions every few steps.
 //!
 //! `cargo run --profile dev -p handoff_sim --example demo_failures -- <task> <variant> <robot|human> [episodes]`
+use handoff_core::hash::{fnv1a_extend, FNV1A_START};
 use handoff_core::{Embodiment, Env};
 use handoff_sim::{episode_seed, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap};
 
@@ -28,7 +29,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut failures = 0;
     // FNV-1a over every action's bits: a demonstrator change meant to leave this variant's
     // demonstrations as they were must leave it as it was.
-    let mut actions_hash = 0xcbf2_9ce4_8422_2325_u64;
+    let mut actions_hash = FNV1A_START;
     for i in 0..episodes {
         // The seeds of the demonstrator measurement (tests/demo_success.rs).
         let seed = episode_seed(1234 + 7919 * salt, i);
@@ -41,8 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let state = env.state();
             let action = expert.act(&state);
             for v in action.delta_position.iter().chain([&action.gripper]) {
-                actions_hash =
-                    (actions_hash ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3);
+                actions_hash = fnv1a_extend(actions_hash, &v.to_bits().to_le_bytes());
             }
             let f = |p: [f32; 3]| format!("({:+.3} {:+.3} {:+.3})", p[0], p[1], p[2]);
             let support = state.onto.map(|o| f(state.objects[o].position_m));

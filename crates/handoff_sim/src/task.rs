@@ -1413,13 +1413,10 @@ mod tests {
     /// text). On a deliberate change: bump `SIM_REVISION`, then set both values here.
     #[test]
     fn builtin_task_files_change_only_with_the_simulator_revision() {
-        let hash = BUILTIN_TASKS
-            .iter()
-            .fold(0xcbf2_9ce4_8422_2325_u64, |h, (name, text)| {
-                name.bytes()
-                    .chain(text.bytes())
-                    .fold(h, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
-            });
+        use handoff_core::hash::{fnv1a_extend, FNV1A_START};
+        let hash = BUILTIN_TASKS.iter().fold(FNV1A_START, |h, (name, text)| {
+            fnv1a_extend(fnv1a_extend(h, name.as_bytes()), text.as_bytes())
+        });
         assert_eq!(
             (crate::SIM_REVISION, hash),
             (3, 0x5819_c4a7_b14b_537f),
