@@ -567,13 +567,7 @@ impl Renderer {
         self.prepare_rays(camera);
         for row in 0..self.size {
             let py = row as f32 + 0.5;
-            self.row_prims.clear();
-            for &i in &self.order {
-                let r = self.rects[i as usize];
-                if py >= r[2] && py <= r[3] {
-                    self.row_prims.push(i);
-                }
-            }
+            rows_candidates(&self.order, &self.rects, [py, py], &mut self.row_prims);
             for col in 0..self.size {
                 let px = col as f32 + 0.5;
                 let view = View {
@@ -613,12 +607,8 @@ impl Renderer {
                     continue;
                 }
                 if !built {
-                    let (top, bottom) = (row as f32, row as f32 + 1.0);
-                    band.clear();
-                    band.extend(self.order.iter().copied().filter(|&i| {
-                        let r = self.rects[i as usize];
-                        r[2] <= bottom && r[3] >= top
-                    }));
+                    let band_rows = [row as f32, row as f32 + 1.0];
+                    rows_candidates(&self.order, &self.rects, band_rows, &mut band);
                     built = true;
                 }
                 let mut sum = self.linear[row * n + col];
@@ -645,6 +635,21 @@ impl Renderer {
         let down = if row + 1 < n { self.ids[i + n] } else { id };
         (left ^ id) | (right ^ id) | (up ^ id) | (down ^ id) != 0
     }
+}
+
+/// Into `candidates`, the primitives of `order` (nearest first) whose screen rectangle meets the
+/// image rows from `top` to `bottom` (pixel coordinates, inclusive).
+fn rows_candidates(
+    order: &[u16],
+    rects: &[[f32; 4]],
+    [top, bottom]: [f32; 2],
+    candidates: &mut Vec<u16>,
+) {
+    candidates.clear();
+    candidates.extend(order.iter().copied().filter(|&i| {
+        let r = rects[i as usize];
+        r[2] <= bottom && r[3] >= top
+    }));
 }
 
 /// What one frame's rays are cast against.
