@@ -749,7 +749,7 @@ mod tests {
         let counts = Phase::ALL.map(count);
         assert_eq!(
             counts,
-            [4, 3, 1, 4, 9, 9],
+            [4, 3, 1, 4, 10, 10],
             "collect, idm + cyclegan, translate, label, bc, eval"
         );
         for job in &jobs {

@@ -30,6 +30,9 @@ pub enum Method {
     RobotAllVariants,
     /// Diagnostic: the masked, inverse-model-labeled human demos alone.
     HumanOnly,
+    /// Diagnostic: the masked human demos alone with the simulator's true actions and grasp
+    /// states (against [`Method::HumanOnly`]: what the labels cost, apart from the person's style).
+    HumanTrueLabels,
 }
 
 /// Which images a network sees: the training config's mask, or none.
@@ -94,7 +97,7 @@ pub struct Recipe {
 
 impl Method {
     /// Every method, in the report's column order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 10] = [
         Method::Robot,
         Method::RobotPlay,
         Method::CycleGan,
@@ -104,6 +107,7 @@ impl Method {
         Method::OursTrueLabels,
         Method::RobotAllVariants,
         Method::HumanOnly,
+        Method::HumanTrueLabels,
     ];
 
     /// The method's data sources and policy overrides.
@@ -172,6 +176,11 @@ impl Method {
                 &[RobotAllVariants],
             ),
             Method::HumanOnly => diagnostic("human_only", "human only", &[LabeledHuman(Masked)]),
+            Method::HumanTrueLabels => diagnostic(
+                "human_true_labels",
+                "human w/ true labels",
+                &[TrueLabeledHuman],
+            ),
         }
     }
 
@@ -259,5 +268,9 @@ mod tests {
             [Source::LabeledHuman(Images::Masked)]
         );
         assert!(!Method::RobotAllVariants.uses(Source::RobotDemos));
+        assert_eq!(
+            Method::HumanTrueLabels.recipe().sources,
+            [Source::TrueLabeledHuman]
+        );
     }
 }

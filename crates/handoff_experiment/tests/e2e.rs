@@ -36,7 +36,8 @@ fn toy_experiment_runs_end_to_end_and_caches() {
         [
             Method::OursTrueLabels,
             Method::RobotAllVariants,
-            Method::HumanOnly
+            Method::HumanOnly,
+            Method::HumanTrueLabels
         ]
     );
     let rows = |t: &handoff_experiment::report::TaskTable| -> Vec<String> {
@@ -67,7 +68,7 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     let records: Vec<handoff_experiment::report::RolloutRecord> =
         serde_json::from_str(&std::fs::read_to_string(out.path().join("rollouts.json")).unwrap())
             .unwrap();
-    assert_eq!(records.len(), 9 * 3);
+    assert_eq!(records.len(), Method::ALL.len() * 3);
     let md = std::fs::read_to_string(out.path().join("report.md")).unwrap();
     let (paper, diagnostic) = md
         .split_once("## Diagnostics (simulator ground truth)")
@@ -90,9 +91,9 @@ fn toy_experiment_runs_end_to_end_and_caches() {
         .path()
         .join("translated/cube_grasping/translations.png")
         .is_file());
-    // bar chart; 12 loss curves (2 inverse models, the CycleGAN, 9 policies); 3 × 4 label-trace
-    // components (masked, unmasked, translated)
-    let charts = 1 + 12 + 3 * 4;
+    // bar chart; a loss curve per inverse model (2), the CycleGAN and each policy; 3 × 4
+    // label-trace components (masked, unmasked, translated)
+    let charts = 1 + 2 + 1 + Method::ALL.len() + 3 * 4;
     assert_eq!(
         html.matches("<svg").count(),
         charts,
