@@ -26,7 +26,7 @@ fn shipped_experiment_presets_plan() {
     assert_eq!(
         seen,
         [
-            "cube_diagnostics",
+            "diagnostics",
             "full",
             "paper",
             "plate_clearing",
