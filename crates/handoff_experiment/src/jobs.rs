@@ -738,6 +738,37 @@ mod tests {
         plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap()
     }
 
+    fn preset_jobs(name: &str) -> Vec<Job> {
+        let mut catalog = Catalog::builtin().unwrap();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs/experiments")
+            .join(name);
+        let plan = ExperimentSpec::from_file(&path)
+            .unwrap()
+            .plan(&path, &mut catalog)
+            .unwrap();
+        plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap()
+    }
+
+    #[test]
+    fn the_diagnostics_preset_reuses_every_quick_stage_it_shares() {
+        let quick: std::collections::HashMap<PathBuf, String> = preset_jobs("quick.toml")
+            .into_iter()
+            .map(|j| (j.stage.dir, j.stage.key))
+            .collect();
+        let diagnostics = preset_jobs("diagnostics.toml");
+        let mut shared = 0;
+        for job in &diagnostics {
+            if let Some(key) = quick.get(&job.stage.dir) {
+                assert_eq!(&job.stage.key, key, "{}", job.name);
+                shared += 1;
+            }
+        }
+        // Per task: robot demos, human demos, play, the masked inverse model and labels, and
+        // robot-only's and ours' policies and evaluations.
+        assert_eq!(shared, 2 * 9, "stages shared with quick");
+    }
+
     #[test]
     fn jobs_come_in_phase_order_and_read_only_earlier_phases() {
         let jobs = toy_jobs();
