@@ -729,20 +729,17 @@ mod tests {
     use crate::spec::ExperimentSpec;
 
     fn toy_jobs() -> Vec<Job> {
-        let mut catalog = Catalog::builtin().unwrap();
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/toy.toml");
-        let plan = ExperimentSpec::from_file(&path)
-            .unwrap()
-            .plan(&path, &mut catalog)
-            .unwrap();
-        plan_jobs(&plan, &ExperimentDir::new(Path::new("/exp"))).unwrap()
+        spec_jobs("tests/toy.toml")
     }
 
     fn preset_jobs(name: &str) -> Vec<Job> {
+        spec_jobs(&format!("../../configs/experiments/{name}"))
+    }
+
+    /// The jobs of the spec at `path` (relative to this crate), planned into `/exp`.
+    fn spec_jobs(path: &str) -> Vec<Job> {
         let mut catalog = Catalog::builtin().unwrap();
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../configs/experiments")
-            .join(name);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
         let plan = ExperimentSpec::from_file(&path)
             .unwrap()
             .plan(&path, &mut catalog)

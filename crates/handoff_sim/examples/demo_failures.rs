@@ -5,7 +5,7 @@
 //! `cargo run --profile dev -p handoff_sim --example demo_failures -- <task> <variant> <robot|human> [episodes]`
 use handoff_core::hash::{fnv1a_extend, FNV1A_START};
 use handoff_core::{Embodiment, Env};
-use handoff_sim::{episode_seed, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap};
+use handoff_sim::{measurement_seed, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -24,15 +24,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .variant_names()
         .iter()
         .position(|v| v == variant)
-        .ok_or_else(|| format!("no variant {variant:?} in {task}"))? as u64;
+        .ok_or_else(|| format!("no variant {variant:?} in {task}"))?;
     let mut env = SimEnv::new(spec, variant, embodiment)?;
     let mut failures = 0;
     // FNV-1a over every action's bits: a demonstrator change meant to leave this variant's
     // demonstrations as they were must leave it as it was.
     let mut actions_hash = FNV1A_START;
     for i in 0..episodes {
-        // The seeds of the demonstrator measurement (tests/demo_success.rs).
-        let seed = episode_seed(1234 + 7919 * salt, i);
+        let seed = measurement_seed(salt, i);
         let style = DemoStyle::of(embodiment, StyleGap::FULL);
         let mut expert = Demonstrator::new(style, &spec.success, seed);
         env.reset(seed)?;

@@ -4,7 +4,7 @@
 //!
 //! `cargo run --profile dev -p handoff_sim --example style_on_robot -- <task> <gap> [episodes]`
 use handoff_core::{Embodiment, Env};
-use handoff_sim::{episode_seed, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap};
+use handoff_sim::{measurement_seed, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -22,7 +22,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut ok = 0;
             let mut steps = 0;
             for i in 0..episodes {
-                let seed = episode_seed(1234 + 7919 * salt as u64, i);
+                let seed = measurement_seed(salt, i);
                 let mut person = Demonstrator::new(DemoStyle::Human(gap), &spec.success, seed);
                 env.reset(seed)?;
                 for step in 0..spec.horizon {

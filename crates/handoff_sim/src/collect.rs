@@ -393,6 +393,13 @@ pub fn episode_seed(seed: u64, index: u64) -> u64 {
     derive_seed(seed, SeedStream::CollectionEpisode { index })
 }
 
+/// The seed of episode `index` of the demonstrator measurement (`tests/demo_success.rs`) in the
+/// variant at `variant_index` of its task's variant list; the examples that look into the
+/// demonstrators replay the same episodes with it.
+pub fn measurement_seed(variant_index: usize, index: u64) -> u64 {
+    episode_seed(1234 + 7919 * variant_index as u64, index)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

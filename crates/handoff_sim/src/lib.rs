@@ -91,8 +91,8 @@ mod shape;
 mod task;
 
 pub use collect::{
-    collect, collect_each, episode_seed, record_demo, record_demo_from, record_play, AfterSubtask,
-    Amount, CollectRequest, PLAY_EPISODE_STEPS,
+    collect, collect_each, episode_seed, measurement_seed, record_demo, record_demo_from,
+    record_play, AfterSubtask, Amount, CollectRequest, PLAY_EPISODE_STEPS,
 };
 pub use demo::{DemoStyle, Demonstrator, Habits, StyleGap};
 pub use embodiment::camera_info;

@@ -2,7 +2,9 @@
 //! full measurement (`cargo test -p handoff_sim --test demo_success -- --ignored --nocapture`),
 //! which prints first-attempt success rates for 40 episodes per variant and embodiment.
 use handoff_core::{Embodiment, Env};
-use handoff_sim::{episode_seed, record_demo, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap};
+use handoff_sim::{
+    episode_seed, measurement_seed, record_demo, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap,
+};
 
 /// First-attempt success count and mean length of `episodes` demonstrations.
 fn rate(
@@ -19,11 +21,11 @@ fn rate(
         .variant_names()
         .iter()
         .position(|v| *v == variant)
-        .unwrap() as u64;
+        .unwrap();
     let mut successes = 0;
     let mut steps = 0;
     for i in 0..episodes {
-        let e = record_demo(&mut env, episode_seed(1234 + 7919 * salt, i), gap).unwrap();
+        let e = record_demo(&mut env, measurement_seed(salt, i), gap).unwrap();
         successes += u64::from(e.success == Some(true));
         steps += e.len();
     }
