@@ -6,9 +6,12 @@
 //! supersampling. Light is ambient plus one directional light from above with cast shadows. Every
 //! primitive's screen-space bounding rectangle (its box clipped at the camera plane) is computed
 //! once per frame, so a ray only tests the primitives that can cover its pixel, nearest first,
-//! and stops at the first one that cannot come closer than its best hit; shadow rays reject
-//! casters by their rectangle in the light's view, then by a bounding sphere. None of this
-//! changes an image: the benchmark's frame hashes check it.
+//! and stops at the first one that cannot come closer than its best hit (the larger of the
+//! distances to its bounding sphere and box). Shadow rays from a primitive try only the casters
+//! whose rectangle in the light's view overlaps the primitive's, then reject them by that
+//! rectangle and a bounding sphere; a table point tries only the casters whose footprint's
+//! screen rectangle holds its pixel. None of this changes an image: the benchmark's frame
+//! hashes and the golden renders check it.
 pub(crate) mod texture;
 
 use crate::embodiment::{CameraMount, ColorResponse};
@@ -109,21 +112,28 @@ impl Prim {
     /// The rectangle its bounding box covers seen along the light, and how far towards the
     /// light it reaches: a shadow ray from a point outside these bounds cannot meet it.
     fn light_bounds(&self) -> LightBounds {
+        self.light_bounds_with_margin(1e-4)
+    }
+
+    /// [`Prim::light_bounds`] widened by `margin` on every side.
+    fn light_bounds_with_margin(&self, margin: f32) -> LightBounds {
         let mut b = LightBounds {
             u: [f32::INFINITY, f32::NEG_INFINITY],
             v: [f32::INFINITY, f32::NEG_INFINITY],
             towards_light: f32::NEG_INFINITY,
+            away_from_light: f32::INFINITY,
         };
         for p in self.corners() {
             let (u, v, l) = light_coordinates(p);
             b.u = [b.u[0].min(u), b.u[1].max(u)];
             b.v = [b.v[0].min(v), b.v[1].max(v)];
             b.towards_light = b.towards_light.max(l);
+            b.away_from_light = b.away_from_light.min(l);
         }
-        let margin = 1e-4;
         b.u = [b.u[0] - margin, b.u[1] + margin];
         b.v = [b.v[0] - margin, b.v[1] + margin];
         b.towards_light += margin;
+        b.away_from_light -= margin;
         b
     }
 
@@ -301,10 +311,16 @@ impl Camera {
     /// A conservative pixel rectangle [x0, x1, y0, y1] covering `prim`: the projection of its
     /// oriented bounding box, clipped where it reaches behind the camera (empty when all of it does).
     fn bounds(&self, prim: &Prim, size: f32) -> [f32; 4] {
+        self.bounds_of(&prim.corners(), size)
+    }
+
+    /// [`Camera::bounds`] of the box with these corners (corner k's neighbours are k ^ 1, k ^ 2
+    /// and k ^ 4; a flat box may repeat its corners).
+    fn bounds_of(&self, corners: &[Vec3; 8], size: f32) -> [f32; 4] {
         // Any hit lies at least 1e-5 along a ray whose forward component is cos(fov / 2) or more:
         // clipping at a smaller depth keeps every visible point.
         const NEAR: f32 = 1e-6;
-        let camera_coords = prim.corners().map(|p| {
+        let camera_coords = corners.map(|p| {
             let rel = p - self.eye;
             Vec3::new(rel.dot(self.right), rel.dot(self.up), rel.dot(self.forward))
         });
@@ -415,6 +431,8 @@ struct LightBounds {
     u: [f32; 2],
     v: [f32; 2],
     towards_light: f32,
+    /// How far from the light it reaches (the least light coordinate).
+    away_from_light: f32,
 }
 
 impl LightBounds {
@@ -448,6 +466,14 @@ pub(crate) struct Renderer {
     eyes: Vec<Vec3>,
     row_prims: Vec<u16>,
     casters: Vec<Caster>,
+    /// Per primitive, the range of `receiver_casters` holding the casters that may shadow it.
+    receiver_ranges: Vec<[u32; 2]>,
+    /// Caster indices (into `casters`), grouped per receiving primitive.
+    receiver_casters: Vec<u16>,
+    /// Per caster, the screen rectangle of its table footprint.
+    footprint_rects: Vec<[f32; 4]>,
+    /// Casters whose footprint's screen rectangle meets the current row (band).
+    row_casters: Vec<u16>,
     /// Unit pixel-centre ray directions in camera coordinates (right, up, forward), for `rays_fov`.
     rays: Vec<Vec3>,
     rays_fov: f32,
@@ -480,6 +506,10 @@ impl Renderer {
             eyes: Vec::new(),
             row_prims: Vec::new(),
             casters: Vec::new(),
+            receiver_ranges: Vec::new(),
+            receiver_casters: Vec::new(),
+            footprint_rects: Vec::new(),
+            row_casters: Vec::new(),
             rays: Vec::new(),
             rays_fov: f32::NAN,
         }
@@ -496,14 +526,19 @@ impl Renderer {
         self.rects.clear();
         self.rects
             .extend(scene.prims.iter().map(|p| camera.bounds(p, size_f)));
-        self.nearest.clear();
-        self.nearest.extend(scene.prims.iter().map(|p| {
-            // A margin far above rounding error keeps the bound below any computed hit.
-            (p.center - camera.eye).length() - p.bound_radius - 1e-4
-        }));
         self.eyes.clear();
         self.eyes
             .extend(scene.prims.iter().map(|p| p.local_point(camera.eye)));
+        self.nearest.clear();
+        self.nearest
+            .extend(scene.prims.iter().zip(&self.eyes).map(|(p, &eye)| {
+                // The larger of two lower bounds on the distance: to the bounding sphere and to
+                // the bounding box. A margin far above rounding error keeps it below any hit.
+                let to_sphere = (p.center - camera.eye).length() - p.bound_radius;
+                let half = p.half_box();
+                let to_box = (eye - eye.clamp(-half, half)).length();
+                to_sphere.max(to_box) - 1e-4
+            }));
         self.order.clear();
         self.order.extend(0..scene.prims.len() as u16);
         let nearest = &self.nearest;
@@ -522,6 +557,7 @@ impl Renderer {
                 bounds: p.light_bounds(),
             });
         }
+        self.prepare_shadows(scene, camera);
         self.primary_pass(scene, camera);
         self.edge_pass(scene, camera);
         let mut pixels = vec![0u8; self.size * self.size * 3];
@@ -530,6 +566,52 @@ impl Renderer {
         }
         let side = self.size as u32;
         Frame::new(side, side, pixels)
+    }
+
+    /// Which casters may shadow each primitive (their light-view rectangles overlap and the
+    /// caster reaches nearer the light than the receiver's far side), and where each caster's
+    /// table footprint falls on the screen.
+    fn prepare_shadows(&mut self, scene: &Scene, camera: &Camera) {
+        self.receiver_ranges.clear();
+        self.receiver_casters.clear();
+        for (i, prim) in scene.prims.iter().enumerate() {
+            let start = self.receiver_casters.len() as u32;
+            if !prim.hand {
+                // Shadow rays start 1e-4 off the surface: a wider margin keeps every start inside.
+                let r = prim.light_bounds_with_margin(1e-3);
+                let [u0, u1] = r.u;
+                let [v0, v1] = r.v;
+                let far_side = r.away_from_light;
+                self.receiver_casters.extend(
+                    self.casters
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, c)| {
+                            let b = &c.bounds;
+                            c.prim as usize != i
+                                && b.u[0] <= u1
+                                && b.u[1] >= u0
+                                && b.v[0] <= v1
+                                && b.v[1] >= v0
+                                && b.towards_light >= far_side
+                        })
+                        .map(|(k, _)| k as u16),
+                );
+            }
+            self.receiver_ranges
+                .push([start, self.receiver_casters.len() as u32]);
+        }
+        let size = self.size as f32;
+        self.footprint_rects.clear();
+        self.footprint_rects.extend(self.casters.iter().map(|c| {
+            let [x0, x1, y0, y1] = c.footprint;
+            let corners = std::array::from_fn(|corner| {
+                let x = if corner & 1 == 0 { x0 } else { x1 };
+                let y = if corner & 2 == 0 { y0 } else { y1 };
+                Vec3::new(x, y, 0.0)
+            });
+            camera.bounds_of(&corners, size)
+        }));
     }
 
     /// Whether each pixel of the last render shows the embodiment (row-major).
@@ -568,16 +650,21 @@ impl Renderer {
         for row in 0..self.size {
             let py = row as f32 + 0.5;
             rows_candidates(&self.order, &self.rects, [py, py], &mut self.row_prims);
+            casters_in_rows(&self.footprint_rects, [py, py], &mut self.row_casters);
+            let view = View {
+                scene,
+                camera,
+                rects: &self.rects,
+                nearest: &self.nearest,
+                eyes: &self.eyes,
+                casters: &self.casters,
+                receiver_ranges: &self.receiver_ranges,
+                receiver_casters: &self.receiver_casters,
+                footprint_rects: &self.footprint_rects,
+                table_casters: &self.row_casters,
+            };
             for col in 0..self.size {
                 let px = col as f32 + 0.5;
-                let view = View {
-                    scene,
-                    camera,
-                    rects: &self.rects,
-                    nearest: &self.nearest,
-                    eyes: &self.eyes,
-                    casters: &self.casters,
-                };
                 let d = self.rays[row * self.size + col];
                 let dir = camera.right * d.x + camera.up * d.y + camera.forward * d.z;
                 let sample = view.trace(&self.row_prims, px, py, dir);
@@ -589,27 +676,33 @@ impl Renderer {
 
     fn edge_pass(&mut self, scene: &Scene, camera: &Camera) {
         let n = self.size;
-        let view = View {
-            scene,
-            camera,
-            rects: &self.rects,
-            nearest: &self.nearest,
-            eyes: &self.eyes,
-            casters: &self.casters,
-        };
         // The primitives whose rectangle meets this row's band of the image (every edge sample
-        // of the row lies within it), nearest first; built only for rows with an edge.
+        // of the row lies within it), nearest first, and the casters whose footprint may fall
+        // there; built only for rows with an edge.
         let mut band = std::mem::take(&mut self.row_prims);
+        let mut band_casters = std::mem::take(&mut self.row_casters);
         for row in 0..n {
-            let mut built = false;
+            if !(0..n).any(|col| self.is_edge(row, col)) {
+                continue;
+            }
+            let band_rows = [row as f32, row as f32 + 1.0];
+            rows_candidates(&self.order, &self.rects, band_rows, &mut band);
+            casters_in_rows(&self.footprint_rects, band_rows, &mut band_casters);
+            let view = View {
+                scene,
+                camera,
+                rects: &self.rects,
+                nearest: &self.nearest,
+                eyes: &self.eyes,
+                casters: &self.casters,
+                receiver_ranges: &self.receiver_ranges,
+                receiver_casters: &self.receiver_casters,
+                footprint_rects: &self.footprint_rects,
+                table_casters: &band_casters,
+            };
             for col in 0..n {
                 if !self.is_edge(row, col) {
                     continue;
-                }
-                if !built {
-                    let band_rows = [row as f32, row as f32 + 1.0];
-                    rows_candidates(&self.order, &self.rects, band_rows, &mut band);
-                    built = true;
                 }
                 let mut sum = self.linear[row * n + col];
                 for [dx, dy] in EDGE_SAMPLES {
@@ -622,6 +715,7 @@ impl Renderer {
             }
         }
         self.row_prims = band;
+        self.row_casters = band_casters;
     }
 
     #[inline]
@@ -652,6 +746,23 @@ fn rows_candidates(
     }));
 }
 
+/// Into `candidates`, the casters whose footprint's screen rectangle (`footprint_rects`) meets
+/// the image rows from `top` to `bottom`.
+fn casters_in_rows(
+    footprint_rects: &[[f32; 4]],
+    [top, bottom]: [f32; 2],
+    candidates: &mut Vec<u16>,
+) {
+    candidates.clear();
+    candidates.extend(
+        footprint_rects
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r[2] <= bottom && r[3] >= top)
+            .map(|(k, _)| k as u16),
+    );
+}
+
 /// What one frame's rays are cast against.
 struct View<'a> {
     scene: &'a Scene,
@@ -660,6 +771,11 @@ struct View<'a> {
     nearest: &'a [f32],
     eyes: &'a [Vec3],
     casters: &'a [Caster],
+    receiver_ranges: &'a [[u32; 2]],
+    receiver_casters: &'a [u16],
+    footprint_rects: &'a [[f32; 4]],
+    /// The casters whose footprint may hold the table points of the rows being traced.
+    table_casters: &'a [u16],
 }
 
 impl View<'_> {
@@ -712,7 +828,7 @@ impl View<'_> {
                         t.sample(point.x, point.y, footprint)
                     }
                 };
-                self.shade_table(point, albedo)
+                self.shade_table(px, py, point, albedo)
             }
         }
     }
@@ -721,8 +837,7 @@ impl View<'_> {
         let prim = &self.scene.prims[i];
         let light = light_dir();
         let lambert = normal.dot(light).max(0.0);
-        let lit =
-            prim.hand || lambert <= 0.0 || !self.shadowed(point + normal * 1e-4, light, Some(i));
+        let lit = prim.hand || lambert <= 0.0 || !self.shadowed(point + normal * 1e-4, light, i);
         let id = i as u16 + 1;
         let (shade, id) = if lit {
             (AMBIENT + DIFFUSE * lambert, id)
@@ -735,9 +850,14 @@ impl View<'_> {
         }
     }
 
-    fn shade_table(&self, point: Vec3, albedo: Vec3) -> Sample {
+    fn shade_table(&self, px: f32, py: f32, point: Vec3, albedo: Vec3) -> Sample {
         let light = light_dir();
-        let blocked = self.casters.iter().any(|c| {
+        let blocked = self.table_casters.iter().any(|&k| {
+            let r = self.footprint_rects[k as usize];
+            if px < r[0] || px > r[1] || py < r[2] || py > r[3] {
+                return false;
+            }
+            let c = &self.casters[k as usize];
             let f = c.footprint;
             point.x >= f[0]
                 && point.x <= f[1]
@@ -760,18 +880,21 @@ impl View<'_> {
         }
     }
 
-    /// True when a shadow caster (other than `skip`) blocks the light from `point`.
+    /// True when a shadow caster that may shadow primitive `receiver` (itself excluded) blocks
+    /// the light from `point`, which lies on (just off) the receiver.
     #[inline]
-    fn shadowed(&self, point: Vec3, light: Vec3, skip: Option<usize>) -> bool {
+    fn shadowed(&self, point: Vec3, light: Vec3, receiver: usize) -> bool {
         let at = light_coordinates(point);
-        self.casters.iter().any(|c| {
-            let i = c.prim as usize;
-            let p = &self.scene.prims[i];
-            Some(i) != skip
-                && c.bounds.may_block(at)
-                && p.may_block(point, light)
-                && p.intersect(point, light).is_some()
-        })
+        let [start, end] = self.receiver_ranges[receiver];
+        self.receiver_casters[start as usize..end as usize]
+            .iter()
+            .any(|&k| {
+                let c = &self.casters[k as usize];
+                let p = &self.scene.prims[c.prim as usize];
+                c.bounds.may_block(at)
+                    && p.may_block(point, light)
+                    && p.intersect(point, light).is_some()
+            })
     }
 }
 
@@ -944,6 +1067,100 @@ mod tests {
         );
         let r = camera.bounds(&behind, 100.0);
         assert!(r[0] > r[1], "a primitive behind the camera gets {r:?}");
+    }
+
+    #[test]
+    fn footprint_rectangles_hold_every_pixel_whose_table_point_is_in_the_footprint() {
+        let (prim, _) = straddling_box();
+        // A camera low and slanted, so part of the footprint lies behind the camera plane.
+        let camera = Camera {
+            eye: Vec3::new(-0.3, 0.0, 0.12),
+            right: Vec3::new(0.0, -1.0, 0.0),
+            up: Vec3::new(0.5, 0.0, 0.866_025_4),
+            forward: Vec3::new(0.866_025_4, 0.0, -0.5),
+            tan_half_fov: 0.5,
+            pixel_angle: 0.01,
+        };
+        let scene = Scene {
+            prims: vec![prim],
+            table: TableLook::plain(Vec3::ONE),
+        };
+        let mut renderer = Renderer::new(100);
+        renderer.render(&scene, &camera, &lut()).unwrap();
+        let footprint = prim.shadow_footprint(LIGHT);
+        let r = renderer.footprint_rects[0];
+        let mut inside = 0;
+        for row in 0..100 {
+            for col in 0..100 {
+                let (px, py) = (col as f32 + 0.5, row as f32 + 0.5);
+                let dir = camera.ray(px, py, 100.0);
+                if dir.z >= 0.0 {
+                    continue;
+                }
+                let p = camera.eye + dir * (-camera.eye.z / dir.z);
+                let [x0, x1, y0, y1] = footprint;
+                if p.x >= x0 && p.x <= x1 && p.y >= y0 && p.y <= y1 {
+                    inside += 1;
+                    assert!(
+                        px >= r[0] && px <= r[1] && py >= r[2] && py <= r[3],
+                        "({px}, {py}) outside {r:?}"
+                    );
+                }
+            }
+        }
+        assert!(inside > 100, "only {inside} pixels see the footprint");
+    }
+
+    #[test]
+    fn shadow_receivers_list_every_caster_that_shades_them() {
+        // A tall box beside a low one, towards the light: the tall one shades the low one.
+        let low = Prim::new(
+            Shape::Box {
+                half_extents_m: [0.03, 0.03, 0.01],
+            },
+            &Pose::from_translation(Vec3::new(0.0, 0.0, 0.01)),
+            Vec3::ONE,
+            false,
+        );
+        let tall = Prim::new(
+            Shape::Box {
+                half_extents_m: [0.01, 0.01, 0.08],
+            },
+            &Pose::from_translation(Vec3::new(0.04, 0.03, 0.08)),
+            Vec3::ONE,
+            false,
+        );
+        let far = Prim::new(
+            Shape::Sphere { radius_m: 0.02 },
+            &Pose::from_translation(Vec3::new(-0.3, -0.3, 0.02)),
+            Vec3::ONE,
+            false,
+        );
+        let scene = Scene {
+            prims: vec![low, tall, far],
+            table: TableLook::plain(Vec3::ONE),
+        };
+        let mut renderer = Renderer::new(100);
+        renderer.render(&scene, &looking_down(0.5), &lut()).unwrap();
+        let [start, end] = renderer.receiver_ranges[0];
+        let listed: Vec<u16> = renderer.receiver_casters[start as usize..end as usize]
+            .iter()
+            .map(|&k| renderer.casters[k as usize].prim)
+            .collect();
+        assert_eq!(listed, vec![1], "the low box's casters");
+        let mut shaded = 0;
+        for i in 0..=60 {
+            for j in 0..=60 {
+                let point = Vec3::new(-0.03 + 0.001 * i as f32, -0.03 + 0.001 * j as f32, 0.0201);
+                if tall.intersect(point, LIGHT).is_some() {
+                    shaded += 1;
+                }
+            }
+        }
+        assert!(
+            shaded > 10,
+            "the tall box shades {shaded} points of the low one's top"
+        );
     }
 
     #[test]
