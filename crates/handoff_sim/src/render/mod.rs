@@ -457,6 +457,20 @@ pub(crate) struct Renderer {
     size: usize,
     linear: Vec<Vec3>,
     ids: Vec<u16>,
+    /// What limits the primitives and casters each ray tries, rebuilt per frame.
+    cull: Culling,
+    row_prims: Vec<u16>,
+    /// Casters whose footprint's screen rectangle meets the current row (band).
+    row_casters: Vec<u16>,
+    /// Unit pixel-centre ray directions in camera coordinates (right, up, forward), for `rays_fov`.
+    rays: Vec<Vec3>,
+    rays_fov: f32,
+}
+
+/// Per frame, what each ray needs to try only the primitives and casters that can matter.
+#[derive(Clone, Debug, Default)]
+struct Culling {
+    /// Per primitive, its screen rectangle [x0, x1, y0, y1].
     rects: Vec<[f32; 4]>,
     /// Per primitive, a lower bound on the distance from the eye to any of its points.
     nearest: Vec<f32>,
@@ -464,7 +478,6 @@ pub(crate) struct Renderer {
     order: Vec<u16>,
     /// The eye in each primitive's frame.
     eyes: Vec<Vec3>,
-    row_prims: Vec<u16>,
     casters: Vec<Caster>,
     /// Per primitive, the range of `receiver_casters` holding the casters that may shadow it.
     receiver_ranges: Vec<[u32; 2]>,
@@ -472,11 +485,6 @@ pub(crate) struct Renderer {
     receiver_casters: Vec<u16>,
     /// Per caster, the screen rectangle of its table footprint.
     footprint_rects: Vec<[f32; 4]>,
-    /// Casters whose footprint's screen rectangle meets the current row (band).
-    row_casters: Vec<u16>,
-    /// Unit pixel-centre ray directions in camera coordinates (right, up, forward), for `rays_fov`.
-    rays: Vec<Vec3>,
-    rays_fov: f32,
 }
 
 /// A shadow-casting primitive and what it covers in the light's view.
@@ -500,15 +508,8 @@ impl Renderer {
             size,
             linear: vec![Vec3::ZERO; size * size],
             ids: vec![0; size * size],
-            rects: Vec::new(),
-            nearest: Vec::new(),
-            order: Vec::new(),
-            eyes: Vec::new(),
+            cull: Culling::default(),
             row_prims: Vec::new(),
-            casters: Vec::new(),
-            receiver_ranges: Vec::new(),
-            receiver_casters: Vec::new(),
-            footprint_rects: Vec::new(),
             row_casters: Vec::new(),
             rays: Vec::new(),
             rays_fov: f32::NAN,
@@ -523,15 +524,18 @@ impl Renderer {
         lut: &ResponseLut,
     ) -> handoff_core::Result<Frame> {
         let size_f = self.size as f32;
-        self.rects.clear();
-        self.rects
+        self.cull.rects.clear();
+        self.cull
+            .rects
             .extend(scene.prims.iter().map(|p| camera.bounds(p, size_f)));
-        self.eyes.clear();
-        self.eyes
+        self.cull.eyes.clear();
+        self.cull
+            .eyes
             .extend(scene.prims.iter().map(|p| p.local_point(camera.eye)));
-        self.nearest.clear();
-        self.nearest
-            .extend(scene.prims.iter().zip(&self.eyes).map(|(p, &eye)| {
+        self.cull.nearest.clear();
+        self.cull
+            .nearest
+            .extend(scene.prims.iter().zip(&self.cull.eyes).map(|(p, &eye)| {
                 // The larger of two lower bounds on the distance: to the bounding sphere and to
                 // the bounding box. A margin far above rounding error keeps it below any hit.
                 let to_sphere = (p.center - camera.eye).length() - p.bound_radius;
@@ -539,19 +543,20 @@ impl Renderer {
                 let to_box = (eye - eye.clamp(-half, half)).length();
                 to_sphere.max(to_box) - 1e-4
             }));
-        self.order.clear();
-        self.order.extend(0..scene.prims.len() as u16);
-        let nearest = &self.nearest;
-        self.order
+        self.cull.order.clear();
+        self.cull.order.extend(0..scene.prims.len() as u16);
+        let nearest = &self.cull.nearest;
+        self.cull
+            .order
             .sort_by(|&a, &b| nearest[a as usize].total_cmp(&nearest[b as usize]));
-        self.casters.clear();
+        self.cull.casters.clear();
         for (i, p) in scene
             .prims
             .iter()
             .enumerate()
             .filter(|(_, p)| p.casts_shadow)
         {
-            self.casters.push(Caster {
+            self.cull.casters.push(Caster {
                 prim: i as u16,
                 footprint: p.shadow_footprint(LIGHT),
                 bounds: p.light_bounds(),
@@ -572,18 +577,19 @@ impl Renderer {
     /// caster reaches nearer the light than the receiver's far side), and where each caster's
     /// table footprint falls on the screen.
     fn prepare_shadows(&mut self, scene: &Scene, camera: &Camera) {
-        self.receiver_ranges.clear();
-        self.receiver_casters.clear();
+        self.cull.receiver_ranges.clear();
+        self.cull.receiver_casters.clear();
         for (i, prim) in scene.prims.iter().enumerate() {
-            let start = self.receiver_casters.len() as u32;
+            let start = self.cull.receiver_casters.len() as u32;
             if !prim.hand {
                 // Shadow rays start 1e-4 off the surface: a wider margin keeps every start inside.
                 let r = prim.light_bounds_with_margin(1e-3);
                 let [u0, u1] = r.u;
                 let [v0, v1] = r.v;
                 let far_side = r.away_from_light;
-                self.receiver_casters.extend(
-                    self.casters
+                self.cull.receiver_casters.extend(
+                    self.cull
+                        .casters
                         .iter()
                         .enumerate()
                         .filter(|(_, c)| {
@@ -598,20 +604,23 @@ impl Renderer {
                         .map(|(k, _)| k as u16),
                 );
             }
-            self.receiver_ranges
-                .push([start, self.receiver_casters.len() as u32]);
+            self.cull
+                .receiver_ranges
+                .push([start, self.cull.receiver_casters.len() as u32]);
         }
         let size = self.size as f32;
-        self.footprint_rects.clear();
-        self.footprint_rects.extend(self.casters.iter().map(|c| {
-            let [x0, x1, y0, y1] = c.footprint;
-            let corners = std::array::from_fn(|corner| {
-                let x = if corner & 1 == 0 { x0 } else { x1 };
-                let y = if corner & 2 == 0 { y0 } else { y1 };
-                Vec3::new(x, y, 0.0)
-            });
-            camera.bounds_of(&corners, size)
-        }));
+        self.cull.footprint_rects.clear();
+        self.cull
+            .footprint_rects
+            .extend(self.cull.casters.iter().map(|c| {
+                let [x0, x1, y0, y1] = c.footprint;
+                let corners = std::array::from_fn(|corner| {
+                    let x = if corner & 1 == 0 { x0 } else { x1 };
+                    let y = if corner & 2 == 0 { y0 } else { y1 };
+                    Vec3::new(x, y, 0.0)
+                });
+                camera.bounds_of(&corners, size)
+            }));
     }
 
     /// Whether each pixel of the last render shows the embodiment (row-major).
@@ -649,18 +658,17 @@ impl Renderer {
         self.prepare_rays(camera);
         for row in 0..self.size {
             let py = row as f32 + 0.5;
-            rows_candidates(&self.order, &self.rects, [py, py], &mut self.row_prims);
-            casters_in_rows(&self.footprint_rects, [py, py], &mut self.row_casters);
+            rows_candidates(
+                &self.cull.order,
+                &self.cull.rects,
+                [py, py],
+                &mut self.row_prims,
+            );
+            casters_in_rows(&self.cull.footprint_rects, [py, py], &mut self.row_casters);
             let view = View {
                 scene,
                 camera,
-                rects: &self.rects,
-                nearest: &self.nearest,
-                eyes: &self.eyes,
-                casters: &self.casters,
-                receiver_ranges: &self.receiver_ranges,
-                receiver_casters: &self.receiver_casters,
-                footprint_rects: &self.footprint_rects,
+                cull: &self.cull,
                 table_casters: &self.row_casters,
             };
             for col in 0..self.size {
@@ -686,18 +694,12 @@ impl Renderer {
                 continue;
             }
             let band_rows = [row as f32, row as f32 + 1.0];
-            rows_candidates(&self.order, &self.rects, band_rows, &mut band);
-            casters_in_rows(&self.footprint_rects, band_rows, &mut band_casters);
+            rows_candidates(&self.cull.order, &self.cull.rects, band_rows, &mut band);
+            casters_in_rows(&self.cull.footprint_rects, band_rows, &mut band_casters);
             let view = View {
                 scene,
                 camera,
-                rects: &self.rects,
-                nearest: &self.nearest,
-                eyes: &self.eyes,
-                casters: &self.casters,
-                receiver_ranges: &self.receiver_ranges,
-                receiver_casters: &self.receiver_casters,
-                footprint_rects: &self.footprint_rects,
+                cull: &self.cull,
                 table_casters: &band_casters,
             };
             for col in 0..n {
@@ -767,13 +769,7 @@ fn casters_in_rows(
 struct View<'a> {
     scene: &'a Scene,
     camera: &'a Camera,
-    rects: &'a [[f32; 4]],
-    nearest: &'a [f32],
-    eyes: &'a [Vec3],
-    casters: &'a [Caster],
-    receiver_ranges: &'a [[u32; 2]],
-    receiver_casters: &'a [u16],
-    footprint_rects: &'a [[f32; 4]],
+    cull: &'a Culling,
     /// The casters whose footprint may hold the table points of the rows being traced.
     table_casters: &'a [u16],
 }
@@ -793,14 +789,14 @@ impl View<'_> {
         // Ties go to the lower index, as if every candidate were tried in index order.
         for &i in candidates {
             let i = i as usize;
-            if self.nearest[i] > best_t {
+            if self.cull.nearest[i] > best_t {
                 break;
             }
-            let r = self.rects[i];
+            let r = self.cull.rects[i];
             if px < r[0] || px > r[1] || py < r[2] || py > r[3] {
                 continue;
             }
-            if let Some((t, n)) = self.scene.prims[i].intersect_local(self.eyes[i], dir) {
+            if let Some((t, n)) = self.scene.prims[i].intersect_local(self.cull.eyes[i], dir) {
                 if t < best_t || (t == best_t && best.is_some_and(|(b, _)| i < b)) {
                     best_t = t;
                     best = Some((i, n));
@@ -853,11 +849,11 @@ impl View<'_> {
     fn shade_table(&self, px: f32, py: f32, point: Vec3, albedo: Vec3) -> Sample {
         let light = light_dir();
         let blocked = self.table_casters.iter().any(|&k| {
-            let r = self.footprint_rects[k as usize];
+            let r = self.cull.footprint_rects[k as usize];
             if px < r[0] || px > r[1] || py < r[2] || py > r[3] {
                 return false;
             }
-            let c = &self.casters[k as usize];
+            let c = &self.cull.casters[k as usize];
             let f = c.footprint;
             point.x >= f[0]
                 && point.x <= f[1]
@@ -885,11 +881,11 @@ impl View<'_> {
     #[inline]
     fn shadowed(&self, point: Vec3, light: Vec3, receiver: usize) -> bool {
         let at = light_coordinates(point);
-        let [start, end] = self.receiver_ranges[receiver];
-        self.receiver_casters[start as usize..end as usize]
+        let [start, end] = self.cull.receiver_ranges[receiver];
+        self.cull.receiver_casters[start as usize..end as usize]
             .iter()
             .any(|&k| {
-                let c = &self.casters[k as usize];
+                let c = &self.cull.casters[k as usize];
                 let p = &self.scene.prims[c.prim as usize];
                 c.bounds.may_block(at)
                     && p.may_block(point, light)
@@ -1088,7 +1084,7 @@ mod tests {
         let mut renderer = Renderer::new(100);
         renderer.render(&scene, &camera, &lut()).unwrap();
         let footprint = prim.shadow_footprint(LIGHT);
-        let r = renderer.footprint_rects[0];
+        let r = renderer.cull.footprint_rects[0];
         let mut inside = 0;
         for row in 0..100 {
             for col in 0..100 {
@@ -1142,10 +1138,10 @@ mod tests {
         };
         let mut renderer = Renderer::new(100);
         renderer.render(&scene, &looking_down(0.5), &lut()).unwrap();
-        let [start, end] = renderer.receiver_ranges[0];
-        let listed: Vec<u16> = renderer.receiver_casters[start as usize..end as usize]
+        let [start, end] = renderer.cull.receiver_ranges[0];
+        let listed: Vec<u16> = renderer.cull.receiver_casters[start as usize..end as usize]
             .iter()
-            .map(|&k| renderer.casters[k as usize].prim)
+            .map(|&k| renderer.cull.casters[k as usize].prim)
             .collect();
         assert_eq!(listed, vec![1], "the low box's casters");
         let mut shaded = 0;
