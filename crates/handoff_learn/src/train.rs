@@ -124,13 +124,7 @@ pub fn train<T: TrainTask>(
         bar.set_position(step as u64);
         bar.set_message(format!("loss {loss:.4}  {:.0} samples/s", window.rate()));
         if step % config.validate_every == 0 || step == config.steps {
-            last_val = validate(
-                task,
-                &model,
-                &splits.val,
-                config.batch_size,
-                &settings.device,
-            );
+            last_val = validate(task, &model, &splits.val, config, &settings.device);
             metrics.append(&MetricsRow {
                 step,
                 train_loss: window.mean(),
@@ -258,11 +252,21 @@ fn train_step<T: TrainTask>(
 /// so that frequent validation does not cost more than training on large datasets.
 pub const MAX_VALIDATION_SAMPLES: usize = 1024;
 
+/// How many held-out samples one validation pass looks at: at most [`MAX_VALIDATION_SAMPLES`]
+/// and at most a quarter of the samples trained on between two passes (but one batch at
+/// least), so that a pass costs under a tenth of the training between passes (a forward pass is
+/// about a third of a training step). Small-batch training needs the second bound: a CycleGAN
+/// at batch 4 validating every 100 steps spent as long on 1,024 validation pairs as on training.
+pub fn validation_samples(available: usize, batch_size: usize, validate_every: usize) -> usize {
+    let budget = (validate_every.saturating_mul(batch_size) / 4).max(batch_size);
+    available.min(MAX_VALIDATION_SAMPLES).min(budget)
+}
+
 fn validate<T: TrainTask>(
     task: &T,
     model: &T::Model,
     val: &[T::Sample],
-    batch_size: usize,
+    config: &TrainConfig,
     device: &Device,
 ) -> Option<f32> {
     if val.is_empty() {
@@ -270,7 +274,9 @@ fn validate<T: TrainTask>(
     }
     let valid = model.valid();
     let inner = device.clone().inner();
-    let stride = val.len().div_ceil(MAX_VALIDATION_SAMPLES);
+    let batch_size = config.batch_size;
+    let wanted = validation_samples(val.len(), batch_size, config.validate_every);
+    let stride = val.len().div_ceil(wanted.max(1));
     let picked: Vec<&T::Sample> = val.iter().step_by(stride).collect();
     let mut total = 0.0f64;
     for batch in picked.chunks(batch_size) {
@@ -292,4 +298,23 @@ fn progress_bar(show: bool, steps: usize, start: usize) -> ProgressBar {
         bar.set_style(style);
     }
     bar
+}
+
+#[cfg(test)]
+mod tests {
+    use super::validation_samples;
+
+    #[test]
+    fn validation_passes_stay_small_next_to_the_training_between_them() {
+        // The cpu CycleGAN: batch 4 every 100 steps trains on 400 samples between passes.
+        assert_eq!(validation_samples(1000, 4, 100), 100);
+        // The cpu inverse model: batch 32 every 100 steps.
+        assert_eq!(validation_samples(2000, 32, 100), 800);
+        // The cpu policy: its 10 % split is smaller than either bound.
+        assert_eq!(validation_samples(138, 64, 100), 138);
+        // Large splits stop at the cap; validating every step still looks at one batch.
+        assert_eq!(validation_samples(50_000, 256, 100), 1024);
+        assert_eq!(validation_samples(500, 32, 1), 32);
+        assert_eq!(validation_samples(0, 32, 100), 0);
+    }
 }

@@ -181,6 +181,8 @@ fn single_sample_cases() -> Vec<Conv> {
 
 #[test]
 fn conv2d_forward_matches_the_definition_on_both_devices() {
+    // The cases run one after another on the same threads, so each reuses the im2col scratch
+    // buffers an earlier (often larger, padded differently) case left behind.
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     for case in cases().into_iter().chain(single_sample_cases()) {
         let (x, w, b) = (
