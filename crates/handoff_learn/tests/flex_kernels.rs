@@ -81,14 +81,38 @@ impl Conv {
 
     /// The convolution by its definition, in f64.
     fn reference(&self, x: &[f32], w: &[f32], b: &[f32]) -> Vec<f64> {
+        let mut y: Vec<f64> = (0..self.y_len())
+            .map(|i| b[i / self.plane_out() % self.c_out] as f64)
+            .collect();
+        self.for_each_tap(|xi, wi, yi| y[yi] += x[xi] as f64 * w[wi] as f64);
+        y
+    }
+
+    /// The gradients of `Σ r · conv(x, w)` with respect to `x` and `w`, in f64, from the
+    /// definition (each tap `y += x · w` passes `r` back to both factors).
+    fn reference_gradients(&self, x: &[f32], w: &[f32], r: &[f32]) -> (Vec<f64>, Vec<f64>) {
+        let (mut dx, mut dw) = (vec![0.0; x.len()], vec![0.0; w.len()]);
+        self.for_each_tap(|xi, wi, yi| {
+            dx[xi] += r[yi] as f64 * w[wi] as f64;
+            dw[wi] += r[yi] as f64 * x[xi] as f64;
+        });
+        (dx, dw)
+    }
+
+    fn plane_out(&self) -> usize {
+        let [oh, ow] = self.out();
+        oh * ow
+    }
+
+    /// Calls `tap(x index, weight index, y index)` for every product the convolution sums.
+    fn for_each_tap(&self, mut tap: impl FnMut(usize, usize, usize)) {
         let ([h, wd], [oh, ow], [kh, kw]) = (self.hw, self.out(), self.kernel);
         let (cig, cog) = (self.c_in / self.groups, self.c_out / self.groups);
-        let mut y = vec![0.0; self.y_len()];
         for n in 0..self.batch {
             for co in 0..self.c_out {
                 for oy in 0..oh {
                     for ox in 0..ow {
-                        let mut acc = b[co] as f64;
+                        let yi = ((n * self.c_out + co) * oh + oy) * ow + ox;
                         for cj in 0..cig {
                             let ci = co / cog * cig + cj;
                             for ky in 0..kh {
@@ -103,21 +127,29 @@ impl Conv {
                                     let xi =
                                         ((n * self.c_in + ci) * h + iy as usize) * wd + ix as usize;
                                     let wi = ((co * cig + cj) * kh + ky) * kw + kx;
-                                    acc += x[xi] as f64 * w[wi] as f64;
+                                    tap(xi, wi, yi);
                                 }
                             }
                         }
-                        y[((n * self.c_out + co) * oh + oy) * ow + ox] = acc;
                     }
                 }
             }
         }
-        y
     }
 }
 
 fn random(n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
     (0..n).map(|_| rng.random_range(-1.0..1.0)).collect()
+}
+
+/// Random input, weight, bias and loss weights `r` (the tests' loss is `Σ r · y`) for `case`.
+fn random_problem(case: &Conv, rng: &mut ChaCha8Rng) -> [Vec<f32>; 4] {
+    [
+        random(case.x_len(), rng),
+        random(case.w_len(), rng),
+        random(case.c_out, rng),
+        random(case.y_len(), rng),
+    ]
 }
 
 fn tensor<const D: usize>(values: &[f32], shape: [usize; D], device: &Device) -> Tensor<D> {
@@ -211,12 +243,7 @@ fn conv2d_gradients_match_finite_differences() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let device = training_device();
     for case in cases() {
-        let (x, w, b) = (
-            random(case.x_len(), &mut rng),
-            random(case.w_len(), &mut rng),
-            random(case.c_out, &mut rng),
-        );
-        let r = random(case.y_len(), &mut rng);
+        let [x, w, b, r] = random_problem(&case, &mut rng);
         let [h, wd] = case.hw;
         let [oh, ow] = case.out();
         let xt = tensor(&x, [case.batch, case.c_in, h, wd], &device).require_grad();
@@ -261,6 +288,51 @@ fn conv2d_gradients_match_finite_differences() {
 }
 
 /// Batch norm with batch statistics, in f64: `[batch, channels, plane]`.
+/// Convolutions whose im2col matrix is over 2^20 elements run one band of output rows at a
+/// time: a CycleGAN-like 7 × 7 layer at 100 × 100, and a padded, strided, grouped one whose
+/// last band is short.
+#[test]
+fn banded_convolutions_and_their_gradients_match_the_definition() {
+    let cases = [
+        Conv::new(2, 8, [106, 106], 3, [7, 7]),
+        Conv {
+            groups: 2,
+            ..Conv::new(1, 8, [200, 110], 4, [5, 5])
+                .stride([1, 2])
+                .padding([(2, 2), (1, 3)])
+        },
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let device = training_device();
+    for case in cases {
+        let [kh, kw] = case.kernel;
+        assert!(case.c_in / case.groups * kh * kw * case.plane_out() > 1 << 20);
+        let [x, w, b, r] = random_problem(&case, &mut rng);
+        let [h, wd] = case.hw;
+        let [oh, ow] = case.out();
+        let xt = tensor(&x, [case.batch, case.c_in, h, wd], &device).require_grad();
+        let wt = tensor(&w, case.weight_shape(), &device).require_grad();
+        let y = conv2d(
+            xt.clone(),
+            wt.clone(),
+            Some(tensor(&b, [case.c_out], &device)),
+            case.options(),
+        );
+        assert_close(
+            &values(y.clone()),
+            &case.reference(&x, &w, &b),
+            1e-4,
+            &format!("y {case:?}"),
+        );
+        let loss = (y * tensor(&r, [case.batch, case.c_out, oh, ow], &device)).sum();
+        let grads = loss.backward();
+        let (dx, dw) = case.reference_gradients(&x, &w, &r);
+        let grad = |t: &Tensor<4>| values(t.grad(&grads).expect("gradient"));
+        assert_close(&grad(&xt), &dx, 1e-4, &format!("dx {case:?}"));
+        assert_close(&grad(&wt), &dw, 1e-4, &format!("dw {case:?}"));
+    }
+}
+
 fn batch_norm_reference(
     x: &[f32],
     dims: [usize; 3],
