@@ -25,7 +25,9 @@ pub struct TrainConfig {
     pub steps: usize,
     /// Fraction of the episodes held out for validation (split by episode).
     pub validation_fraction: f32,
-    /// Steps between validation passes (and `metrics.csv` rows).
+    /// Steps between validation passes (and `metrics.csv` rows). A pass looks at an evenly
+    /// spaced subset of the held-out samples: at most 1,024 and at most a quarter of the samples
+    /// trained on between two passes (`train::validation_samples`).
     pub validate_every: usize,
     /// Steps between checkpoints (a checkpoint is also written at the end).
     pub checkpoint_every: usize,
