@@ -690,9 +690,9 @@ impl Renderer {
         let mut band = std::mem::take(&mut self.row_prims);
         let mut band_casters = std::mem::take(&mut self.row_casters);
         for row in 0..n {
-            if !(0..n).any(|col| self.is_edge(row, col)) {
+            let Some(first) = (0..n).find(|&col| self.is_edge(row, col)) else {
                 continue;
-            }
+            };
             let band_rows = [row as f32, row as f32 + 1.0];
             rows_candidates(&self.cull.order, &self.cull.rects, band_rows, &mut band);
             casters_in_rows(&self.cull.footprint_rects, band_rows, &mut band_casters);
@@ -702,7 +702,7 @@ impl Renderer {
                 cull: &self.cull,
                 table_casters: &band_casters,
             };
-            for col in 0..n {
+            for col in first..n {
                 if !self.is_edge(row, col) {
                     continue;
                 }
