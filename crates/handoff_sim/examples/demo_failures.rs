@@ -12,7 +12,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let [task, variant, who, rest @ ..] = args.as_slice() else {
         return Err("usage: demo_failures <task> <variant> <robot|human> [episodes]".into());
     };
-    let episodes: u64 = rest.first().map_or(Ok(40), |s| s.parse())?;
+    let episodes: u64 = match rest.first() {
+        Some(s) => s
+            .parse()
+            .map_err(|e| format!("episodes '{s}': {e} (a whole number)"))?,
+        None => 40,
+    };
     let embodiment = match who.as_str() {
         "robot" => Embodiment::Robot,
         "human" => Embodiment::Human,

@@ -11,8 +11,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let [task, gap, rest @ ..] = args.as_slice() else {
         return Err("usage: style_on_robot <task> <gap> [episodes]".into());
     };
-    let gap = StyleGap::new(gap.parse()?).ok_or("the gap lies in [0, 1]")?;
-    let episodes: u64 = rest.first().map_or(Ok(40), |s| s.parse())?;
+    let gap: f32 = gap
+        .parse()
+        .map_err(|e| format!("gap '{gap}': {e} (a number in [0, 1])"))?;
+    let gap = StyleGap::new(gap).ok_or("the gap lies in [0, 1]")?;
+    let episodes: u64 = match rest.first() {
+        Some(s) => s
+            .parse()
+            .map_err(|e| format!("episodes '{s}': {e} (a whole number)"))?,
+        None => 40,
+    };
     let catalog = Catalog::builtin()?;
     let spec = catalog.task(task)?;
     for (salt, variant) in spec.variant_names().iter().enumerate() {
