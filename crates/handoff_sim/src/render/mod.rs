@@ -735,32 +735,37 @@ impl Renderer {
 
 /// Into `candidates`, the primitives of `order` (nearest first) whose screen rectangle meets the
 /// image rows from `top` to `bottom` (pixel coordinates, inclusive).
-fn rows_candidates(
-    order: &[u16],
-    rects: &[[f32; 4]],
-    [top, bottom]: [f32; 2],
-    candidates: &mut Vec<u16>,
-) {
+fn rows_candidates(order: &[u16], rects: &[[f32; 4]], rows: [f32; 2], candidates: &mut Vec<u16>) {
     candidates.clear();
-    candidates.extend(order.iter().copied().filter(|&i| {
-        let r = rects[i as usize];
-        r[2] <= bottom && r[3] >= top
-    }));
+    candidates.extend(
+        order
+            .iter()
+            .copied()
+            .filter(|&i| meets_rows(rects[i as usize], rows)),
+    );
+}
+
+/// Whether the pixel rectangle `r` ([x0, x1, y0, y1]) holds the image point (px, py).
+#[inline]
+fn holds(r: [f32; 4], px: f32, py: f32) -> bool {
+    !(px < r[0] || px > r[1] || py < r[2] || py > r[3])
+}
+
+/// Whether the pixel rectangle `r` meets the image rows from `top` to `bottom`.
+#[inline]
+fn meets_rows(r: [f32; 4], [top, bottom]: [f32; 2]) -> bool {
+    r[2] <= bottom && r[3] >= top
 }
 
 /// Into `candidates`, the casters whose footprint's screen rectangle (`footprint_rects`) meets
 /// the image rows from `top` to `bottom`.
-fn casters_in_rows(
-    footprint_rects: &[[f32; 4]],
-    [top, bottom]: [f32; 2],
-    candidates: &mut Vec<u16>,
-) {
+fn casters_in_rows(footprint_rects: &[[f32; 4]], rows: [f32; 2], candidates: &mut Vec<u16>) {
     candidates.clear();
     candidates.extend(
         footprint_rects
             .iter()
             .enumerate()
-            .filter(|(_, r)| r[2] <= bottom && r[3] >= top)
+            .filter(|(_, &r)| meets_rows(r, rows))
             .map(|(k, _)| k as u16),
     );
 }
@@ -793,7 +798,7 @@ impl View<'_> {
                 break;
             }
             let r = self.cull.rects[i];
-            if px < r[0] || px > r[1] || py < r[2] || py > r[3] {
+            if !holds(r, px, py) {
                 continue;
             }
             if let Some((t, n)) = self.scene.prims[i].intersect_local(self.cull.eyes[i], dir) {
@@ -850,7 +855,7 @@ impl View<'_> {
         let light = light_dir();
         let blocked = self.table_casters.iter().any(|&k| {
             let r = self.cull.footprint_rects[k as usize];
-            if px < r[0] || px > r[1] || py < r[2] || py > r[3] {
+            if !holds(r, px, py) {
                 return false;
             }
             let c = &self.cull.casters[k as usize];
@@ -1047,10 +1052,7 @@ mod tests {
                     .is_some()
                 {
                     hits += 1;
-                    assert!(
-                        px >= r[0] && px <= r[1] && py >= r[2] && py <= r[3],
-                        "({px}, {py}) outside {r:?}"
-                    );
+                    assert!(holds(r, px, py), "({px}, {py}) outside {r:?}");
                 }
             }
         }
@@ -1097,10 +1099,7 @@ mod tests {
                 let [x0, x1, y0, y1] = footprint;
                 if p.x >= x0 && p.x <= x1 && p.y >= y0 && p.y <= y1 {
                     inside += 1;
-                    assert!(
-                        px >= r[0] && px <= r[1] && py >= r[2] && py <= r[3],
-                        "({px}, {py}) outside {r:?}"
-                    );
+                    assert!(holds(r, px, py), "({px}, {py}) outside {r:?}");
                 }
             }
         }
@@ -1110,27 +1109,24 @@ mod tests {
     #[test]
     fn shadow_receivers_list_every_caster_that_shades_them() {
         // A tall box beside a low one, towards the light: the tall one shades the low one.
-        let low = Prim::new(
+        let white_at = |shape: Shape, center: Vec3| {
+            Prim::new(shape, &Pose::from_translation(center), Vec3::ONE, false)
+        };
+        let low = white_at(
             Shape::Box {
                 half_extents_m: [0.03, 0.03, 0.01],
             },
-            &Pose::from_translation(Vec3::new(0.0, 0.0, 0.01)),
-            Vec3::ONE,
-            false,
+            Vec3::new(0.0, 0.0, 0.01),
         );
-        let tall = Prim::new(
+        let tall = white_at(
             Shape::Box {
                 half_extents_m: [0.01, 0.01, 0.08],
             },
-            &Pose::from_translation(Vec3::new(0.04, 0.03, 0.08)),
-            Vec3::ONE,
-            false,
+            Vec3::new(0.04, 0.03, 0.08),
         );
-        let far = Prim::new(
+        let far = white_at(
             Shape::Sphere { radius_m: 0.02 },
-            &Pose::from_translation(Vec3::new(-0.3, -0.3, 0.02)),
-            Vec3::ONE,
-            false,
+            Vec3::new(-0.3, -0.3, 0.02),
         );
         let scene = Scene {
             prims: vec![low, tall, far],
