@@ -50,7 +50,7 @@ pub fn run(args: Args) -> Result<()> {
     let outcome = run_eval(&catalog, &spec, &args.policy, &out, args.overwrite)?;
     println!("\n{}: {}", args.policy.display(), outcome.summary.text());
     println!(
-        "rollouts: {}; GIFs in {}",
+        "rollouts: {}; GIFs and action traces (PNG) of each variant's first success and failure in {}",
         outcome.rollouts_path.display(),
         out.display()
     );

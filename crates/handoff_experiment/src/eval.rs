@@ -80,6 +80,9 @@ pub struct PolicyRollout {
     pub subtasks: BTreeMap<String, bool>,
     /// A GIF of the rollout, relative to the folder the caller names, where one was kept.
     pub gif: Option<String>,
+    /// Beside the GIF, a PNG of the actions the policy commanded at each step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_trace: Option<String>,
 }
 
 /// Rolls out the policy of `run_dir` in every variant of `spec`, writing the first success and
@@ -103,9 +106,14 @@ pub fn rollouts(
         let rolls = handoff_learn::evaluate(&mut env, &mut policy, &seeds, task.horizon, true)?;
         let mut kept = Kept::default();
         for r in rolls {
-            let gif = match (&r.frames, kept.first(r.success)) {
-                (Some(frames), true) => Some(write_gif(eval_dir, root, variant, &r, frames)?),
-                _ => None,
+            let (gif, action_trace) = match (&r.frames, kept.first(r.success)) {
+                (Some(frames), true) => {
+                    let gif = write_gif(eval_dir, root, variant, &r, frames)?;
+                    let names = task.action_space.names();
+                    let trace = write_action_trace(eval_dir, root, variant, &r, &names)?;
+                    (Some(gif), Some(trace))
+                }
+                _ => (None, None),
             };
             records.push(PolicyRollout {
                 task: spec.task.clone(),
@@ -115,6 +123,7 @@ pub fn rollouts(
                 steps: r.steps,
                 subtasks: subtask_outcomes(&task.subtask_names(), &r.subtasks),
                 gif,
+                action_trace,
             });
         }
     }
@@ -178,6 +187,20 @@ impl Kept {
     }
 }
 
+/// The name a kept rollout's files start with: `<variant>_seed<seed>_<outcome>`.
+fn kept_stem(variant: &str, r: &handoff_learn::Rollout) -> String {
+    let outcome = if r.success { "success" } else { "failure" };
+    format!("{variant}_seed{}_{outcome}", r.seed)
+}
+
+/// `path` relative to `root`, as the records name it.
+fn relative(path: &Path, root: &Path) -> String {
+    path.strip_prefix(root)
+        .unwrap_or(path)
+        .to_string_lossy()
+        .to_string()
+}
+
 fn write_gif(
     eval_dir: &Path,
     root: &Path,
@@ -185,14 +208,24 @@ fn write_gif(
     r: &handoff_learn::Rollout,
     frames: &[Frame],
 ) -> Result<String> {
-    let outcome = if r.success { "success" } else { "failure" };
-    let path = eval_dir.join(format!("{variant}_seed{}_{outcome}.gif", r.seed));
+    let path = eval_dir.join(format!("{}.gif", kept_stem(variant, r)));
     handoff_core::media::write_gif(&path, frames, handoff_sim::CONTROL_HZ as u32, 1)?;
-    Ok(path
-        .strip_prefix(root)
-        .unwrap_or(&path)
-        .to_string_lossy()
-        .to_string())
+    Ok(relative(&path, root))
+}
+
+/// `<stem>_actions.png`: one panel per action component (`names`), commanded value per step.
+fn write_action_trace(
+    eval_dir: &Path,
+    root: &Path,
+    variant: &str,
+    r: &handoff_learn::Rollout,
+    names: &[&str],
+) -> Result<String> {
+    let stem = kept_stem(variant, r);
+    let path = eval_dir.join(format!("{stem}_actions.png"));
+    let charts = handoff_learn::plot::action_trace_charts(&stem, &r.actions, names);
+    handoff_learn::plot::write_png(&path, &charts)?;
+    Ok(relative(&path, root))
 }
 
 /// Success per variant and over all variants.
@@ -382,6 +415,7 @@ mod tests {
             steps: 1,
             subtasks: BTreeMap::new(),
             gif: None,
+            action_trace: None,
         };
         let records = [r("a", true), r("a", false), r("b", true), r("b", true)];
         let s = EvalSummary::of(&spec(2, &["a", "b"]), &records);

@@ -69,6 +69,20 @@ fn toy_experiment_runs_end_to_end_and_caches() {
         serde_json::from_str(&std::fs::read_to_string(out.path().join("rollouts.json")).unwrap())
             .unwrap();
     assert_eq!(records.len(), Method::ALL.len() * 3);
+    // Every rollout kept as a GIF has its action trace beside it.
+    let kept: Vec<_> = records.iter().filter(|r| r.gif.is_some()).collect();
+    assert!(!kept.is_empty());
+    for r in kept {
+        let trace = r
+            .action_trace
+            .as_deref()
+            .expect("an action trace beside the GIF");
+        assert!(trace.ends_with("_actions.png"), "{trace}");
+        assert!(out.path().join(trace).is_file(), "{trace}");
+    }
+    assert!(records
+        .iter()
+        .all(|r| r.gif.is_some() == r.action_trace.is_some()));
     let md = std::fs::read_to_string(out.path().join("report.md")).unwrap();
     let (paper, diagnostic) = md
         .split_once("## Diagnostics (simulator ground truth)")

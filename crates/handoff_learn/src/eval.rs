@@ -1,6 +1,6 @@
 //! The evaluation loop, generic over any [`Env`] and [`Policy`].
 use crate::error::{LearnError, Result};
-use handoff_core::{Env, Frame, Policy};
+use handoff_core::{Action, Env, Frame, Policy};
 
 /// One evaluation episode.
 #[derive(Clone, Debug)]
@@ -13,6 +13,8 @@ pub struct Rollout {
     pub steps: usize,
     /// Whether each of the task's subtasks was done during the rollout ([`Env::subtasks_done`]).
     pub subtasks: Vec<bool>,
+    /// The action the policy commanded at each step.
+    pub actions: Vec<Action>,
     /// Every observed frame (first observation included), when asked for.
     pub frames: Option<Vec<Frame>>,
 }
@@ -51,6 +53,7 @@ fn rollout<E: Env, P: Policy>(
     let mut frames = keep_frames.then(|| vec![observation.image.clone()]);
     let mut success = false;
     let mut steps = 0;
+    let mut actions = Vec::with_capacity(horizon);
     while steps < horizon && !success {
         let action = policy.act(&observation).map_err(|e| LearnError::Policy {
             seed,
@@ -58,6 +61,7 @@ fn rollout<E: Env, P: Policy>(
             source: Box::new(e),
         })?;
         let outcome = env.step(&action).map_err(env_error(steps))?;
+        actions.push(action);
         steps += 1;
         success = outcome.success;
         observation = outcome.observation;
@@ -70,6 +74,7 @@ fn rollout<E: Env, P: Policy>(
         success,
         steps,
         subtasks: env.subtasks_done(),
+        actions,
         frames,
     })
 }

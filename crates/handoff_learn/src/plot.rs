@@ -4,11 +4,12 @@
 //! experiment report writes the same charts as SVG (text drawn by the browser).
 //!
 //! [`label_trace_charts`] (here) and `metrics::loss_chart` build the charts of
-//! `label_traces_<episode>.png` and `loss.png`, so a report can draw them again from the run's data.
+//! `label_traces_<episode>.png` and `loss.png`, so a report can draw them again from the run's
+//! data; [`action_trace_charts`] those of an evaluation rollout's action trace.
 mod raster;
 
 use crate::error::Result;
-use handoff_core::Episode;
+use handoff_core::{Action, Episode};
 use std::path::Path;
 
 /// Red: predictions / training loss.
@@ -263,9 +264,51 @@ pub fn label_trace_charts(index: usize, episode: &Episode, names: &[&str]) -> Ve
     names.iter().enumerate().map(chart).collect()
 }
 
+/// The charts of a rollout's action trace: one per action component (`names`), the commanded
+/// value against the step, on the actions' range [-1, 1] (a little wider, so that a command at
+/// either end stays visible).
+pub fn action_trace_charts(title: &str, actions: &[Action], names: &[&str]) -> Vec<Chart> {
+    let chart = |(d, name): (usize, &&str)| Chart {
+        y_range: Some((-1.1, 1.1)),
+        y_grid: vec![-1.0, 0.0, 1.0],
+        ..Chart::lines(
+            format!("{title}: {name}"),
+            "step",
+            vec![Series {
+                label: "commanded".into(),
+                points: actions
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(t, a)| Some((t as f32, *a.to_vec().get(d)?)))
+                    .collect(),
+                color: RED,
+            }],
+        )
+    };
+    names.iter().enumerate().map(chart).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn action_traces_draw_each_component_per_step() {
+        let actions = [
+            Action::position([0.5, -0.25, -1.0], 1.0),
+            Action::position([0.0, 0.25, 0.5], -1.0),
+        ];
+        let names = ["delta_x", "delta_y", "delta_z", "gripper"];
+        let charts = action_trace_charts("white_seed7_failure", &actions, &names);
+        assert_eq!(charts.len(), 4);
+        assert_eq!(charts[3].title, "white_seed7_failure: gripper");
+        let Marks::Lines(lines) = &charts[2].marks else {
+            panic!("lines expected");
+        };
+        assert_eq!(lines[0].points, vec![(0.0, -1.0), (1.0, 0.5)]);
+        let b = charts[3].bounds();
+        assert!(b.y0 < -1.0 && b.y1 > 1.0, "{b:?}");
+    }
 
     #[test]
     fn line_bounds_pad_the_data_and_ignore_non_finite_points() {

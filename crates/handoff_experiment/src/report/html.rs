@@ -228,6 +228,7 @@ mod tests {
             steps: 1,
             subtasks: Default::default(),
             gif: None,
+            action_trace: None,
         };
         let table = task_table(
             "t<1>",

@@ -36,6 +36,9 @@ pub struct RolloutRecord {
     pub subtasks: BTreeMap<String, bool>,
     /// A GIF of the rollout, relative to the experiment folder, where one was kept.
     pub gif: Option<String>,
+    /// Beside the GIF, a PNG of the actions the policy commanded at each step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_trace: Option<String>,
 }
 
 impl RolloutRecord {
@@ -50,6 +53,7 @@ impl RolloutRecord {
             steps: r.steps,
             subtasks: r.subtasks,
             gif: r.gif,
+            action_trace: r.action_trace,
         }
     }
 }
@@ -571,6 +575,7 @@ mod tests {
             steps: 3,
             subtasks: BTreeMap::new(),
             gif: None,
+            action_trace: None,
         }
     }
 
