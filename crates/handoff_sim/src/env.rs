@@ -2,7 +2,7 @@
 use crate::embodiment::{HandModel, Part};
 use crate::error::{Result, SimError};
 use crate::physics::{BodyInit, Physics, WORKSPACE_MAX, WORKSPACE_MIN};
-use crate::render::{Camera, Prim, Renderer, ResponseLut, Scene, TableLook};
+use crate::render::{Camera, Prim, Renderer, ResponseLut, Scene, TableLook, Texture};
 use crate::task::{ObjectSpec, PlacementRange, SuccessSpec, TaskSpec, VariantSpec};
 use handoff_core::{
     grasp_state_from_previous, Action, ActionSpace, Embodiment, Env, Observation, StepOutcome,
@@ -11,6 +11,7 @@ use handoff_core::{
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::math::{Pose, Rotation, Vec3};
+use std::sync::Arc;
 
 /// Control rate of every task, Hz (the paper's 5 Hz).
 pub const CONTROL_HZ: f32 = 5.0;
@@ -75,6 +76,8 @@ pub struct SimEnv {
     /// Whether each of the task's subtasks has been done since the episode began.
     subtasks_done: Vec<bool>,
     table: TableLook,
+    /// The colour of a mottled plate ([`Scene::plate_look`]).
+    plate_look: Option<Arc<Texture>>,
     lut: ResponseLut,
     renderer: Renderer,
     physics: Physics,
@@ -109,6 +112,7 @@ impl SimEnv {
         }
         let hand = HandModel::of(embodiment);
         let table = variant.background.table_look();
+        let plate_look = variant.background.plate_look();
         let lut = ResponseLut::new(&hand.camera.response);
         let objects = variant.objects.len();
         let mut env = SimEnv {
@@ -120,6 +124,7 @@ impl SimEnv {
             target,
             subtasks_done: vec![false; task.subtasks.len()],
             table,
+            plate_look,
             lut,
             renderer: Renderer::new(IMAGE_SIZE as usize),
             rest_heights_m: vec![0.0; objects],
@@ -129,6 +134,7 @@ impl SimEnv {
             scene: Scene {
                 prims: Vec::new(),
                 table: TableLook::Plain(Vec3::ONE),
+                plate_look: None,
             },
         };
         env.reset(0)?;
@@ -284,7 +290,12 @@ impl SimEnv {
             let [x, y] = plate.center_m;
             let world_from_plate = Pose::from_translation(Vec3::new(x, y, 0.5 * plate.thickness_m));
             let color = Vec3::from(plate.color);
-            prims.push(Prim::new(plate.shape(), &world_from_plate, color, false).without_shadow());
+            let prim = Prim::new(plate.shape(), &world_from_plate, color, false).without_shadow();
+            prims.push(if self.plate_look.is_some() {
+                prim.textured()
+            } else {
+                prim
+            });
         }
         let [finger, thumb] = self.physics.world_from_fingers();
         push_parts(&mut prims, &self.hand.palm, self.physics.world_from_wrist());
@@ -293,6 +304,7 @@ impl SimEnv {
         Scene {
             prims,
             table: self.table.clone(),
+            plate_look: self.plate_look.clone(),
         }
     }
 

@@ -29,9 +29,10 @@
 //! z_m = [0.20, 0.24]
 //!
 //! [[variants]]
-//! name = "green_plate"                 # plain { color } | floral { palette } | plate {...}
+//! name = "green_plate"                 # plain { color, grain } | floral { palette } | plate {...}
 //! background = { kind = "plate", table_color = [0.9, 0.9, 0.88], color = [0.2, 0.62, 0.25],
-//!                radius_m = 0.26, thickness_m = 0.012, center_m = [0.0, 0.0] }
+//!                radius_m = 0.26, thickness_m = 0.012, center_m = [0.0, 0.0],
+//!                grain = 0.08 }        # optional: brightness mottling of table and plate
 //! objects = [                          # shape "box" or "cylinder"; density and friction optional
 //!   { name = "red_cube", shape = "box", size_m = [0.05, 0.05, 0.05], color = [0.75, 0.07, 0.06],
 //!     placement = { x_m = [-0.15, 0.15], y_m = [-0.15, 0.15] }, yaw_deg = [-45.0, 45.0] },
@@ -290,6 +291,8 @@ pub struct VariantSpec {
 pub struct Plate {
     /// The plate colour.
     pub color: Rgb,
+    /// The plate's brightness variation (as the `grain` of a plain table).
+    pub grain: f32,
     /// Plate radius, metres.
     pub radius_m: f32,
     /// Plate thickness, metres.
@@ -319,12 +322,14 @@ impl Background {
         match *self {
             Background::Plate {
                 color,
+                grain,
                 radius_m,
                 thickness_m,
                 center_m,
                 ..
             } => Some(Plate {
                 color,
+                grain,
                 radius_m,
                 thickness_m,
                 center_m,
@@ -350,17 +355,22 @@ impl Background {
 
     fn validate(&self) -> std::result::Result<(), FieldError> {
         match self {
-            Background::Plain { color } => validate_color("background.color", *color),
+            Background::Plain { color, grain } => {
+                validate_color("background.color", *color)?;
+                validate_value("background.grain", *grain, 0.0, MAX_GRAIN)
+            }
             Background::Floral { .. } => Ok(()),
             Background::Plate {
                 table_color,
                 color,
+                grain,
                 radius_m,
                 thickness_m,
                 center_m,
             } => {
                 validate_color("background.table_color", *table_color)?;
                 validate_color("background.color", *color)?;
+                validate_value("background.grain", *grain, 0.0, MAX_GRAIN)?;
                 validate_value("background.radius_m", *radius_m, 0.03, 0.4)?;
                 validate_value("background.thickness_m", *thickness_m, 0.002, 0.05)?;
                 validate_value("background.center_m[0]", center_m[0], -0.3, 0.3)?;
@@ -378,6 +388,12 @@ pub enum Background {
     Plain {
         /// The table colour.
         color: Rgb,
+        /// How far the surface's brightness strays from `color`, as a fraction (0 = perfectly
+        /// uniform, 0.08 = within ±8 %): a faint static mottling at 1-4 cm, as real table tops
+        /// and plates have. A perfectly uniform surface shows nothing that moves where no object
+        /// is in view, so an inverse model cannot tell motion there. Default 0.
+        #[serde(default)]
+        grain: f32,
     },
     /// A floral printed cloth.
     Floral {
@@ -390,6 +406,9 @@ pub enum Background {
         table_color: Rgb,
         /// The plate colour.
         color: Rgb,
+        /// Brightness variation of both the table and the plate (as for a plain table).
+        #[serde(default)]
+        grain: f32,
         /// Plate radius, in metres.
         radius_m: f32,
         /// Plate thickness, in metres.
@@ -873,6 +892,9 @@ impl ObjectSpec {
 }
 
 /// One number (a size, a point's coordinate) inside `[lo, hi]`.
+/// The largest brightness variation (`grain`) a plain table or plate may have.
+const MAX_GRAIN: f32 = 0.5;
+
 fn validate_value(
     field: &str,
     value: f32,
@@ -1347,6 +1369,31 @@ mod tests {
             .to_string();
         assert!(
             err.contains("background.center_m[0]") && err.contains("0.5"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn grain_is_optional_and_range_checked() {
+        let grainy = |grain: &str| {
+            BUILTIN_TASKS[1].1.replacen(
+                "center_m = [0.0, 0.0]",
+                &format!("center_m = [0.0, 0.0], grain = {grain}"),
+                1,
+            )
+        };
+        let task = TaskSpec::from_toml_str(&grainy("0.08"), Path::new("g.toml")).unwrap();
+        let plates: Vec<f32> = task
+            .variants
+            .iter()
+            .filter_map(|v| Some(v.background.plate()?.grain))
+            .collect();
+        assert_eq!(plates, [0.08, 0.0, 0.0], "only the first plate is mottled");
+        let err = TaskSpec::from_toml_str(&grainy("0.7"), Path::new("g.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("background.grain") && err.contains("0.7"),
             "{err}"
         );
     }

@@ -20,7 +20,7 @@ use crate::task::Background;
 use handoff_core::Frame;
 use rapier3d::math::{Mat3, Pose, Vec3};
 use std::sync::Arc;
-use texture::Texture;
+pub(crate) use texture::Texture;
 
 /// Ambient light level.
 const AMBIENT: f32 = 0.36;
@@ -51,6 +51,8 @@ pub(crate) struct Prim {
     hand: bool,
     /// Whether the primitive casts shadows.
     casts_shadow: bool,
+    /// Whether its colour comes from the scene's [`Scene::plate_look`] instead of `color`.
+    textured: bool,
 }
 
 impl Prim {
@@ -67,6 +69,15 @@ impl Prim {
             bound_radius: shape.bounding_radius_m(),
             hand,
             casts_shadow: !hand,
+            textured: false,
+        }
+    }
+
+    /// The same primitive, coloured by the scene's [`Scene::plate_look`] where it is hit.
+    pub fn textured(self) -> Prim {
+        Prim {
+            textured: true,
+            ..self
         }
     }
 
@@ -257,14 +268,39 @@ impl TableLook {
     }
 }
 
+/// Patterns of the mottling of a table and of a plate on it (so that they differ).
+const TABLE_SALT: u32 = 0x7ab1;
+const PLATE_SALT: u32 = 0x91a7;
+
+/// A plain surface of display colour `color`: uniform, or mottled by `grain`.
+fn plain_look(color: [f32; 3], grain: f32, salt: u32) -> TableLook {
+    if grain > 0.0 {
+        TableLook::Textured(texture::mottled(color, grain, salt))
+    } else {
+        TableLook::plain(Vec3::from(color))
+    }
+}
+
 impl Background {
     /// How the renderer draws the table top of this background (a plate is a primitive of its
     /// own, on a plain table).
     pub(crate) fn table_look(&self) -> TableLook {
         match self {
-            Background::Plain { color } => TableLook::plain(Vec3::from(*color)),
+            Background::Plain { color, grain } => plain_look(*color, *grain, TABLE_SALT),
             Background::Floral { palette } => TableLook::Textured(texture::floral(*palette)),
-            Background::Plate { table_color, .. } => TableLook::plain(Vec3::from(*table_color)),
+            Background::Plate {
+                table_color, grain, ..
+            } => plain_look(*table_color, *grain, TABLE_SALT),
+        }
+    }
+
+    /// How the renderer draws this background's plate, when it has a mottled one (a uniform
+    /// plate takes its primitive's colour).
+    pub(crate) fn plate_look(&self) -> Option<Arc<Texture>> {
+        let plate = self.plate()?;
+        match plain_look(plate.color, plate.grain, PLATE_SALT) {
+            TableLook::Textured(texture) => Some(texture),
+            TableLook::Plain(_) => None,
         }
     }
 }
@@ -410,6 +446,8 @@ pub(crate) struct Scene {
     pub prims: Vec<Prim>,
     /// The table top (the plane z = 0).
     pub table: TableLook,
+    /// The colour over the table of the primitives marked [`Prim::textured`] (a mottled plate).
+    pub plate_look: Option<Arc<Texture>>,
 }
 
 /// Unit vector towards the light (above, slightly to the front-left): (0.32, 0.22, 1) normalized.
@@ -815,26 +853,29 @@ impl View<'_> {
             };
         }
         let point = camera.eye + dir * best_t;
+        // The pixel's footprint on a surface facing up: distance × pixel angle, stretched by the slant.
+        let footprint = || best_t * camera.pixel_angle / (-dir.z).max(0.05).sqrt();
         match best {
             Some((i, normal)) => {
-                let normal = self.scene.prims[i].world_from_local * normal;
-                self.shade_prim(i, point, normal)
+                let prim = &self.scene.prims[i];
+                let normal = prim.world_from_local * normal;
+                let albedo = match (&self.scene.plate_look, prim.textured) {
+                    (Some(look), true) => look.sample(point.x, point.y, footprint()),
+                    _ => prim.color,
+                };
+                self.shade_prim(i, point, normal, albedo)
             }
             None => {
                 let albedo = match &self.scene.table {
                     TableLook::Plain(c) => *c,
-                    TableLook::Textured(t) => {
-                        // The pixel's footprint on the table: distance × pixel angle, stretched by the slant.
-                        let footprint = best_t * camera.pixel_angle / (-dir.z).max(0.05).sqrt();
-                        t.sample(point.x, point.y, footprint)
-                    }
+                    TableLook::Textured(t) => t.sample(point.x, point.y, footprint()),
                 };
                 self.shade_table(px, py, point, albedo)
             }
         }
     }
 
-    fn shade_prim(&self, i: usize, point: Vec3, normal: Vec3) -> Sample {
+    fn shade_prim(&self, i: usize, point: Vec3, normal: Vec3, albedo: Vec3) -> Sample {
         let prim = &self.scene.prims[i];
         let light = light_dir();
         let lambert = normal.dot(light).max(0.0);
@@ -846,7 +887,7 @@ impl View<'_> {
             (AMBIENT, id | SHADOW_BIT)
         };
         Sample {
-            color: prim.color * shade,
+            color: albedo * shade,
             id,
         }
     }
@@ -975,6 +1016,7 @@ mod tests {
         let scene = Scene {
             prims: vec![cube],
             table: TableLook::plain(Vec3::splat(0.9)),
+            plate_look: None,
         };
         let mut renderer = Renderer::new(100);
         let frame = renderer.render(&scene, &looking_down(0.4), &lut()).unwrap();
@@ -996,6 +1038,69 @@ mod tests {
     }
 
     #[test]
+    fn grain_mottles_a_plain_table_and_plate_within_its_amplitude() {
+        let render = |table: TableLook, plate: Option<Arc<Texture>>| {
+            let plate_prim = Prim::new(
+                Shape::Cylinder {
+                    radius_m: 0.05,
+                    half_height_m: 0.005,
+                },
+                &Pose::from_translation(Vec3::new(0.0, 0.0, 0.005)),
+                Vec3::new(0.2, 0.6, 0.25),
+                false,
+            )
+            .without_shadow();
+            let prims = vec![if plate.is_some() {
+                plate_prim.textured()
+            } else {
+                plate_prim
+            }];
+            let scene = Scene {
+                prims,
+                table,
+                plate_look: plate,
+            };
+            let frame = Renderer::new(100)
+                .render(&scene, &looking_down(0.3), &lut())
+                .unwrap();
+            // Green channel of a table pixel (a corner) and a plate pixel (the centre) region.
+            let values = |x0: u32, y0: u32| -> Vec<i32> {
+                (0..100)
+                    .map(|k| frame.get(x0 + k % 10, y0 + k / 10)[1] as i32)
+                    .collect()
+            };
+            (values(0, 0), values(45, 45))
+        };
+        let spread = |v: &[i32]| v.iter().max().unwrap() - v.iter().min().unwrap();
+        let mean = |v: &[i32]| v.iter().sum::<i32>() as f32 / v.len() as f32;
+        let plate = |grain: f32| Background::Plate {
+            table_color: [0.9, 0.9, 0.88],
+            color: [0.2, 0.6, 0.25],
+            grain,
+            radius_m: 0.05,
+            thickness_m: 0.01,
+            center_m: [0.0, 0.0],
+        };
+        let (uniform, mottled) = (plate(0.0), plate(0.08));
+        let (table, plate) = render(uniform.table_look(), uniform.plate_look());
+        assert!(uniform.plate_look().is_none());
+        assert_eq!((spread(&table), spread(&plate)), (0, 0));
+        let (g_table, g_plate) = render(mottled.table_look(), mottled.plate_look());
+        for (g, u) in [(&g_table, &table), (&g_plate, &plate)] {
+            assert!(spread(g) >= 3, "{g:?}");
+            // ±8 % of the display colour, through the camera's response: a few tens of levels.
+            let worst = g.iter().map(|v| (v - u[0]).abs()).max().unwrap();
+            assert!(worst <= 30, "{worst} off {}", u[0]);
+            assert!(
+                (mean(g) - u[0] as f32).abs() < 6.0,
+                "{} vs {}",
+                mean(g),
+                u[0]
+            );
+        }
+    }
+
+    #[test]
     fn edges_are_anti_aliased() {
         let pose = Pose::from_parts(Vec3::new(0.0, 0.0, 0.1), Rotation::from_rotation_z(0.3));
         let cube = Prim::new(
@@ -1009,6 +1114,7 @@ mod tests {
         let scene = Scene {
             prims: vec![cube],
             table: TableLook::plain(Vec3::splat(1.0)),
+            plate_look: None,
         };
         let frame = Renderer::new(100)
             .render(&scene, &looking_down(0.4), &lut())
@@ -1082,6 +1188,7 @@ mod tests {
         let scene = Scene {
             prims: vec![prim],
             table: TableLook::plain(Vec3::ONE),
+            plate_look: None,
         };
         let mut renderer = Renderer::new(100);
         renderer.render(&scene, &camera, &lut()).unwrap();
@@ -1131,6 +1238,7 @@ mod tests {
         let scene = Scene {
             prims: vec![low, tall, far],
             table: TableLook::plain(Vec3::ONE),
+            plate_look: None,
         };
         let mut renderer = Renderer::new(100);
         renderer.render(&scene, &looking_down(0.5), &lut()).unwrap();

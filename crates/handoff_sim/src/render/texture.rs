@@ -1,4 +1,5 @@
-//! Procedural table cloths: floral prints baked once into a prefiltered texture.
+//! Procedural table cloths baked once into prefiltered textures: floral prints, and the faint
+//! mottling of plain surfaces.
 //!
 //! A print is two layers of flowers on jittered grids; each flower is a petal-shaped radial
 //! function `r < R (0.35 + 0.65 |cos(n θ / 2)|)` around a small centre disc. Every texel averages
@@ -114,17 +115,56 @@ impl Level {
 pub(crate) fn floral(palette: FloralPalette) -> Arc<Texture> {
     static CACHE: [OnceLock<Arc<Texture>>; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
     CACHE[palette.cache_slot()]
-        .get_or_init(|| Arc::new(bake(palette)))
+        .get_or_init(|| Arc::new(bake(|x, y| print_color(palette, x, y))))
         .clone()
 }
 
-fn bake(palette: FloralPalette) -> Texture {
+/// A plain surface of display colour `color` whose brightness varies by up to `grain` (a
+/// fraction) in a static mottling ([`mottle`]); `salt` picks the pattern. Baked on first use of
+/// each (colour, grain, salt), then shared.
+pub(crate) fn mottled(color: [f32; 3], grain: f32, salt: u32) -> Arc<Texture> {
+    type Key = ([u32; 3], u32, u32);
+    static CACHE: std::sync::Mutex<Vec<(Key, Arc<Texture>)>> = std::sync::Mutex::new(Vec::new());
+    let key = (color.map(f32::to_bits), grain.to_bits(), salt);
+    // A poisoned cache only means another thread panicked while baking: its entries are whole.
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((_, texture)) = cache.iter().find(|(k, _)| *k == key) {
+        return texture.clone();
+    }
+    let base = Vec3::from(color);
+    let texture = Arc::new(bake(|x, y| base * (1.0 + grain * mottle(x, y, salt))));
+    cache.push((key, texture.clone()));
+    texture
+}
+
+/// A smooth pseudo-random field in [-1, 1] over the table: value noise at two scales (4 cm and
+/// 1.3 cm cells, weighted 0.65 / 0.35).
+pub(crate) fn mottle(x: f32, y: f32, salt: u32) -> f32 {
+    0.65 * value_noise(x / 0.04, y / 0.04, salt)
+        + 0.35 * value_noise(x / 0.013, y / 0.013, salt ^ 0x6d2b)
+}
+
+/// Value noise: pseudo-random values in [-1, 1] at integer lattice points, blended with a
+/// smoothstep between them.
+fn value_noise(x: f32, y: f32, salt: u32) -> f32 {
+    let (fx, fy) = (x.floor(), y.floor());
+    let (i, j) = (fx as i32, fy as i32);
+    let smooth = |t: f32| t * t * (3.0 - 2.0 * t);
+    let (u, v) = (smooth(x - fx), smooth(y - fy));
+    let at = |di: i32, dj: i32| 2.0 * unit(hash(i + di, j + dj, salt), 0) - 1.0;
+    let near = at(0, 0) + (at(1, 0) - at(0, 0)) * u;
+    let far = at(0, 1) + (at(1, 1) - at(0, 1)) * u;
+    near + (far - near) * v
+}
+
+/// Bakes the display-referred colour function `color(x, y)` of the table into a texture.
+fn bake(color: impl Fn(f32, f32) -> Vec3) -> Texture {
     // An even side (a multiple of 2^LEVELS) so every level covers the same square.
     let side = ((2.0 * HALF_EXTENT_M / TEXEL_M) as usize).next_multiple_of(1 << LEVELS);
     let mut texels = Vec::with_capacity(side * side);
     for i in 0..side {
         for j in 0..side {
-            texels.push(encode(texel(palette, i, j)));
+            texels.push(encode(texel(&color, i, j)));
         }
     }
     let mut levels = vec![Level {
@@ -139,13 +179,13 @@ fn bake(palette: FloralPalette) -> Texture {
     Texture { levels }
 }
 
-fn texel(palette: FloralPalette, i: usize, j: usize) -> Vec3 {
+fn texel(color: &impl Fn(f32, f32) -> Vec3, i: usize, j: usize) -> Vec3 {
     let mut sum = Vec3::ZERO;
     for sj in 0..3 {
         for si in 0..3 {
             let x = (i as f32 + (si as f32 + 0.5) / 3.0) * TEXEL_M - HALF_EXTENT_M;
             let y = (j as f32 + (sj as f32 + 0.5) / 3.0) * TEXEL_M - HALF_EXTENT_M;
-            sum += srgb_to_linear(print_color(palette, x, y));
+            sum += srgb_to_linear(color(x, y));
         }
     }
     sum / 9.0
