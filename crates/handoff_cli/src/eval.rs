@@ -22,7 +22,7 @@ pub struct Args {
     /// Seed of the evaluation episodes.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Output folder for `rollouts.json` and GIFs (default: `<policy>/eval`).
+    /// Output folder for `rollouts.json`, GIFs and action traces (default: `<policy>/eval`).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Replace an earlier evaluation in the output folder.
@@ -30,7 +30,7 @@ pub struct Args {
     overwrite: bool,
 }
 
-/// Rolls out, writes records and GIFs, prints success rate ± standard error per variant.
+/// Rolls out, writes records, GIFs and action traces, prints success rate ± standard error per variant.
 pub fn run(args: Args) -> Result<()> {
     let mut catalog = Catalog::builtin()?;
     let task_name = catalog.resolve(&args.task, Path::new(""))?;
