@@ -1,5 +1,5 @@
-//! Success rates over trials: the statistic every table of the experiment and `handoff eval`
-//! reports.
+//! Success rates over trials, the statistic every table of the experiment and `handoff eval`
+//! reports, and the difference of two methods' rates over the starts they share.
 use serde::Serialize;
 
 /// Success rate and standard error over a set of trials, in percent.
@@ -38,17 +38,26 @@ impl Rate {
     pub fn text(&self) -> String {
         format!("{:.1} ± {:.1}", self.mean_pct, self.stderr_pct)
     }
+}
 
-    /// `self − other` with its 95 % interval (normal approximation over independent trials:
-    /// `± 1.96 · sqrt(s.e.₁² + s.e.₂²)`).
-    pub fn minus(&self, other: &Rate) -> Difference {
-        let half = 1.96 * self.stderr_pct.hypot(other.stderr_pct);
-        let points = self.mean_pct - other.mean_pct;
-        Difference {
-            points,
-            low: points - half,
-            high: points + half,
-        }
+/// `a − b` in points over paired starts, with its 95 % interval: `pairs[k]` holds the two
+/// methods' success fractions over the variants start k was tried in. An evaluation replays
+/// the same starts in every variant and for every method, so the starts are the independent
+/// samples and the interval is `± 1.96 · sd(a_k − b_k) / √n` (infinite below two starts).
+pub fn paired_difference(pairs: &[(f64, f64)]) -> Difference {
+    let n = pairs.len() as f64;
+    let diffs: Vec<f64> = pairs.iter().map(|(a, b)| 100.0 * (a - b)).collect();
+    let points = diffs.iter().sum::<f64>() / n.max(1.0);
+    let half = if pairs.len() < 2 {
+        f64::INFINITY
+    } else {
+        let var = diffs.iter().map(|d| (d - points).powi(2)).sum::<f64>() / (n - 1.0);
+        1.96 * (var / n).sqrt()
+    };
+    Difference {
+        points,
+        low: points - half,
+        high: points + half,
     }
 }
 
@@ -96,26 +105,20 @@ mod tests {
     }
 
     #[test]
-    fn the_difference_interval_is_1_96_combined_standard_errors() {
-        // 30 of 100 against 10 of 100: s.e. sqrt(.3·.7/100) = 4.583 and sqrt(.1·.9/100) = 3.0,
-        // combined 5.477, half width 10.735.
-        let a = Rate::of((0..100).map(|i| i < 30));
-        let b = Rate::of((0..100).map(|i| i < 10));
-        let d = a.minus(&b);
-        assert!((d.points - 20.0).abs() < 1e-9);
+    fn the_paired_interval_is_1_96_standard_errors_of_the_per_start_differences() {
+        // Differences 50, 0, 50, 100 points: mean 50, sample sd 40.825, s.e. 20.412, half 40.008.
+        let d = paired_difference(&[(1.0, 0.5), (0.5, 0.5), (0.5, 0.0), (1.0, 0.0)]);
+        assert!((d.points - 50.0).abs() < 1e-9);
         assert!(
-            (d.low - 9.265).abs() < 1e-3 && (d.high - 30.735).abs() < 1e-3,
+            (d.low - 9.992).abs() < 1e-3 && (d.high - 90.008).abs() < 1e-3,
             "{d:?}"
         );
         assert!(d.excludes_zero());
-        assert_eq!(
-            d.text(),
-            "+20.0 points, 95 % interval [+9.3, +30.7] (excludes zero)"
-        );
-        let close = Rate::of((0..20).map(|i| i < 11)).minus(&Rate::of((0..20).map(|i| i < 9)));
-        assert!(!close.excludes_zero());
-        // Two certain outcomes: no spread, the interval is the point.
-        let sure = Rate::of([true; 5].into_iter()).minus(&Rate::of([false; 5].into_iter()));
-        assert_eq!((sure.low, sure.high), (100.0, 100.0));
+        // The same difference at every start: no spread, the interval is the point.
+        let same = paired_difference(&[(0.5, 0.25); 3]);
+        assert_eq!((same.low, same.high), (25.0, 25.0));
+        // One start says nothing about the spread.
+        let one = paired_difference(&[(1.0, 0.0)]);
+        assert!(!one.excludes_zero() && one.points == 100.0);
     }
 }

@@ -8,6 +8,7 @@ use crate::error::{ExperimentError, Result};
 use crate::eval::PolicyRollout;
 use crate::layout::ExperimentDir;
 use crate::method::{Images, Method};
+use crate::rate::paired_difference;
 pub use crate::rate::Rate;
 use handoff_learn::plot::{BarSeries, Bars, Chart, Marks, PALETTE};
 use serde::{Deserialize, Serialize};
@@ -77,6 +78,10 @@ pub struct TaskTable {
     /// (environment generalization), or every variant when the robot demos did only a subtask
     /// (task generalization: the whole task is new to them).
     pub out_of_distribution: Vec<Rate>,
+    /// One per method: for each start (episode seed) of the pooled rollouts, the fraction of its
+    /// rollouts that succeeded, by seed (what [`comparisons`] pairs).
+    #[serde(skip)]
+    pub out_of_distribution_by_start: Vec<Vec<(u64, f64)>>,
 }
 
 impl TaskTable {
@@ -126,6 +131,10 @@ pub fn task_table(
         })
         .collect();
     let out_of_distribution = methods.iter().map(|&m| of(m, &new_to_robot)).collect();
+    let out_of_distribution_by_start = methods
+        .iter()
+        .map(|&m| by_start(of_method(m).filter(|r| new_to_robot(&r.variant))))
+        .collect();
     TaskTable {
         task: task.into(),
         robot_variant: robot_variant.into(),
@@ -133,7 +142,30 @@ pub fn task_table(
         robot_subtask,
         rows,
         out_of_distribution,
+        out_of_distribution_by_start,
     }
+}
+
+/// Per episode seed (ascending), the fraction of `records` with that seed that succeeded.
+fn by_start<'a>(records: impl Iterator<Item = &'a RolloutRecord>) -> Vec<(u64, f64)> {
+    let mut counts: BTreeMap<u64, (usize, usize)> = BTreeMap::new();
+    for r in records {
+        let (n, k) = counts.entry(r.seed).or_default();
+        *n += 1;
+        *k += usize::from(r.success);
+    }
+    counts
+        .into_iter()
+        .map(|(seed, (n, k))| (seed, k as f64 / n as f64))
+        .collect()
+}
+
+/// The starts two methods share, as (first's fraction, second's fraction) pairs.
+fn paired_starts(a: &[(u64, f64)], b: &[(u64, f64)]) -> Vec<(f64, f64)> {
+    let b: BTreeMap<u64, f64> = b.iter().copied().collect();
+    a.iter()
+        .filter_map(|(seed, fa)| Some((*fa, *b.get(seed)?)))
+        .collect()
 }
 
 /// Label quality of one inverse model, as the labeling stage measured it.
@@ -281,22 +313,28 @@ fn best(rates: &[Rate]) -> f64 {
     }
 }
 
-/// The paper-style comparison lines: ours against each other method on out-of-distribution variants.
+/// The paper-style comparison lines: ours against each other method on out-of-distribution
+/// variants, the interval over the starts both were evaluated from ([`paired_difference`]).
 pub fn comparisons(table: &TaskTable) -> Vec<String> {
     let Some(ours) = table.methods.iter().position(|m| *m == Method::Ours) else {
         return vec![];
     };
     let o = table.out_of_distribution[ours];
-    table
-        .methods
-        .iter()
-        .zip(&table.out_of_distribution)
-        .filter(|(m, _)| **m != Method::Ours)
-        .map(|(m, r)| {
+    let starts = |i: usize| {
+        table
+            .out_of_distribution_by_start
+            .get(i)
+            .map_or(&[][..], Vec::as_slice)
+    };
+    (0..table.methods.len())
+        .filter(|&i| i != ours)
+        .map(|i| {
+            let (m, r) = (table.methods[i], table.out_of_distribution[i]);
+            let d = paired_difference(&paired_starts(starts(ours), starts(i)));
             format!(
                 "ours − {}: {} ({:.1} vs {:.1})",
                 m.label(),
-                o.minus(r).text(),
+                d.text(),
                 o.mean_pct,
                 r.mean_pct
             )
