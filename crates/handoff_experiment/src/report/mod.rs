@@ -330,11 +330,12 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
         .filter(|&i| i != ours)
         .map(|i| {
             let (m, r) = (table.methods[i], table.out_of_distribution[i]);
-            let d = paired_difference(&paired_starts(starts(ours), starts(i)));
+            let pairs = paired_starts(starts(ours), starts(i));
             format!(
-                "ours − {}: {} ({:.1} vs {:.1})",
+                "ours − {}: {} over {} starts ({:.1} vs {:.1})",
                 m.label(),
-                d.text(),
+                paired_difference(&pairs).text(),
+                pairs.len(),
                 o.mean_pct,
                 r.mean_pct
             )
@@ -683,6 +684,43 @@ mod tests {
             "{md}"
         );
         assert!(comparisons(&t)[0].starts_with("ours − robot: +25.0 points"));
+    }
+
+    #[test]
+    fn comparisons_pair_the_methods_start_by_start() {
+        let at = |method, variant: &str, seed, success| RolloutRecord {
+            seed,
+            ..rec(method, variant, success)
+        };
+        // Per start, ours − robot over the new variants: 0, +100, 0 (start 9 only ours tried).
+        let records = vec![
+            at(Method::Robot, "new", 1, true),
+            at(Method::Robot, "new", 2, false),
+            at(Method::Robot, "new", 3, false),
+            at(Method::Robot, "base", 2, true),
+            at(Method::Ours, "new", 1, true),
+            at(Method::Ours, "new", 2, true),
+            at(Method::Ours, "new", 3, false),
+            at(Method::Ours, "new", 9, true),
+        ];
+        let variants = vec!["base".to_string(), "new".to_string()];
+        let t = task_table(
+            "t",
+            "base",
+            None,
+            &variants,
+            &[Method::Robot, Method::Ours],
+            &records,
+        );
+        assert_eq!(
+            t.out_of_distribution_by_start[1],
+            vec![(1, 1.0), (2, 1.0), (3, 0.0), (9, 1.0)]
+        );
+        // Mean +33.3, sd 57.7, s.e. 33.3, half width 65.3.
+        assert_eq!(
+            comparisons(&t),
+            vec!["ours − robot: +33.3 points, 95 % interval [-32.0, +98.7] (includes zero) over 3 starts (75.0 vs 33.3)"]
+        );
     }
 
     #[test]
