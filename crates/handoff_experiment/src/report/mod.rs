@@ -650,6 +650,13 @@ mod tests {
         assert_eq!(env_gen.out_of_distribution[0].n, 0);
     }
 
+    /// The environment-generalization table of robot-only and ours, robot demos in "base".
+    fn robot_and_ours(variants: &[&str], records: &[RolloutRecord]) -> TaskTable {
+        let variants: Vec<String> = variants.iter().map(|v| v.to_string()).collect();
+        let methods = [Method::Robot, Method::Ours];
+        task_table("t", "base", None, &variants, &methods, records)
+    }
+
     #[test]
     fn table_is_computed_from_records() {
         let records = vec![
@@ -664,15 +671,7 @@ mod tests {
             rec(Method::Ours, "other", true),
             rec(Method::Ours, "other", false),
         ];
-        let variants = vec!["base".to_string(), "new".to_string(), "other".to_string()];
-        let t = task_table(
-            "t",
-            "base",
-            None,
-            &variants,
-            &[Method::Robot, Method::Ours],
-            &records,
-        );
+        let t = robot_and_ours(&["base", "new", "other"], &records);
         assert_eq!(t.rows[0].1[0].mean_pct, 100.0);
         assert_eq!(t.rows[1].1[0].mean_pct, 50.0);
         assert_eq!(t.rows[2].1[0].n, 0);
@@ -703,15 +702,7 @@ mod tests {
             at(Method::Ours, "new", 3, false),
             at(Method::Ours, "new", 9, true),
         ];
-        let variants = vec!["base".to_string(), "new".to_string()];
-        let t = task_table(
-            "t",
-            "base",
-            None,
-            &variants,
-            &[Method::Robot, Method::Ours],
-            &records,
-        );
+        let t = robot_and_ours(&["base", "new"], &records);
         assert_eq!(
             t.out_of_distribution_by_start[1],
             vec![(1, 1.0), (2, 1.0), (3, 0.0), (9, 1.0)]
