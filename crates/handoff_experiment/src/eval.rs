@@ -100,6 +100,7 @@ pub fn rollouts(
         eprintln!("warning: {warning}");
     }
     let seeds = spec.seeds();
+    let names = task.action_space.names();
     let mut records = vec![];
     for variant in &spec.variants {
         let mut env = SimEnv::new(task, variant, Embodiment::Robot)?;
@@ -109,7 +110,6 @@ pub fn rollouts(
             let (gif, action_trace) = match (&r.frames, kept.first(r.success)) {
                 (Some(frames), true) => {
                     let gif = write_gif(eval_dir, root, variant, &r, frames)?;
-                    let names = task.action_space.names();
                     let trace = write_action_trace(eval_dir, root, variant, &r, &names)?;
                     (Some(gif), Some(trace))
                 }

@@ -290,12 +290,8 @@ impl SimEnv {
             let [x, y] = plate.center_m;
             let world_from_plate = Pose::from_translation(Vec3::new(x, y, 0.5 * plate.thickness_m));
             let color = Vec3::from(plate.color);
-            let prim = Prim::new(plate.shape(), &world_from_plate, color, false).without_shadow();
-            prims.push(if self.plate_look.is_some() {
-                prim.textured()
-            } else {
-                prim
-            });
+            let prim = Prim::new(plate.shape(), &world_from_plate, color, false);
+            prims.push(prim.without_shadow().textured());
         }
         let [finger, thumb] = self.physics.world_from_fingers();
         push_parts(&mut prims, &self.hand.palm, self.physics.world_from_wrist());

@@ -320,17 +320,12 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
         return vec![];
     };
     let o = table.out_of_distribution[ours];
-    let starts = |i: usize| {
-        table
-            .out_of_distribution_by_start
-            .get(i)
-            .map_or(&[][..], Vec::as_slice)
-    };
+    let starts = &table.out_of_distribution_by_start;
     (0..table.methods.len())
         .filter(|&i| i != ours)
         .map(|i| {
             let (m, r) = (table.methods[i], table.out_of_distribution[i]);
-            let pairs = paired_starts(starts(ours), starts(i));
+            let pairs = paired_starts(&starts[ours], &starts[i]);
             format!(
                 "ours − {}: {} over {} starts ({:.1} vs {:.1})",
                 m.label(),

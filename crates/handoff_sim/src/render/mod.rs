@@ -51,7 +51,8 @@ pub(crate) struct Prim {
     hand: bool,
     /// Whether the primitive casts shadows.
     casts_shadow: bool,
-    /// Whether its colour comes from the scene's [`Scene::plate_look`] instead of `color`.
+    /// Whether its colour comes from the scene's [`Scene::plate_look`], where the scene has
+    /// one, instead of `color`.
     textured: bool,
 }
 
@@ -73,7 +74,8 @@ impl Prim {
         }
     }
 
-    /// The same primitive, coloured by the scene's [`Scene::plate_look`] where it is hit.
+    /// The same primitive, coloured by the scene's [`Scene::plate_look`] (when the scene has
+    /// one) where it is hit.
     pub fn textured(self) -> Prim {
         Prim {
             textured: true,
@@ -297,11 +299,8 @@ impl Background {
     /// How the renderer draws this background's plate, when it has a mottled one (a uniform
     /// plate takes its primitive's colour).
     pub(crate) fn plate_look(&self) -> Option<Arc<Texture>> {
-        let plate = self.plate()?;
-        match plain_look(plate.color, plate.grain, PLATE_SALT) {
-            TableLook::Textured(texture) => Some(texture),
-            TableLook::Plain(_) => None,
-        }
+        let plate = self.plate().filter(|p| p.grain > 0.0)?;
+        Some(texture::mottled(plate.color, plate.grain, PLATE_SALT))
     }
 }
 
@@ -1049,14 +1048,10 @@ mod tests {
                 Vec3::new(0.2, 0.6, 0.25),
                 false,
             )
-            .without_shadow();
-            let prims = vec![if plate.is_some() {
-                plate_prim.textured()
-            } else {
-                plate_prim
-            }];
+            .without_shadow()
+            .textured();
             let scene = Scene {
-                prims,
+                prims: vec![plate_prim],
                 table,
                 plate_look: plate,
             };
