@@ -14,7 +14,8 @@ mod translate;
 use clap::{Parser, Subcommand};
 
 /// mimalloc reuses the large per-call buffers of the networks that glibc hands out as fresh
-/// mmap'd pages; training the cpu presets runs 11–15 % faster with it (`scripts/bench_train.sh`).
+/// mmap'd pages; training the cpu presets runs 11–15 % faster with it (`scripts/bench_train.sh`),
+/// and [`handoff_learn::keep_freed_memory`] keeps it from returning them to the OS between steps.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -56,6 +57,7 @@ enum Command {
 
 fn main() -> anyhow::Result<()> {
     restore_default_sigpipe();
+    handoff_learn::keep_freed_memory();
     match Cli::parse().command {
         Command::Collect(args) => collect::run(args),
         Command::Show(args) => show::run(args),

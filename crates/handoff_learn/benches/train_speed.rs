@@ -145,6 +145,8 @@ fn wanted(net: &str) -> bool {
 }
 
 fn main() {
+    #[cfg(feature = "mimalloc")]
+    handoff_learn::keep_freed_memory();
     let steps = std::env::var("BENCH_STEPS")
         .ok()
         .and_then(|s| s.parse().ok())

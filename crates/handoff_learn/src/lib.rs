@@ -53,6 +53,23 @@ pub mod train;
 pub mod training_data;
 pub mod weights;
 
+/// Makes mimalloc, the global allocator of the `handoff` binary and the benchmarks, keep the
+/// memory a training step frees for the next step instead of returning it to the OS after 1 s
+/// (its default; a paper-size policy step at batch 64 takes longer than that): otherwise every
+/// step page-faults and zeroes its tens of MB of activations again, about 600 faults a step.
+#[cfg(feature = "mimalloc")]
+pub fn keep_freed_memory() {
+    /// `mi_option_purge_delay` in the `mimalloc.h` of mimalloc v3, which libmimalloc-sys 0.1.49
+    /// (pinned in Cargo.lock) builds.
+    const PURGE_DELAY: core::ffi::c_int = 15;
+    extern "C" {
+        fn mi_option_set(option: core::ffi::c_int, value: core::ffi::c_long);
+    }
+    // SAFETY: mi_option_set stores one option value (-1: never purge); mimalloc is linked in
+    // whenever this feature is on.
+    unsafe { mi_option_set(PURGE_DELAY, -1) }
+}
+
 pub use bc::train_bc;
 pub use config::{
     BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, Memory, NetworkSizes, Preset,

@@ -287,7 +287,58 @@ fn conv2d_gradients_match_finite_differences() {
     }
 }
 
-/// Batch norm with batch statistics, in f64: `[batch, channels, plane]`.
+/// Convolutions of 16 or more input channels over more than one sample run as one GEMM per
+/// kernel tap on phase planes of the input (no im2col): the encoders' stride-1 and stride-2
+/// layers, and padded, rectangular, stride-3 and uneven ones whose phases differ in size.
+#[test]
+fn shifted_gemm_convolutions_and_their_gradients_match_the_definition() {
+    let cases = [
+        Conv::new(3, 16, [24, 24], 16, [3, 3]),
+        Conv::new(2, 16, [49, 49], 8, [3, 3]).stride([2, 2]),
+        Conv::new(2, 17, [12, 15], 5, [3, 2])
+            .stride([1, 2])
+            .padding([(1, 2), (0, 1)]),
+        Conv::new(3, 16, [13, 11], 4, [4, 5])
+            .stride([3, 2])
+            .padding([(2, 0), (2, 2)]),
+        Conv::new(2, 20, [10, 9], 3, [1, 1]).stride([2, 1]),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for case in cases {
+        check_against_definition(&case, &mut rng);
+    }
+}
+
+/// The output and both gradients of `case` on random data, on the training device, against the
+/// definition (tolerance 1e-4).
+fn check_against_definition(case: &Conv, rng: &mut ChaCha8Rng) {
+    let device = training_device();
+    let [x, w, b, r] = random_problem(case, rng);
+    let [h, wd] = case.hw;
+    let [oh, ow] = case.out();
+    let xt = tensor(&x, [case.batch, case.c_in, h, wd], &device).require_grad();
+    let wt = tensor(&w, case.weight_shape(), &device).require_grad();
+    let y = conv2d(
+        xt.clone(),
+        wt.clone(),
+        Some(tensor(&b, [case.c_out], &device)),
+        case.options(),
+    );
+    assert_eq!(y.dims(), [case.batch, case.c_out, oh, ow], "{case:?}");
+    assert_close(
+        &values(y.clone()),
+        &case.reference(&x, &w, &b),
+        1e-4,
+        &format!("y {case:?}"),
+    );
+    let loss = (y * tensor(&r, [case.batch, case.c_out, oh, ow], &device)).sum();
+    let grads = loss.backward();
+    let (dx, dw) = case.reference_gradients(&x, &w, &r);
+    let grad = |t: &Tensor<4>| values(t.grad(&grads).expect("gradient"));
+    assert_close(&grad(&xt), &dx, 1e-4, &format!("dx {case:?}"));
+    assert_close(&grad(&wt), &dw, 1e-4, &format!("dw {case:?}"));
+}
+
 /// Convolutions whose im2col matrix is over 2^20 elements run one band of output rows at a
 /// time: a CycleGAN-like 7 × 7 layer at 100 × 100, and a padded, strided, grouped one whose
 /// last band is short.
@@ -303,36 +354,14 @@ fn banded_convolutions_and_their_gradients_match_the_definition() {
         },
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let device = training_device();
     for case in cases {
         let [kh, kw] = case.kernel;
         assert!(case.c_in / case.groups * kh * kw * case.plane_out() > 1 << 20);
-        let [x, w, b, r] = random_problem(&case, &mut rng);
-        let [h, wd] = case.hw;
-        let [oh, ow] = case.out();
-        let xt = tensor(&x, [case.batch, case.c_in, h, wd], &device).require_grad();
-        let wt = tensor(&w, case.weight_shape(), &device).require_grad();
-        let y = conv2d(
-            xt.clone(),
-            wt.clone(),
-            Some(tensor(&b, [case.c_out], &device)),
-            case.options(),
-        );
-        assert_close(
-            &values(y.clone()),
-            &case.reference(&x, &w, &b),
-            1e-4,
-            &format!("y {case:?}"),
-        );
-        let loss = (y * tensor(&r, [case.batch, case.c_out, oh, ow], &device)).sum();
-        let grads = loss.backward();
-        let (dx, dw) = case.reference_gradients(&x, &w, &r);
-        let grad = |t: &Tensor<4>| values(t.grad(&grads).expect("gradient"));
-        assert_close(&grad(&xt), &dx, 1e-4, &format!("dx {case:?}"));
-        assert_close(&grad(&wt), &dw, 1e-4, &format!("dw {case:?}"));
+        check_against_definition(&case, &mut rng);
     }
 }
 
+/// Batch norm with batch statistics, in f64: `[batch, channels, plane]`.
 fn batch_norm_reference(
     x: &[f32],
     dims: [usize; 3],
