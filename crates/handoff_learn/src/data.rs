@@ -8,6 +8,7 @@ use handoff_vision::{prepare_into, prepare_pair_into, MaskSpec, Shift, ShiftSpec
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// One inverse-model transition: `(o_t, o_{t+1}) -> a_t`.
@@ -388,9 +389,11 @@ pub fn pair_tensor(
     let (h, w) = frame_hw(pairs.first().map(|p| p.0));
     let per = 6 * h * w;
     let mut buf = vec![0.0f32; pairs.len() * per];
-    for ((chunk, (a, b)), shift) in buf.chunks_mut(per).zip(pairs).zip(shifts) {
-        prepare_pair_into(a, b, mask, *shift, chunk);
-    }
+    // One sample per task on the training thread pool, which would otherwise wait.
+    buf.par_chunks_mut(per.max(1))
+        .zip(pairs)
+        .zip(shifts)
+        .for_each(|((chunk, (a, b)), shift)| prepare_pair_into(a, b, mask, *shift, chunk));
     Tensor::from_data(TensorData::new(buf, [pairs.len(), 6, h, w]), device)
 }
 
@@ -407,9 +410,10 @@ pub fn image_tensor(
     let (h, w) = frame_hw(frames.first().copied());
     let per = 3 * h * w;
     let mut buf = vec![0.0f32; frames.len() * per];
-    for ((chunk, frame), shift) in buf.chunks_mut(per).zip(frames).zip(shifts) {
-        prepare_into(frame, mask, *shift, chunk);
-    }
+    buf.par_chunks_mut(per.max(1))
+        .zip(frames)
+        .zip(shifts)
+        .for_each(|((chunk, frame), shift)| prepare_into(frame, mask, *shift, chunk));
     Tensor::from_data(TensorData::new(buf, [frames.len(), 3, h, w]), device)
 }
 

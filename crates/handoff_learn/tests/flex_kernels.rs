@@ -287,21 +287,25 @@ fn conv2d_gradients_match_finite_differences() {
     }
 }
 
-/// Convolutions of 16 or more input channels over more than one sample run as one GEMM per
-/// kernel tap on phase planes of the input (no im2col): the encoders' stride-1 and stride-2
-/// layers, and padded, rectangular, stride-3 and uneven ones whose phases differ in size.
+/// Convolutions of 16 or more input and output channels over more than one sample run as shifted
+/// GEMMs on phase planes of the input (no im2col): the encoders' stride-1 and stride-2 layers,
+/// padded, rectangular, stride-3 and uneven ones whose phases differ in size, and stride-1 ones
+/// padded by more than the kernel reaches (their input gradient is gathered from the padded
+/// output gradient).
 #[test]
 fn shifted_gemm_convolutions_and_their_gradients_match_the_definition() {
     let cases = [
         Conv::new(3, 16, [24, 24], 16, [3, 3]),
-        Conv::new(2, 16, [49, 49], 8, [3, 3]).stride([2, 2]),
-        Conv::new(2, 17, [12, 15], 5, [3, 2])
+        Conv::new(2, 16, [49, 49], 18, [3, 3]).stride([2, 2]),
+        Conv::new(2, 17, [12, 15], 16, [3, 2])
             .stride([1, 2])
             .padding([(1, 2), (0, 1)]),
-        Conv::new(3, 16, [13, 11], 4, [4, 5])
+        Conv::new(3, 16, [13, 11], 19, [4, 5])
             .stride([3, 2])
             .padding([(2, 0), (2, 2)]),
-        Conv::new(2, 20, [10, 9], 3, [1, 1]).stride([2, 1]),
+        Conv::new(2, 20, [10, 9], 16, [1, 1]).stride([2, 1]),
+        Conv::new(3, 16, [9, 12], 17, [3, 4]).padding([(4, 1), (0, 3)]),
+        Conv::new(2, 18, [7, 8], 16, [2, 3]).padding([(1, 0), (2, 2)]),
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     for case in cases {
