@@ -777,7 +777,7 @@ mod tests {
         let counts = Phase::ALL.map(count);
         assert_eq!(
             counts,
-            [4, 3, 1, 4, 10, 10],
+            [4, 3, 1, 4, 11, 11],
             "collect, idm + cyclegan, translate, label, bc, eval"
         );
         for job in &jobs {

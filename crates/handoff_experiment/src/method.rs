@@ -33,6 +33,9 @@ pub enum Method {
     /// Diagnostic: the masked human demos alone with the simulator's true actions and grasp
     /// states (against [`Method::HumanOnly`]: what the labels cost, apart from the person's style).
     HumanTrueLabels,
+    /// Diagnostic: [`Method::Ours`] with the human demos' labels at the person's own pace, as
+    /// the paper trains on them (what the BC config's `human_pace = "match_robot"` adds).
+    OursPersonPace,
 }
 
 /// Which images a network sees: the training config's mask, or none.
@@ -93,11 +96,13 @@ pub struct Recipe {
     /// Whether the method is a diagnostic the simulator's ground truth allows: reported in its
     /// own table, never in the paper's comparison.
     pub diagnostic: bool,
+    /// Whether the human demos' labels keep the person's pace whatever the BC config says.
+    pub person_pace: bool,
 }
 
 impl Method {
     /// Every method, in the report's column order.
-    pub const ALL: [Method; 10] = [
+    pub const ALL: [Method; 11] = [
         Method::Robot,
         Method::RobotPlay,
         Method::CycleGan,
@@ -108,6 +113,7 @@ impl Method {
         Method::RobotAllVariants,
         Method::HumanOnly,
         Method::HumanTrueLabels,
+        Method::OursPersonPace,
     ];
 
     /// The method's data sources and policy overrides.
@@ -123,6 +129,7 @@ impl Method {
             images,
             grasp_state,
             diagnostic: false,
+            person_pace: false,
         };
         let diagnostic = |key, label, sources| Recipe {
             diagnostic: true,
@@ -181,6 +188,14 @@ impl Method {
                 "human w/ true labels",
                 &[TrueLabeledHuman],
             ),
+            Method::OursPersonPace => Recipe {
+                person_pace: true,
+                ..diagnostic(
+                    "ours_person_pace",
+                    "ours, labels at the person's pace",
+                    &[RobotDemos, LabeledHuman(Masked)],
+                )
+            },
         }
     }
 

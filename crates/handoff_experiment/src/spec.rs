@@ -5,6 +5,7 @@ use crate::eval::EvalSpec;
 use crate::method::{Images, Method, Source};
 use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Embodiment, EpisodeKind};
+use handoff_learn::config::HumanPace;
 use handoff_learn::{BcTrainConfig, CycleGanTrainConfig, IdmTrainConfig, LearnError, MaskSpec};
 use handoff_sim::{Catalog, StyleGap};
 use serde::{Deserialize, Serialize};
@@ -300,6 +301,9 @@ impl Plan {
         let mut config = self.bc.clone();
         config.mask = mask(config.mask, recipe.images);
         config.network.grasp_state = recipe.grasp_state;
+        if recipe.person_pace {
+            config.human_pace = HumanPace::AsLabeled;
+        }
         config
     }
 }

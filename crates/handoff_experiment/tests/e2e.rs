@@ -37,7 +37,8 @@ fn toy_experiment_runs_end_to_end_and_caches() {
             Method::OursTrueLabels,
             Method::RobotAllVariants,
             Method::HumanOnly,
-            Method::HumanTrueLabels
+            Method::HumanTrueLabels,
+            Method::OursPersonPace
         ]
     );
     let rows = |t: &handoff_experiment::report::TaskTable| -> Vec<String> {

@@ -1,6 +1,6 @@
 //! Training the BC policy: Gaussian negative log-likelihood on robot and labeled human demos.
 use crate::config::BcTrainConfig;
-use crate::data::{batch_shifts, bc_samples, image_tensor, rows_tensor, BcSample};
+use crate::data::{batch_shifts, bc_samples_paced, image_tensor, rows_tensor, BcSample};
 use crate::error::Result;
 use crate::nets::bc::BcPolicyNet;
 use crate::preprocessing::Normalization;
@@ -60,7 +60,9 @@ pub fn train_bc(
         splits,
         shape,
         network,
-    } = run::prepare(config, datasets, out_dir, &opts, bc_samples)?;
+    } = run::prepare(config, datasets, out_dir, &opts, |ds, fraction, seed| {
+        bc_samples_paced(ds, fraction, seed, config.human_pace)
+    })?;
     let card = ModelCard {
         kind: ModelKind::BcPolicy,
         action_space: shape.action_space,

@@ -118,3 +118,23 @@ pub fn load<M: Module>(
         .map_err(|e| LearnError::weights(&optim_path, e))?;
     Ok((model, optim, state))
 }
+
+/// The weight average's file in a checkpoint folder (runs with `train.ema_decay`).
+const AVERAGE_FILE: &str = "ema.bpk";
+
+/// Writes the weight average into the checkpoint folder being staged.
+pub fn save_average<M: Module>(dir: &Path, average: &M) -> Result<()> {
+    let path = dir.join(AVERAGE_FILE);
+    average
+        .clone()
+        .save_file(&path)
+        .map_err(|e| LearnError::weights(&path, e))
+}
+
+/// Loads the weight average of `run`'s checkpoint into `model` (inference weights).
+pub fn load_average<M: Module>(run: &RunDir, model: M) -> Result<M> {
+    let path = run.checkpoint().dir().join(AVERAGE_FILE);
+    model
+        .try_load_file(&path)
+        .map_err(|e| LearnError::weights(&path, e))
+}

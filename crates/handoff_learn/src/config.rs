@@ -40,6 +40,12 @@ pub struct TrainConfig {
     /// (the CycleGAN reference: 0.5); none: constant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub decay_fraction: Option<f32>,
+    /// Decay of an exponential moving average of the weights (batch-norm statistics included,
+    /// warmed up as `min(decay, (1 + t) / (10 + t))` after step `t`: [`crate::ema`]), updated
+    /// after every step; validation and the saved model use the average, and the checkpoint
+    /// keeps it beside the training weights. None: the last step's weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ema_decay: Option<f32>,
 }
 
 impl TrainConfig {
@@ -66,6 +72,13 @@ impl TrainConfig {
                 f.is_finite() && (0.0..=1.0).contains(&f),
                 "train.decay_fraction",
                 "must be within [0, 1]",
+            )?;
+        }
+        if let Some(d) = self.ema_decay {
+            check(
+                d.is_finite() && (0.0..1.0).contains(&d),
+                "train.ema_decay",
+                "must be within [0, 1)",
             )?;
         }
         check(self.steps >= 1, "train.steps", "must be at least 1")?;
@@ -209,6 +222,31 @@ pub struct TrainFileConfig<N> {
     pub mask: MaskSpec,
     /// Random-shift augmentation.
     pub shift: ShiftSpec,
+    /// How the human demos' labeled motion is paced against the robot demos' (BC only).
+    #[serde(default, skip_serializing_if = "HumanPace::is_as_labeled")]
+    pub human_pace: HumanPace,
+}
+
+/// How a BC policy takes the pace of the labeled human demos.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HumanPace {
+    /// The labels as the inverse model inferred them (the paper's method).
+    #[default]
+    AsLabeled,
+    /// Each human demo's motion labels (translation and rotation) scaled by one factor, so that
+    /// their mean speed over moving steps is the robot demos' (clamped to the action range): a
+    /// person moving at half the robot expert's pace otherwise teaches the policy half-speed
+    /// moves wherever the image does not tell the two apart, and an episode whose labels the
+    /// inverse model shrank (a uniform surface shows little motion) is brought back with it
+    /// ([`crate::data::Pacing`]).
+    MatchRobot,
+}
+
+impl HumanPace {
+    fn is_as_labeled(&self) -> bool {
+        *self == HumanPace::AsLabeled
+    }
 }
 
 /// Everything needed to train an inverse model (`configs/idm/*.toml`).
@@ -240,6 +278,11 @@ pub trait NetworkSizes: Clone + std::fmt::Debug + PartialEq + Serialize + Deseri
     /// The smallest batch the network trains on (batch norm needs two samples).
     fn min_batch() -> usize {
         2
+    }
+
+    /// Whether the network trains on labeled human demos (the BC policy).
+    fn trains_on_labels() -> bool {
+        false
     }
 
     /// Initializes every weight as a pure function of `seed`.
@@ -311,6 +354,10 @@ impl NetworkSizes for BcSizes {
         "configs/bc (preset)"
     }
 
+    fn trains_on_labels() -> bool {
+        true
+    }
+
     fn validate(&self) -> Result<()> {
         self.encoder.validate_at("network.encoder")?;
         check(self.head >= 1, "network.head", "must be at least 1")
@@ -376,7 +423,11 @@ impl<N: NetworkSizes> TrainFileConfig<N> {
         self.train.validate(N::min_batch())?;
         self.mask.validated()?;
         self.shift.validated()?;
-        Ok(())
+        check(
+            self.human_pace.is_as_labeled() || N::trains_on_labels(),
+            "human_pace",
+            "only a BC policy trains on the human demos' labels",
+        )
     }
 
     /// The resolved network for the data's image size and action dimension.
@@ -461,5 +512,13 @@ mod tests {
         bad.train.batch_size = 1;
         let err = bad.validate().unwrap_err().to_string();
         assert!(err.contains("train.batch_size"), "{err}");
+        let mut idm = IdmTrainConfig::preset(Preset::Cpu).unwrap();
+        idm.human_pace = HumanPace::MatchRobot;
+        let err = idm.validate().unwrap_err().to_string();
+        assert!(err.contains("human_pace"), "{err}");
+        let mut ema = BcTrainConfig::preset(Preset::Cpu).unwrap();
+        ema.train.ema_decay = Some(1.0);
+        let err = ema.validate().unwrap_err().to_string();
+        assert!(err.contains("train.ema_decay"), "{err}");
     }
 }

@@ -1,9 +1,10 @@
 //! Training samples assembled from datasets (frames stay `u8` in memory, borrowed), the split
 //! by episode, and batch tensors (mask + normalize + shift per batch).
+use crate::config::HumanPace;
 use crate::error::{LearnError, Result};
 use burn::prelude::*;
 use handoff_core::seed::{derive_seed, SeedStream};
-use handoff_core::{ActionSpace, Dataset, Frame};
+use handoff_core::{ActionSpace, Dataset, Embodiment, EpisodeKind, Frame};
 use handoff_vision::{prepare_into, prepare_pair_into, MaskSpec, Shift, ShiftSpec};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -318,12 +319,39 @@ pub fn bc_samples<'a>(
     fraction: f32,
     seed: u64,
 ) -> Result<(Splits<BcSample<'a>>, DataShape)> {
+    bc_samples_paced(datasets, fraction, seed, HumanPace::AsLabeled)
+}
+
+/// [`bc_samples`] with the human demos' motion paced as `pace` says; the factors, or why none
+/// apply, are in [`Splits::warnings`].
+pub fn bc_samples_paced<'a>(
+    datasets: &[&'a Dataset],
+    fraction: f32,
+    seed: u64,
+    pace: HumanPace,
+) -> Result<(Splits<BcSample<'a>>, DataShape)> {
     let shape = data_shape(datasets)?;
+    let any_human = datasets.iter().any(|d| is_human(d));
+    let (pacing, note) = match pace {
+        HumanPace::AsLabeled => (None, None),
+        HumanPace::MatchRobot if !any_human => (None, None),
+        HumanPace::MatchRobot => match Pacing::of(datasets) {
+            Some(pacing) => {
+                let note = pacing.describe();
+                (Some(pacing), note)
+            }
+            None => (None, Some(NO_PACE.to_string())),
+        },
+    };
     let (episodes, skipped) = per_episode(datasets, |d, e, ep| {
         let mut samples = Vec::new();
+        let factor = pacing.as_ref().and_then(|p| p.factor(d, e));
         for (t, step) in ep.steps.iter().enumerate() {
             let Some(action) = &step.action else { continue };
-            let action = checked_action(d, e, t, action, shape.action_space)?;
+            let mut action = checked_action(d, e, t, action, shape.action_space)?;
+            if let Some(factor) = factor {
+                scale_motion(&mut action, factor);
+            }
             let grasp_state = step.observation.grasp_state;
             if !grasp_state.is_finite() {
                 return Err(data_error(d, e, t, "grasp state is not finite".into()));
@@ -336,14 +364,105 @@ pub fn bc_samples<'a>(
         }
         Ok(samples)
     })?;
-    let splits = split(
+    let mut splits = split(
         episodes,
         skipped,
         fraction,
         seed,
         "labeled steps for training",
     )?;
+    splits.warnings.extend(note);
     Ok((splits, shape))
+}
+
+const NO_PACE: &str = "human_pace = \"match_robot\" left the labels as they are: it needs \
+    robot demos that move";
+
+/// Steps moving less than this (largest motion component, action units) do not count towards a
+/// demonstrator's pace: a squeeze or a pause is no slower a move, only none.
+const MOVING: f32 = 0.05;
+
+/// The robot demos' pace and, per human episode, the factor that brings its motion to it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pacing {
+    /// Mean speed (largest motion component) of the robot demos' moving steps.
+    pub robot_speed: f32,
+    /// `factors[d][e]`: what episode `e` of dataset `d` is multiplied by; none for robot data
+    /// and for a human episode without a moving step.
+    pub factors: Vec<Vec<Option<f32>>>,
+}
+
+impl Pacing {
+    /// The pacing of `datasets`: `None` without a moving robot demo step (robot play does not
+    /// count: its pace is the play generator's, not the expert's).
+    pub fn of(datasets: &[&Dataset]) -> Option<Pacing> {
+        let robot_demos = datasets
+            .iter()
+            .filter(|d| !is_human(d) && d.info.kind == EpisodeKind::Demo);
+        let robot_speed = mean_speed(robot_demos.flat_map(|d| d.episodes.iter()))?;
+        let factors = datasets
+            .iter()
+            .map(|d| {
+                let of = |e: &handoff_core::Episode| {
+                    mean_speed(std::iter::once(e)).map(|speed| robot_speed / speed)
+                };
+                match is_human(d) {
+                    true => d.episodes.iter().map(of).collect(),
+                    false => vec![None; d.episodes.len()],
+                }
+            })
+            .collect();
+        Some(Pacing {
+            robot_speed,
+            factors,
+        })
+    }
+
+    /// The factor of episode `e` of dataset `d`.
+    pub fn factor(&self, d: usize, e: usize) -> Option<f32> {
+        self.factors.get(d)?.get(e).copied().flatten()
+    }
+
+    /// What the run's summary says about it: `None` when no episode was scaled.
+    fn describe(&self) -> Option<String> {
+        let mut all: Vec<f32> = self.factors.iter().flatten().flatten().copied().collect();
+        all.sort_by(f32::total_cmp);
+        let (first, last) = (all.first()?, all.last()?);
+        Some(format!(
+            "human demos' motion labels scaled per episode to the robot demos' pace (mean speed \
+             of moving steps {:.2}): {} episodes, factors {first:.2}-{last:.2}, median {:.2}",
+            self.robot_speed,
+            all.len(),
+            all[all.len() / 2]
+        ))
+    }
+}
+
+/// Scales every motion component (all but the gripper, last) by `factor`, clamped to [-1, 1].
+fn scale_motion(action: &mut [f32], factor: f32) {
+    let motion = action.len().saturating_sub(1);
+    for v in &mut action[..motion] {
+        *v = (*v * factor).clamp(-1.0, 1.0);
+    }
+}
+
+fn is_human(d: &Dataset) -> bool {
+    d.info.embodiment == Embodiment::Human
+}
+
+/// Mean largest motion component over the labeled steps of `episodes` that move at least
+/// [`MOVING`]; `None` if none does.
+fn mean_speed<'a>(episodes: impl Iterator<Item = &'a handoff_core::Episode>) -> Option<f32> {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for action in episodes.flat_map(|e| e.steps.iter().filter_map(|s| s.action.as_ref())) {
+        let v = action.to_vec();
+        let speed = v[..v.len() - 1].iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        if speed.is_finite() && speed >= MOVING {
+            sum += speed as f64;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (sum / n as f64) as f32)
 }
 
 /// The samples of every episode that yields any, and how many episodes yield none.

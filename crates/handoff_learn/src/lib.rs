@@ -36,6 +36,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod cyclegan;
 pub mod data;
+pub mod ema;
 mod error;
 pub mod eval;
 pub mod idm;

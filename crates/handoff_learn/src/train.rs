@@ -2,11 +2,13 @@
 //!
 //! Each network implements [`TrainTask`] (its batch loss); [`train`] does the rest: seeded batch
 //! sampling, Adam (epsilon 1e-8 as in PyTorch), a progress bar, validation on held-out samples,
-//! `metrics.csv` and the loss curve ([`crate::metrics`]), checkpoints ([`crate::checkpoint`])
-//! and a clean stop on a NaN or infinite loss.
+//! `metrics.csv` and the loss curve ([`crate::metrics`]), checkpoints ([`crate::checkpoint`]),
+//! an optional moving average of the weights ([`crate::ema`], `train.ema_decay`) and a clean
+//! stop on a NaN or infinite loss.
 use crate::checkpoint::{self, LoopState};
 use crate::config::TrainConfig;
 use crate::data::Splits;
+use crate::ema::Ema;
 use crate::error::{LearnError, Result};
 use crate::metrics::{write_loss_plot, MetricsLog, MetricsRow};
 use crate::run_dir::RunDir;
@@ -105,6 +107,7 @@ pub fn train<T: TrainTask>(
     };
     let mut last_checkpoint = (step > 0).then_some(step);
     let mut last_val = None;
+    let mut ema = start_ema(&model, config, settings)?;
     while step < config.steps {
         let batch = sample_batch(&splits.train, config.batch_size, &mut rng);
         let (next, loss) = train_step(
@@ -120,11 +123,15 @@ pub fn train<T: TrainTask>(
         )?;
         model = next;
         step += 1;
+        ema = ema.map(|average| average.update(&model.valid(), step));
         window.add(loss, config.batch_size);
         bar.set_position(step as u64);
         bar.set_message(format!("loss {loss:.4}  {:.0} samples/s", window.rate()));
         if step % config.validate_every == 0 || step == config.steps {
-            last_val = validate(task, &model, &splits.val, config, &settings.device);
+            let shipped = ema
+                .as_ref()
+                .map_or_else(|| model.valid(), |e| e.model().clone());
+            last_val = validate(task, &shipped, &splits.val, config, &settings.device);
             metrics.append(&MetricsRow {
                 step,
                 train_loss: window.mean(),
@@ -136,6 +143,9 @@ pub fn train<T: TrainTask>(
         if step % config.checkpoint_every == 0 || step == config.steps {
             let state = LoopState::capture(step, &rng, window.loss_sum, window.steps);
             checkpoint::save(settings.run, &model, &optim, &state, &|dir| {
+                if let Some(average) = &ema {
+                    checkpoint::save_average(dir, average.model())?;
+                }
                 task.save_state(dir)
             })?;
             write_loss_plot(settings.run, &metrics)?;
@@ -144,7 +154,24 @@ pub fn train<T: TrainTask>(
     }
     bar.finish_and_clear();
     let report = report(&metrics, step, last_val, started)?;
-    Ok((model, report))
+    Ok((ema.map_or(model, Ema::into_model), report))
+}
+
+/// The weight average of a config with `ema_decay`: fresh from the initial weights, or, on
+/// resume, the one the checkpoint holds.
+fn start_ema<M: Module>(
+    model: &M,
+    config: &TrainConfig,
+    settings: &LoopSettings<'_>,
+) -> Result<Option<Ema<M>>> {
+    let Some(decay) = config.ema_decay else {
+        return Ok(None);
+    };
+    let average = match settings.resume {
+        true => checkpoint::load_average(settings.run, model.valid())?,
+        false => model.valid(),
+    };
+    Ok(Some(Ema::new(average, decay)))
 }
 
 /// The report from the last metrics row (the validation loss of a loop that ran no step is the
@@ -262,9 +289,10 @@ pub fn validation_samples(available: usize, batch_size: usize, validate_every: u
     available.min(MAX_VALIDATION_SAMPLES).min(budget)
 }
 
+/// `valid` is the model in inference mode (`valid()`, or the weight average).
 fn validate<T: TrainTask>(
     task: &T,
-    model: &T::Model,
+    valid: &T::Model,
     val: &[T::Sample],
     config: &TrainConfig,
     device: &Device,
@@ -272,7 +300,6 @@ fn validate<T: TrainTask>(
     if val.is_empty() {
         return None;
     }
-    let valid = model.valid();
     let inner = device.clone().inner();
     let batch_size = config.batch_size;
     let wanted = validation_samples(val.len(), batch_size, config.validate_every);
@@ -280,7 +307,7 @@ fn validate<T: TrainTask>(
     let picked: Vec<&T::Sample> = val.iter().step_by(stride).collect();
     let mut total = 0.0f64;
     for batch in picked.chunks(batch_size) {
-        let loss: f32 = task.batch_loss(&valid, batch, None, &inner).into_scalar();
+        let loss: f32 = task.batch_loss(valid, batch, None, &inner).into_scalar();
         total += loss as f64 * batch.len() as f64;
     }
     Some((total / picked.len() as f64) as f32)

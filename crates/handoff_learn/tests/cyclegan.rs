@@ -56,12 +56,14 @@ fn config(steps: usize) -> CycleGanTrainConfig {
             seed: 4,
             adam_beta1: Some(0.5),
             decay_fraction: Some(0.5),
+            ema_decay: None,
         },
         mask: MaskSpec::none(),
         shift: ShiftSpec {
             pad: 1,
             probability: 0.5,
         },
+        human_pace: Default::default(),
     }
 }
 

@@ -480,3 +480,77 @@ fn no_grasp_state_ablation_trains() {
     let card = ModelCard::read(&dir.path().join("ng"), ModelKind::BcPolicy).unwrap();
     assert!(!card.policy.unwrap().grasp_state);
 }
+
+#[test]
+fn a_weight_average_is_what_is_saved_and_resumes_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dataset(6, 20, 2, Embodiment::Robot, EpisodeKind::Demo);
+    let data = [InputDataset::new("memory/demos", demos)];
+    let mut config = bc_config(20);
+    config.train.ema_decay = Some(0.9);
+    let run = |name: &str, steps: Option<usize>, on_existing: OnExisting| {
+        let opts = RunOptions {
+            steps_override: steps,
+            on_existing,
+            ..quiet()
+        };
+        let path = dir.path().join(name);
+        train_bc(&config, &data, &path, opts).unwrap();
+        std::fs::read(RunDir::new(&path).weights()).unwrap()
+    };
+    let whole = run("whole", None, OnExisting::Refuse);
+    run("split", Some(10), OnExisting::Refuse);
+    let resumed = run("split", None, OnExisting::Resume);
+    assert!(whole == resumed, "the resumed average differs");
+    assert!(RunDir::new(dir.path().join("split"))
+        .checkpoint()
+        .dir()
+        .join("ema.bpk")
+        .exists());
+    // The last step's weights are not what the run saved.
+    let plain = dir.path().join("plain");
+    train_bc(&bc_config(20), &data, &plain, quiet()).unwrap();
+    assert!(std::fs::read(RunDir::new(&plain).weights()).unwrap() != whole);
+}
+
+#[test]
+fn matching_the_robot_pace_scales_each_human_demo_and_nothing_else() {
+    use handoff_learn::config::HumanPace;
+    use handoff_learn::data::{bc_samples_paced, Pacing};
+    // Robot demos at 0.8; human episodes at 0.4 and 0.2 (every third human step a pause, which
+    // is no slower a move and must not count), and one that never moves.
+    let with_actions = |embodiment: Embodiment, speeds: &[f32]| {
+        let mut d = dataset(speeds.len(), 6, 1, Embodiment::Robot, EpisodeKind::Demo);
+        d.info.embodiment = embodiment;
+        for (episode, &x) in d.episodes.iter_mut().zip(speeds) {
+            for (t, step) in episode.steps.iter_mut().enumerate() {
+                let human = embodiment == Embodiment::Human;
+                let x = if human && t % 3 == 0 { 0.0 } else { x };
+                step.action = Some(Action::position([x, -0.5 * x, 0.0], 1.0));
+            }
+        }
+        d
+    };
+    let robot = with_actions(Embodiment::Robot, &[0.8, 0.8]);
+    let human = with_actions(Embodiment::Human, &[0.4, 0.2, 0.0]);
+    let pacing = Pacing::of(&[&robot, &human]).unwrap();
+    assert!((pacing.robot_speed - 0.8).abs() < 1e-6);
+    assert_eq!(pacing.factor(0, 0), None);
+    assert!((pacing.factor(1, 0).unwrap() - 2.0).abs() < 1e-6);
+    assert!((pacing.factor(1, 1).unwrap() - 4.0).abs() < 1e-6);
+    assert_eq!(pacing.factor(1, 2), None);
+    let (splits, _) = bc_samples_paced(&[&robot, &human], 0.0, 0, HumanPace::MatchRobot).unwrap();
+    let note = splits.warnings.join(" ");
+    assert!(note.contains("2 episodes, factors 2.00-4.00"), "{note}");
+    // Robot motion as recorded; both people's at the robot's pace, pauses still pauses.
+    let xs: Vec<f32> = splits.train.iter().map(|s| s.action[0]).collect();
+    assert!(xs.iter().all(|&x| x == 0.8 || x == 0.0), "{xs:?}");
+    assert_eq!(xs.iter().filter(|&&x| x == 0.8).count(), 12 + 8);
+    // Without robot demos there is no pace to match: the labels stay, and the run says so.
+    let (alone, _) = bc_samples_paced(&[&human], 0.0, 0, HumanPace::MatchRobot).unwrap();
+    assert!(alone.train.iter().all(|s| s.action[0] <= 0.4));
+    assert!(alone.warnings.iter().any(|w| w.contains("left the labels")));
+    // Without human data there is nothing to say.
+    let (robot_only, _) = bc_samples_paced(&[&robot], 0.0, 0, HumanPace::MatchRobot).unwrap();
+    assert!(robot_only.warnings.is_empty());
+}

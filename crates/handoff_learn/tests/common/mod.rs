@@ -117,6 +117,7 @@ pub fn train_config(steps: usize) -> TrainConfig {
         seed: 3,
         adam_beta1: None,
         decay_fraction: None,
+        ema_decay: None,
     }
 }
 
@@ -138,6 +139,7 @@ pub fn idm_config(steps: usize) -> IdmTrainConfig {
             pad: 1,
             probability: 0.8,
         },
+        human_pace: Default::default(),
     }
 }
 
@@ -154,5 +156,6 @@ pub fn bc_config(steps: usize) -> BcTrainConfig {
             pad: 1,
             probability: 0.8,
         },
+        human_pace: Default::default(),
     }
 }

@@ -117,12 +117,14 @@ pub fn bc_config(steps: usize) -> BcTrainConfig {
             seed: 3,
             adam_beta1: None,
             decay_fraction: None,
+            ema_decay: None,
         },
         mask: MaskSpec { top_fraction: 0.25 },
         shift: ShiftSpec {
             pad: 1,
             probability: 0.8,
         },
+        human_pace: Default::default(),
     }
 }
 
