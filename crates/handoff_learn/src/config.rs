@@ -61,11 +61,7 @@ impl TrainConfig {
             format!("must be at least {min_batch} for this network"),
         )?;
         if let Some(b) = self.adam_beta1 {
-            check(
-                b.is_finite() && (0.0..1.0).contains(&b),
-                "train.adam_beta1",
-                "must be within [0, 1)",
-            )?;
+            check_below_one(b, "train.adam_beta1")?;
         }
         if let Some(f) = self.decay_fraction {
             check(
@@ -75,19 +71,10 @@ impl TrainConfig {
             )?;
         }
         if let Some(d) = self.ema_decay {
-            check(
-                d.is_finite() && (0.0..1.0).contains(&d),
-                "train.ema_decay",
-                "must be within [0, 1)",
-            )?;
+            check_below_one(d.into(), "train.ema_decay")?;
         }
         check(self.steps >= 1, "train.steps", "must be at least 1")?;
-        let f = self.validation_fraction;
-        check(
-            f.is_finite() && (0.0..1.0).contains(&f),
-            "train.validation_fraction",
-            "must be within [0, 1)",
-        )?;
+        check_below_one(self.validation_fraction.into(), "train.validation_fraction")?;
         check(
             self.validate_every >= 1,
             "train.validate_every",
@@ -434,6 +421,15 @@ impl<N: NetworkSizes> TrainFileConfig<N> {
     pub fn resolve(&self, image_size: [usize; 2], action_dim: usize) -> Result<N::Network> {
         self.network.resolve(image_size, action_dim)
     }
+}
+
+/// Refuses `value` unless it is finite and within [0, 1).
+fn check_below_one(value: f64, field: &str) -> Result<()> {
+    check(
+        value.is_finite() && (0.0..1.0).contains(&value),
+        field,
+        "must be within [0, 1)",
+    )
 }
 
 fn check(ok: bool, field: &str, reason: impl Into<String>) -> Result<()> {

@@ -455,8 +455,11 @@ fn is_human(d: &Dataset) -> bool {
 fn mean_speed<'a>(episodes: impl Iterator<Item = &'a handoff_core::Episode>) -> Option<f32> {
     let (mut sum, mut n) = (0.0f64, 0usize);
     for action in episodes.flat_map(|e| e.steps.iter().filter_map(|s| s.action.as_ref())) {
-        let v = action.to_vec();
-        let speed = v[..v.len() - 1].iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        let motion = action
+            .delta_position
+            .iter()
+            .chain(action.delta_rotation.iter().flatten());
+        let speed = motion.fold(0.0f32, |m, x| m.max(x.abs()));
         if speed.is_finite() && speed >= MOVING {
             sum += speed as f64;
             n += 1;
