@@ -343,13 +343,33 @@ fn check_against_definition(case: &Conv, rng: &mut ChaCha8Rng) {
     assert_close(&grad(&wt), &dw, 1e-4, &format!("dw {case:?}"));
 }
 
+/// Stride-1 convolutions with fewer than 16 input or output channels run directly on the NCHW
+/// planes (register blocks of 4 rows × 16 columns, the last block of a side overlapping): the
+/// CycleGAN's 7 × 7 layers from and to RGB at 100 × 100, padded and rectangular ones whose sides
+/// are not multiples of the block, one output channel, and batch 1.
+#[test]
+fn direct_convolutions_and_their_gradients_match_the_definition() {
+    let cases = [
+        Conv::new(2, 3, [106, 106], 8, [7, 7]),
+        Conv::new(2, 8, [106, 106], 3, [7, 7]),
+        Conv::new(2, 8, [40, 37], 3, [7, 7]).padding([(3, 2), (1, 6)]),
+        Conv::new(3, 5, [21, 18], 12, [4, 5]).padding([(0, 3), (4, 0)]),
+        Conv::new(1, 20, [20, 30], 1, [3, 3]),
+        Conv::new(2, 4, [6, 17], 9, [1, 1]),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for case in cases {
+        check_against_definition(&case, &mut rng);
+    }
+}
+
 /// Convolutions whose im2col matrix is over 2^20 elements run one band of output rows at a
-/// time: a CycleGAN-like 7 × 7 layer at 100 × 100, and a padded, strided, grouped one whose
-/// last band is short.
+/// time: a CycleGAN-like 7 × 7 layer at 100 × 100 with a column stride of 2, and a padded,
+/// strided, grouped one whose last band is short.
 #[test]
 fn banded_convolutions_and_their_gradients_match_the_definition() {
     let cases = [
-        Conv::new(2, 8, [106, 106], 3, [7, 7]),
+        Conv::new(2, 8, [106, 106], 3, [7, 7]).stride([1, 2]),
         Conv {
             groups: 2,
             ..Conv::new(1, 8, [200, 110], 4, [5, 5])
