@@ -4,6 +4,7 @@
 use burn::prelude::*;
 use burn::tensor::module::{batch_norm, batch_norm_train, conv2d};
 use burn::tensor::ops::ConvOptions;
+use burn::tensor::{DType, FloatDType};
 use handoff_learn::{inference_device, training_device};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -360,6 +361,69 @@ fn direct_convolutions_and_their_gradients_match_the_definition() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for case in cases {
         check_against_definition(&case, &mut rng);
+    }
+}
+
+/// The direct convolutions' portable loop (taken for `f64`, and for `f32` on a machine without
+/// AVX2 and FMA) against the definition, output and both gradients.
+#[test]
+fn direct_convolutions_in_f64_match_the_definition() {
+    let device = training_device();
+    let f64s = |values: &[f32]| values.iter().map(|&v| v as f64).collect::<Vec<f64>>();
+    let cases = [
+        Conv::new(2, 8, [40, 37], 3, [7, 7]).padding([(3, 2), (1, 6)]),
+        Conv::new(3, 5, [21, 18], 12, [4, 5]).padding([(0, 3), (4, 0)]),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    for case in cases {
+        let [x, w, b, r] = random_problem(&case, &mut rng);
+        let [h, wd] = case.hw;
+        let [oh, ow] = case.out();
+        let xt = Tensor::<4>::from_data(
+            TensorData::new(f64s(&x), [case.batch, case.c_in, h, wd]),
+            &device,
+        )
+        .cast(FloatDType::F64)
+        .require_grad();
+        assert_eq!(xt.dtype(), DType::F64, "the input stays f64");
+        let wt = Tensor::<4>::from_data(TensorData::new(f64s(&w), case.weight_shape()), &device)
+            .cast(FloatDType::F64)
+            .require_grad();
+        let bt = Tensor::<1>::from_data(TensorData::new(f64s(&b), [case.c_out]), &device)
+            .cast(FloatDType::F64);
+        let y = conv2d(xt.clone(), wt.clone(), Some(bt), case.options());
+        let as_f64 = |t: Tensor<4>| t.into_data().try_to_vec::<f64>().expect("f64 tensor");
+        let close = |got: Vec<f64>, want: Vec<f64>, what: &str| {
+            assert_eq!(got.len(), want.len(), "{what}: length");
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    (g - w).abs() <= 1e-9 * (1.0 + w.abs()),
+                    "{what}[{i}]: {g} vs {w}"
+                );
+            }
+        };
+        close(
+            as_f64(y.clone()),
+            case.reference(&x, &w, &b),
+            &format!("y {case:?}"),
+        );
+        let rt = Tensor::<4>::from_data(
+            TensorData::new(f64s(&r), [case.batch, case.c_out, oh, ow]),
+            &device,
+        )
+        .cast(FloatDType::F64);
+        let grads = (y * rt).sum().backward();
+        let (dx, dw) = case.reference_gradients(&x, &w, &r);
+        close(
+            as_f64(xt.grad(&grads).expect("dx")),
+            dx,
+            &format!("dx {case:?}"),
+        );
+        close(
+            as_f64(wt.grad(&grads).expect("dw")),
+            dw,
+            &format!("dw {case:?}"),
+        );
     }
 }
 
