@@ -162,9 +162,14 @@ fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 }
 
 fn assert_close(got: &[f32], want: &[f64], tolerance: f64, what: &str) {
+    let got: Vec<f64> = got.iter().map(|&g| g as f64).collect();
+    assert_close_f64(&got, want, tolerance, what);
+}
+
+fn assert_close_f64(got: &[f64], want: &[f64], tolerance: f64, what: &str) {
     assert_eq!(got.len(), want.len(), "{what}: length");
     for (i, (g, w)) in got.iter().zip(want).enumerate() {
-        let err = (*g as f64 - w).abs();
+        let err = (g - w).abs();
         assert!(
             err <= tolerance * (1.0 + w.abs()),
             "{what}[{i}]: {g} vs {w}"
@@ -310,38 +315,42 @@ fn shifted_gemm_convolutions_and_their_gradients_match_the_definition() {
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     for case in cases {
-        check_against_definition(&case, &mut rng);
+        check_against_definition(&case, &mut rng, FloatDType::F32, 1e-4);
     }
 }
 
-/// The output and both gradients of `case` on random data, on the training device, against the
-/// definition (tolerance 1e-4).
-fn check_against_definition(case: &Conv, rng: &mut ChaCha8Rng) {
+/// The output and both gradients of `case` on random data, on the training device in `dtype`,
+/// against the definition (relative tolerance `tolerance`).
+fn check_against_definition(case: &Conv, rng: &mut ChaCha8Rng, dtype: FloatDType, tolerance: f64) {
     let device = training_device();
     let [x, w, b, r] = random_problem(case, rng);
     let [h, wd] = case.hw;
     let [oh, ow] = case.out();
-    let xt = tensor(&x, [case.batch, case.c_in, h, wd], &device).require_grad();
-    let wt = tensor(&w, case.weight_shape(), &device).require_grad();
-    let y = conv2d(
-        xt.clone(),
-        wt.clone(),
-        Some(tensor(&b, [case.c_out], &device)),
-        case.options(),
-    );
+    let typed = |values: &[f32], shape: [usize; 4]| tensor(values, shape, &device).cast(dtype);
+    let xt = typed(&x, [case.batch, case.c_in, h, wd]).require_grad();
+    let wt = typed(&w, case.weight_shape()).require_grad();
+    let bias = tensor(&b, [case.c_out], &device).cast(dtype);
+    let y = conv2d(xt.clone(), wt.clone(), Some(bias), case.options());
     assert_eq!(y.dims(), [case.batch, case.c_out, oh, ow], "{case:?}");
-    assert_close(
-        &values(y.clone()),
+    assert_eq!(y.dtype(), DType::from(dtype), "{case:?}");
+    let as_f64 = |t: Tensor<4>| {
+        t.into_data()
+            .convert::<f64>()
+            .try_to_vec::<f64>()
+            .expect("float tensor")
+    };
+    assert_close_f64(
+        &as_f64(y.clone()),
         &case.reference(&x, &w, &b),
-        1e-4,
+        tolerance,
         &format!("y {case:?}"),
     );
-    let loss = (y * tensor(&r, [case.batch, case.c_out, oh, ow], &device)).sum();
+    let loss = (y * typed(&r, [case.batch, case.c_out, oh, ow])).sum();
     let grads = loss.backward();
     let (dx, dw) = case.reference_gradients(&x, &w, &r);
-    let grad = |t: &Tensor<4>| values(t.grad(&grads).expect("gradient"));
-    assert_close(&grad(&xt), &dx, 1e-4, &format!("dx {case:?}"));
-    assert_close(&grad(&wt), &dw, 1e-4, &format!("dw {case:?}"));
+    let grad = |t: &Tensor<4>| as_f64(t.grad(&grads).expect("gradient"));
+    assert_close_f64(&grad(&xt), &dx, tolerance, &format!("dx {case:?}"));
+    assert_close_f64(&grad(&wt), &dw, tolerance, &format!("dw {case:?}"));
 }
 
 /// Stride-1 convolutions with fewer than 16 input or output channels run directly on the NCHW
@@ -360,7 +369,7 @@ fn direct_convolutions_and_their_gradients_match_the_definition() {
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for case in cases {
-        check_against_definition(&case, &mut rng);
+        check_against_definition(&case, &mut rng, FloatDType::F32, 1e-4);
     }
 }
 
@@ -368,62 +377,13 @@ fn direct_convolutions_and_their_gradients_match_the_definition() {
 /// AVX2 and FMA) against the definition, output and both gradients.
 #[test]
 fn direct_convolutions_in_f64_match_the_definition() {
-    let device = training_device();
-    let f64s = |values: &[f32]| values.iter().map(|&v| v as f64).collect::<Vec<f64>>();
     let cases = [
         Conv::new(2, 8, [40, 37], 3, [7, 7]).padding([(3, 2), (1, 6)]),
         Conv::new(3, 5, [21, 18], 12, [4, 5]).padding([(0, 3), (4, 0)]),
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(6);
     for case in cases {
-        let [x, w, b, r] = random_problem(&case, &mut rng);
-        let [h, wd] = case.hw;
-        let [oh, ow] = case.out();
-        let xt = Tensor::<4>::from_data(
-            TensorData::new(f64s(&x), [case.batch, case.c_in, h, wd]),
-            &device,
-        )
-        .cast(FloatDType::F64)
-        .require_grad();
-        assert_eq!(xt.dtype(), DType::F64, "the input stays f64");
-        let wt = Tensor::<4>::from_data(TensorData::new(f64s(&w), case.weight_shape()), &device)
-            .cast(FloatDType::F64)
-            .require_grad();
-        let bt = Tensor::<1>::from_data(TensorData::new(f64s(&b), [case.c_out]), &device)
-            .cast(FloatDType::F64);
-        let y = conv2d(xt.clone(), wt.clone(), Some(bt), case.options());
-        let as_f64 = |t: Tensor<4>| t.into_data().try_to_vec::<f64>().expect("f64 tensor");
-        let close = |got: Vec<f64>, want: Vec<f64>, what: &str| {
-            assert_eq!(got.len(), want.len(), "{what}: length");
-            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
-                assert!(
-                    (g - w).abs() <= 1e-9 * (1.0 + w.abs()),
-                    "{what}[{i}]: {g} vs {w}"
-                );
-            }
-        };
-        close(
-            as_f64(y.clone()),
-            case.reference(&x, &w, &b),
-            &format!("y {case:?}"),
-        );
-        let rt = Tensor::<4>::from_data(
-            TensorData::new(f64s(&r), [case.batch, case.c_out, oh, ow]),
-            &device,
-        )
-        .cast(FloatDType::F64);
-        let grads = (y * rt).sum().backward();
-        let (dx, dw) = case.reference_gradients(&x, &w, &r);
-        close(
-            as_f64(xt.grad(&grads).expect("dx")),
-            dx,
-            &format!("dx {case:?}"),
-        );
-        close(
-            as_f64(wt.grad(&grads).expect("dw")),
-            dw,
-            &format!("dw {case:?}"),
-        );
+        check_against_definition(&case, &mut rng, FloatDType::F64, 1e-9);
     }
 }
 
@@ -445,7 +405,7 @@ fn banded_convolutions_and_their_gradients_match_the_definition() {
     for case in cases {
         let [kh, kw] = case.kernel;
         assert!(case.c_in / case.groups * kh * kw * case.plane_out() > 1 << 20);
-        check_against_definition(&case, &mut rng);
+        check_against_definition(&case, &mut rng, FloatDType::F32, 1e-4);
     }
 }
 
