@@ -187,6 +187,17 @@ impl SimEnv {
         self.renderer.hand_mask(&self.scene)
     }
 
+    /// Whether each pixel of the last image shows the task's target object (row-major): with
+    /// the mask's rows, whether the policy can see what it is after.
+    pub fn target_mask(&self) -> Vec<bool> {
+        let first: usize = self.variant.objects[..self.target]
+            .iter()
+            .map(|o| o.parts.len())
+            .sum();
+        let parts = self.variant.objects[self.target].parts.len();
+        self.renderer.prims_mask(first..first + parts)
+    }
+
     fn object_state(&self, i: usize) -> ObjectState {
         let world_from_object = self.physics.world_from_object(i);
         let spec = &self.variant.objects[i];
@@ -546,6 +557,47 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn target_mask_holds_the_target_wherever_it_is_listed() {
+        // Reaching's blue-cube variant with the red cube (the target) listed second.
+        let text = include_str!("../../../configs/tasks/reaching.toml");
+        let red = text
+            .lines()
+            .find(|l| l.contains("{ name = \"red_cube\""))
+            .unwrap();
+        let blue = text
+            .lines()
+            .find(|l| l.contains("{ name = \"blue_cube\""))
+            .unwrap();
+        let swapped = text.replacen(&format!("{red}\n{blue}"), &format!("{blue}\n{red}"), 1);
+        assert_ne!(swapped, text);
+        let task = TaskSpec::from_toml_str(&swapped, std::path::Path::new("swapped.toml")).unwrap();
+        let mut e = SimEnv::new(&task, "blue_cube", Embodiment::Robot).unwrap();
+        let mut seen = 0;
+        for seed in 0..10 {
+            let image = e.reset(seed).unwrap().image;
+            let mask = e.target_mask();
+            let shown: Vec<&[u8]> = image
+                .pixels()
+                .chunks_exact(3)
+                .zip(&mask)
+                .filter_map(|(rgb, m)| m.then_some(rgb))
+                .collect();
+            let red = shown
+                .iter()
+                .filter(|p| p[0] as u32 > 2 * p[1] as u32 && p[0] as u32 > 2 * p[2] as u32)
+                .count();
+            // Edge pixels blend with the cloth; the blue cube's would be none.
+            assert!(
+                red * 4 >= shown.len() * 3,
+                "seed {seed}: {red} of {} target pixels are red",
+                shown.len()
+            );
+            seen += usize::from(shown.len() > 50);
+        }
+        assert!(seen >= 3, "the red cube shows in only {seen} of 10 starts");
     }
 
     #[test]

@@ -671,6 +671,18 @@ impl Renderer {
             .collect()
     }
 
+    /// Whether each pixel of the last render shows one of the primitives `prims`, lit or in
+    /// shadow (row-major).
+    pub fn prims_mask(&self, prims: std::ops::Range<usize>) -> Vec<bool> {
+        self.ids
+            .iter()
+            .map(|&id| {
+                let index = (id & !SHADOW_BIT) as usize;
+                index > 0 && prims.contains(&(index - 1))
+            })
+            .collect()
+    }
+
     fn prepare_rays(&mut self, camera: &Camera) {
         if self.rays_fov == camera.tan_half_fov {
             return;
