@@ -37,16 +37,7 @@ pub fn run_experiment(plan: &Plan, catalog: &Catalog, out: &Path) -> Result<Outc
     let dir = ExperimentDir::new(out);
     let _lock = dir.claim()?;
     let log = run_jobs(plan_jobs(plan, &dir)?, catalog)?;
-    let mut report = Report {
-        name: plan.name.clone(),
-        tables: vec![],
-        diagnostics: vec![],
-        labels: vec![],
-        loss_curves: vec![],
-        gifs: vec![],
-        translations: vec![],
-        seconds: 0.0,
-    };
+    let mut report = Report::empty(&plan.name);
     let mut all_records = vec![];
     for task in &plan.tasks {
         all_records.extend(add_task(&mut report, plan, task, &dir)?);

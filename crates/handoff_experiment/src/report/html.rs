@@ -1,8 +1,8 @@
 //! `report.html`: one self-contained page, written with `maud` (every value escaped). Charts
 //! are inline SVG drawn from the runs' data; GIFs are data URIs.
 use super::{
-    bar_chart, comparisons, lag_text, round, Report, TaskTable, DIAGNOSTICS_NOTE,
-    DIAGNOSTICS_TITLE, TRANSLATIONS_NOTE, TRANSLATIONS_TITLE,
+    averages, bar_chart, comparisons, lag_text, round, GroupAverage, Report, TaskTable,
+    AVERAGES_TITLE, DIAGNOSTICS_NOTE, DIAGNOSTICS_TITLE, TRANSLATIONS_NOTE, TRANSLATIONS_TITLE,
 };
 use crate::error::{ExperimentError, Result};
 use crate::layout::ExperimentDir;
@@ -114,6 +114,11 @@ pub fn html(page: &Page) -> String {
                     (table(t))
                     ul { @for c in comparisons(t) { li { (c) } } }
                 }
+                @let averages = averages(r);
+                @if !averages.is_empty() {
+                    h2 { (AVERAGES_TITLE) }
+                    @for a in &averages { (averages_table(a)) p { (a.note()) } }
+                }
                 h2 { "Out-of-distribution success" }
                 (super::svg::chart(&page.bar_chart))
                 @if !r.diagnostics.is_empty() {
@@ -203,6 +208,16 @@ fn table(t: &TaskTable) -> Markup {
                     }
                 }
             }
+        }
+    }
+}
+
+fn averages_table(a: &GroupAverage) -> Markup {
+    html! {
+        table {
+            tr { th { (a.group) } @for m in &a.methods { th { (m.label()) } } }
+            tr { td { "average" } @for c in a.cells() { td { (c) } } }
+            tr class="robot" { td { "the paper" } @for c in a.paper_cells() { td { (c) } } }
         }
     }
 }

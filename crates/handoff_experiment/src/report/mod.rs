@@ -300,6 +300,22 @@ pub struct Report {
     pub seconds: f64,
 }
 
+impl Report {
+    /// The report of experiment `name` before anything is added to it.
+    pub fn empty(name: &str) -> Report {
+        Report {
+            name: name.into(),
+            tables: vec![],
+            diagnostics: vec![],
+            labels: vec![],
+            loss_curves: vec![],
+            gifs: vec![],
+            translations: vec![],
+            seconds: 0.0,
+        }
+    }
+}
+
 /// The best mean of a row; a row where every method failed has no best (nothing is bold).
 fn best(rates: &[Rate]) -> f64 {
     let top = rates
@@ -338,6 +354,130 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
         .collect()
 }
 
+/// The paper's last rows (Table 1): per method, the mean over a group's tasks of each task's
+/// pooled success (out of distribution, or the whole task for task generalization).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroupAverage {
+    /// "environment generalization" or "task generalization".
+    pub group: &'static str,
+    /// The tasks averaged.
+    pub tasks: Vec<String>,
+    /// Column order.
+    pub methods: Vec<Method>,
+    /// Per method: the mean of the tasks' pooled rates, % (each task counts once, as in the
+    /// paper), and its standard error, √(Σ s.e.²) / tasks.
+    pub rates: Vec<(f64, f64)>,
+    /// What the paper reports for its four tasks, as (method, %), for the methods it ran.
+    pub paper: &'static [(Method, f64)],
+}
+
+/// The paper's environment-generalization averages over its four tasks (Table 1, left).
+const PAPER_ENV_GEN: &[(Method, f64)] = &[
+    (Method::Robot, 5.23),
+    (Method::RobotPlay, 23.75),
+    (Method::CycleGan, 37.92),
+    (Method::Ours, 63.64),
+];
+/// The paper's task-generalization averages over its four tasks (Table 1, right).
+const PAPER_TASK_GEN: &[(Method, f64)] = &[
+    (Method::Robot, 0.0),
+    (Method::RobotPlay, 8.75),
+    (Method::CycleGan, 12.5),
+    (Method::Ours, 58.75),
+];
+
+/// The averages of each group with two or more tasks that share their methods.
+pub fn averages(report: &Report) -> Vec<GroupAverage> {
+    let groups = [
+        ("environment generalization", false, PAPER_ENV_GEN),
+        ("task generalization", true, PAPER_TASK_GEN),
+    ];
+    groups
+        .into_iter()
+        .filter_map(|(group, task_gen, paper)| {
+            let tables: Vec<&TaskTable> = report
+                .tables
+                .iter()
+                .filter(|t| t.robot_subtask.is_some() == task_gen)
+                .collect();
+            let methods = tables.first()?.methods.clone();
+            if tables.len() < 2 || tables.iter().any(|t| t.methods != methods) {
+                return None;
+            }
+            let k = tables.len() as f64;
+            let rates = (0..methods.len())
+                .map(|i| {
+                    let rates = tables.iter().map(|t| t.out_of_distribution[i]);
+                    let mean = rates.clone().map(|r| r.mean_pct).sum::<f64>() / k;
+                    let se = rates.map(|r| r.stderr_pct.powi(2)).sum::<f64>().sqrt() / k;
+                    (mean, se)
+                })
+                .collect();
+            Some(GroupAverage {
+                group,
+                tasks: tables.iter().map(|t| t.task.clone()).collect(),
+                methods,
+                rates,
+                paper,
+            })
+        })
+        .collect()
+}
+
+impl GroupAverage {
+    /// Per method, the mean ± standard error as the tables show rates.
+    fn cells(&self) -> Vec<String> {
+        self.rates
+            .iter()
+            .map(|(m, se)| format!("{m:.1} ± {se:.1}"))
+            .collect()
+    }
+
+    /// Per method, the paper's average, or "–" for a method it did not run.
+    fn paper_cells(&self) -> Vec<String> {
+        self.methods
+            .iter()
+            .map(|m| {
+                self.paper
+                    .iter()
+                    .find(|(p, _)| p == m)
+                    .map_or("–".into(), |(_, v)| format!("{v:.2}"))
+            })
+            .collect()
+    }
+
+    /// The line under the table: what was averaged, and what the paper's row is.
+    fn note(&self) -> String {
+        format!(
+            "Mean over the {} {} tasks ({}) of each task's {} rate, each task counting once as in \
+             the paper's last row; the paper's row is its average over its own four tasks.",
+            self.tasks.len(),
+            self.group,
+            self.tasks.join(", "),
+            match self.group {
+                "task generalization" => "whole-task",
+                _ => "out-of-distribution",
+            }
+        )
+    }
+}
+
+/// The heading of the averages.
+pub const AVERAGES_TITLE: &str = "Averages over tasks";
+
+fn md_averages(a: &GroupAverage) -> String {
+    let labels: Vec<&str> = a.methods.iter().map(|m| m.label()).collect();
+    format!(
+        "| {} | {} |\n|---|{}\n| average | {} |\n| the paper | {} |\n\n{}\n",
+        a.group,
+        labels.join(" | "),
+        "---|".repeat(a.methods.len()),
+        a.cells().join(" | "),
+        a.paper_cells().join(" | "),
+        a.note()
+    )
+}
+
 /// The terminal text of the report.
 pub fn terminal_text(report: &Report) -> String {
     let mut s = String::new();
@@ -345,6 +485,12 @@ pub fn terminal_text(report: &Report) -> String {
         terminal_table(&mut s, t, "");
         for c in comparisons(t) {
             let _ = writeln!(s, "  {c}");
+        }
+    }
+    for a in averages(report) {
+        let _ = writeln!(s, "\n{} average over {} tasks:", a.group, a.tasks.len());
+        for ((m, cell), paper) in a.methods.iter().zip(a.cells()).zip(a.paper_cells()) {
+            let _ = writeln!(s, "  {:<16}{cell:>14}   (paper {paper})", m.key());
         }
     }
     for t in &report.diagnostics {
@@ -474,6 +620,13 @@ pub fn markdown(report: &Report) -> String {
         let _ = writeln!(s, "\n## {}\n\n{}", t.task, md_table(t));
         for c in comparisons(t) {
             let _ = writeln!(s, "- {c}");
+        }
+    }
+    let averages = averages(report);
+    if !averages.is_empty() {
+        let _ = writeln!(s, "\n## {AVERAGES_TITLE}\n");
+        for a in &averages {
+            let _ = writeln!(s, "{}", md_averages(a));
         }
     }
     let _ = writeln!(s, "\n![success rates](bar_plot.svg)");
@@ -709,6 +862,14 @@ mod tests {
         );
     }
 
+    /// A report of `tables` and nothing else.
+    fn report_of(tables: Vec<TaskTable>) -> Report {
+        Report {
+            tables,
+            ..Report::empty("r")
+        }
+    }
+
     #[test]
     fn diagnostics_get_their_own_table_after_the_paper_comparison() {
         let records = vec![
@@ -719,16 +880,7 @@ mod tests {
         let variants = vec!["base".to_string(), "new".to_string()];
         let table =
             |methods: &[Method]| task_table("t", "base", None, &variants, methods, &records);
-        let mut report = Report {
-            name: "r".into(),
-            tables: vec![table(&[Method::Ours])],
-            diagnostics: vec![],
-            labels: vec![],
-            loss_curves: vec![],
-            gifs: vec![],
-            translations: vec![],
-            seconds: 0.0,
-        };
+        let mut report = report_of(vec![table(&[Method::Ours])]);
         let plain = markdown(&report);
         assert!(!plain.contains(DIAGNOSTICS_TITLE), "{plain}");
         report.diagnostics.push(table(&[Method::HumanOnly]));
@@ -753,5 +905,55 @@ mod tests {
         );
         let text = terminal_text(&report);
         assert!(text.contains(&format!("{DIAGNOSTICS_TITLE}: t")), "{text}");
+    }
+
+    #[test]
+    fn averages_weigh_each_task_once_per_group_like_the_papers_last_row() {
+        let on = |task: &str, method, variant: &str, success| RolloutRecord {
+            task: task.into(),
+            ..rec(method, variant, success)
+        };
+        // Task a: ours 1 of 2 out of distribution; task b: ours 4 of 4 (its robot variant's
+        // rollouts do not count).
+        let mut records = vec![
+            on("a", Method::Ours, "new", true),
+            on("a", Method::Ours, "new", false),
+        ];
+        records.extend((0..4).map(|_| on("b", Method::Ours, "new", true)));
+        records.push(on("b", Method::Ours, "base", false));
+        let variants = vec!["base".to_string(), "new".to_string()];
+        let env_gen = |task| task_table(task, "base", None, &variants, &[Method::Ours], &records);
+        let task_gen = task_table(
+            "c",
+            "base",
+            Some("grasp"),
+            &variants,
+            &[Method::Ours],
+            &records,
+        );
+        let mut report = report_of(vec![env_gen("a"), task_gen]);
+        assert!(
+            averages(&report).is_empty(),
+            "one task per group is no average"
+        );
+        report.tables.push(env_gen("b"));
+        let a = averages(&report);
+        assert_eq!(
+            a.len(),
+            1,
+            "the task-generalization group still has one task"
+        );
+        assert_eq!(a[0].group, "environment generalization");
+        assert_eq!(a[0].tasks, ["a", "b"]);
+        // (50 + 100) / 2; s.e. √(25² + 0²) / 2 (task a: √(0.25 / 2) = 35.4 %).
+        let (mean, se) = a[0].rates[0];
+        assert!((mean - 75.0).abs() < 1e-9, "{mean}");
+        assert!((se - 35.355_339 / 2.0).abs() < 1e-4, "{se}");
+        let md = markdown(&report);
+        assert!(
+            md.contains("| average | 75.0 ± 17.7 |") && md.contains("| the paper | 63.64 |"),
+            "{md}"
+        );
+        assert!(terminal_text(&report).contains("environment generalization average over 2 tasks"));
     }
 }
