@@ -118,7 +118,4 @@ pub use task::{
 /// 3: toy packing's toys weigh 2,000 kg/m³ (were 1,000); a placing demonstrator keeps hold of a
 /// tall toy whose centre swings away while the fingers still close on it. The builtin task files
 /// are part of what this covers: a test fails when their text changes without a bump.
-/// 4: cube grasping's wrist starts 5 cm further forward (x 0.00-0.10 m), so that its camera's
-/// unmasked rows look at the cube's section: the first frame shows the cube below the mask line
-/// in 93 % of starts instead of 71-73 %.
-pub const SIM_REVISION: u32 = 4;
+pub const SIM_REVISION: u32 = 3;
