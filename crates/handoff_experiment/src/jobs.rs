@@ -79,6 +79,7 @@ enum Inputs<'a> {
     Label {
         idm: &'a str,
         human: &'a str,
+        grasp_rule: u32,
     },
     TrainCycleGan {
         config: &'a CycleGanTrainConfig,
@@ -91,6 +92,7 @@ enum Inputs<'a> {
     },
     TrueLabel {
         human: &'a str,
+        grasp_rule: u32,
     },
     TrainBc {
         method: Method,
@@ -546,6 +548,7 @@ impl TaskJobs<'_> {
         let inputs = Inputs::Label {
             idm: &idm.key,
             human: &human.key,
+            grasp_rule: handoff_learn::label::GRASP_STATE_RULE,
         };
         let dir = self.dir.labels(&self.task.id, images);
         let stage = Stage::new(dir, &inputs, LABEL_OUTPUTS)?;
@@ -601,6 +604,7 @@ impl TaskJobs<'_> {
         let inputs = Inputs::Label {
             idm: &idm.key,
             human: &translated.key,
+            grasp_rule: handoff_learn::label::GRASP_STATE_RULE,
         };
         let task = &self.task.id;
         let stage = Stage::new(self.dir.translated_labels(task), &inputs, LABEL_OUTPUTS)?;
@@ -614,7 +618,10 @@ impl TaskJobs<'_> {
     }
 
     fn true_label(&mut self, human: &Stage) -> Result<Stage> {
-        let inputs = Inputs::TrueLabel { human: &human.key };
+        let inputs = Inputs::TrueLabel {
+            human: &human.key,
+            grasp_rule: handoff_learn::label::GRASP_STATE_RULE,
+        };
         let dir = self.dir.true_labels(&self.task.id);
         let stage = Stage::new(dir, &inputs, TRUE_LABEL_OUTPUTS)?;
         let name = format!("label human demos {} (true labels)", self.task.id);

@@ -1,7 +1,8 @@
 //! The diagnostic "true-labeled" human dataset: the simulated human demos labeled with the
 //! simulator's true actions (their `ground_truth.action` column) instead of the inverse model's
 //! predictions, and with the grasp states the labeling rule derives from them
-//! ([`handoff_learn::label::grasp_states`]: open at t = 0, then the previous action's gripper).
+//! ([`handoff_learn::label::grasp_states`]: the previous action's gripper, and at t = 0 the
+//! first action's, so a demo that begins holding the object begins closed).
 use crate::error::{ExperimentError, Result};
 use handoff_core::{Action, Dataset, Episode};
 use std::path::Path;

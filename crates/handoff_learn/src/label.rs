@@ -7,7 +7,10 @@
 //! counted ([`Labeling::skipped_one_frame_episodes`]). Predictions are clamped
 //! to [-1, 1] and kept continuous (the gripper too); the grasp state written into each
 //! observation follows the paper's rule: the previous step's predicted gripper action binarized
-//! to ±1, open at t = 0 ([`handoff_core::grasp_state_from_previous`]).
+//! to ±1 ([`handoff_core::grasp_state_from_previous`]). At t = 0 there is no previous step: the
+//! first prediction stands in for it, so a video that begins holding something (a
+//! task-generalization demo that starts after the grasp) begins closed, and one that begins
+//! with the hand open begins open.
 use crate::data::tensor_rows;
 use crate::error::{LearnError, Result};
 use crate::json::write_json;
@@ -105,10 +108,15 @@ impl Labeler {
     }
 }
 
-/// The grasp state of every step from the labels: `s_0 = open`, `s_t = sign(a_{t-1}.gripper)`.
+/// The revision of the rule [`grasp_states`] follows, for caches keyed on what labeling does:
+/// 1, open at t = 0; 2, the first label's own at t = 0.
+pub const GRASP_STATE_RULE: u32 = 2;
+
+/// The grasp state of every step from the labels: `s_t = sign(a_{t-1}.gripper)`, and
+/// `s_0 = sign(a_0.gripper)` (see the module documentation).
 pub fn grasp_states(labels: &[Action]) -> Vec<f32> {
     (0..labels.len())
-        .map(|t| grasp_state_from_previous(t.checked_sub(1).map(|p| &labels[p])))
+        .map(|t| grasp_state_from_previous(labels.get(t.saturating_sub(1))))
         .collect()
 }
 
@@ -419,6 +427,9 @@ mod tests {
         let labels = [a(0.9), a(-0.3), a(-0.8), a(0.1), a(0.4)];
         assert_eq!(grasp_states(&labels), vec![1.0, 1.0, -1.0, -1.0, 1.0]);
         assert!(grasp_states(&[]).is_empty());
+        // A video that begins holding the object (its first label closes) begins closed.
+        let holding = [a(-0.7), a(-0.6), a(0.5), a(0.8)];
+        assert_eq!(grasp_states(&holding), vec![-1.0, -1.0, -1.0, 1.0]);
     }
 
     /// An episode whose labels and truths close at the given steps (open before).
