@@ -190,6 +190,7 @@ impl SimEnv {
     /// Whether each pixel of the last image shows the task's target object (row-major): with
     /// the mask's rows, whether the policy can see what it is after.
     pub fn target_mask(&self) -> Vec<bool> {
+        // `build_scene` lists every object's parts first, in the variant's order.
         let first: usize = self.variant.objects[..self.target]
             .iter()
             .map(|o| o.parts.len())

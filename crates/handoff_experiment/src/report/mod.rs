@@ -360,6 +360,8 @@ pub fn comparisons(table: &TaskTable) -> Vec<String> {
 pub struct GroupAverage {
     /// "environment generalization" or "task generalization".
     pub group: &'static str,
+    /// What each task's pooled rate is: "out-of-distribution" or "whole-task".
+    pub pooled: &'static str,
     /// The tasks averaged.
     pub tasks: Vec<String>,
     /// Column order.
@@ -389,12 +391,17 @@ const PAPER_TASK_GEN: &[(Method, f64)] = &[
 /// The averages of each group with two or more tasks that share their methods.
 pub fn averages(report: &Report) -> Vec<GroupAverage> {
     let groups = [
-        ("environment generalization", false, PAPER_ENV_GEN),
-        ("task generalization", true, PAPER_TASK_GEN),
+        (
+            "environment generalization",
+            "out-of-distribution",
+            false,
+            PAPER_ENV_GEN,
+        ),
+        ("task generalization", "whole-task", true, PAPER_TASK_GEN),
     ];
     groups
         .into_iter()
-        .filter_map(|(group, task_gen, paper)| {
+        .filter_map(|(group, pooled, task_gen, paper)| {
             let tables: Vec<&TaskTable> = report
                 .tables
                 .iter()
@@ -415,6 +422,7 @@ pub fn averages(report: &Report) -> Vec<GroupAverage> {
                 .collect();
             Some(GroupAverage {
                 group,
+                pooled,
                 tasks: tables.iter().map(|t| t.task.clone()).collect(),
                 methods,
                 rates,
@@ -454,10 +462,7 @@ impl GroupAverage {
             self.tasks.len(),
             self.group,
             self.tasks.join(", "),
-            match self.group {
-                "task generalization" => "whole-task",
-                _ => "out-of-distribution",
-            }
+            self.pooled
         )
     }
 }

@@ -662,23 +662,23 @@ impl Renderer {
 
     /// Whether each pixel of the last render shows the embodiment (row-major).
     pub fn hand_mask(&self, scene: &Scene) -> Vec<bool> {
-        self.ids
-            .iter()
-            .map(|&id| {
-                let index = (id & !SHADOW_BIT) as usize;
-                index > 0 && scene.prims.get(index - 1).is_some_and(|p| p.hand)
-            })
-            .collect()
+        self.mask_where(|i| scene.prims.get(i).is_some_and(|p| p.hand))
     }
 
     /// Whether each pixel of the last render shows one of the primitives `prims`, lit or in
     /// shadow (row-major).
     pub fn prims_mask(&self, prims: std::ops::Range<usize>) -> Vec<bool> {
+        self.mask_where(|i| prims.contains(&i))
+    }
+
+    /// Per pixel of the last render, whether it shows a primitive (lit or in shadow) whose index
+    /// `shows` accepts; the table and the background show none.
+    fn mask_where(&self, shows: impl Fn(usize) -> bool) -> Vec<bool> {
         self.ids
             .iter()
             .map(|&id| {
                 let index = (id & !SHADOW_BIT) as usize;
-                index > 0 && prims.contains(&(index - 1))
+                index > 0 && shows(index - 1)
             })
             .collect()
     }
