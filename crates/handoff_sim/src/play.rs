@@ -11,6 +11,13 @@ use handoff_core::{Action, GRIPPER_CLOSE, GRIPPER_OPEN};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Share of 6-DoF play primitives during which the teleoperator holds the wrist tilted.
+const TURNING: f64 = 0.4;
+/// Largest steady turn (and so tilt) per axis of a tilting primitive (action units).
+const MAX_TURN: f32 = 0.6;
+/// Per-step jitter of every turn (action units).
+const TURN_JITTER: f32 = 0.05;
+
 /// One behaviour primitive with its parameters and remaining budget of steps.
 #[derive(Clone, Debug)]
 enum Primitive {
@@ -45,6 +52,8 @@ pub struct PlayGenerator {
     steps_left: u32,
     speed: f32,
     closed: bool,
+    /// The current primitive's wrist turn (6-DoF tasks), drawn at its first step.
+    turn: Option<[f32; 3]>,
 }
 
 impl PlayGenerator {
@@ -56,6 +65,7 @@ impl PlayGenerator {
             steps_left: 0,
             speed: 1.0,
             closed: false,
+            turn: None,
         }
     }
 
@@ -74,12 +84,31 @@ impl PlayGenerator {
         }
     }
 
-    /// A 6-DoF play action: the teleoperator turns the wrist about at random, drifting back
-    /// upright (the primitives' own turn, where they have one, is kept).
+    /// A 6-DoF play action. Like a person at a 6-DoF teleoperation device, the teleoperator
+    /// holds the wrist upright through most primitives and tilts it through some: each step
+    /// turns it back upright as the demonstrators do (at the start of an episode too), and a
+    /// tilting primitive adds a steady turn about a random axis, so the wrist turns at its first
+    /// step, stays tilted while the correction cancels the turn, and turns back after it; a
+    /// little jitter either way (the primitives' own turn, where they have one, is kept). The
+    /// turn is drawn here, not in `choose`, so 3-DoF play keeps its random stream.
     fn with_turn(&mut self, action: Action, rotation: [f32; 4]) -> Action {
         let upright = crate::demo::upright_turn(rotation);
-        let base = action.delta_rotation.unwrap_or(upright.map(|r| 0.3 * r));
-        let turn = base.map(|r| (r + self.rng.random_range(-0.5..0.5)).clamp(-1.0, 1.0));
+        let base = action.delta_rotation.unwrap_or(upright);
+        let steady = match self.turn {
+            Some(turn) => turn,
+            None => {
+                let turn = if self.rng.random_bool(TURNING) {
+                    std::array::from_fn(|_| self.rng.random_range(-MAX_TURN..MAX_TURN))
+                } else {
+                    [0.0; 3]
+                };
+                *self.turn.insert(turn)
+            }
+        };
+        let mut turn = [0.0; 3];
+        for ((t, b), s) in turn.iter_mut().zip(base).zip(steady) {
+            *t = (b + s + self.rng.random_range(-TURN_JITTER..TURN_JITTER)).clamp(-1.0, 1.0);
+        }
         Action {
             delta_rotation: Some(turn),
             ..action
@@ -186,6 +215,7 @@ impl PlayGenerator {
         };
         self.current = primitive;
         self.steps_left = steps;
+        self.turn = None;
     }
 
     /// A robot-style scripted expert used as the hand-eye routine of a reach or a grasp; the
