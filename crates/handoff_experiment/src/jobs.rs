@@ -75,33 +75,40 @@ enum Inputs<'a> {
     TrainIdm {
         config: &'a IdmTrainConfig,
         play: &'a str,
+        learn_revision: u32,
     },
     Label {
         idm: &'a str,
         human: &'a str,
         grasp_rule: u32,
+        learn_revision: u32,
     },
     TrainCycleGan {
         config: &'a CycleGanTrainConfig,
         play: &'a str,
         human: &'a str,
+        learn_revision: u32,
     },
     Translate {
         cyclegan: &'a str,
         human: &'a str,
+        learn_revision: u32,
     },
     TrueLabel {
         human: &'a str,
         grasp_rule: u32,
+        learn_revision: u32,
     },
     TrainBc {
         method: Method,
         config: &'a BcTrainConfig,
         data: Vec<&'a str>,
+        learn_revision: u32,
     },
     Evaluate {
         bc: &'a str,
         eval: &'a EvalSpec,
+        learn_revision: u32,
         #[serde(skip_serializing_if = "Option::is_none")]
         task_file: Option<&'a str>,
     },
@@ -533,6 +540,7 @@ impl TaskJobs<'_> {
         let inputs = Inputs::TrainIdm {
             config: &config,
             play: &play.key,
+            learn_revision: handoff_learn::LEARN_REVISION,
         };
         let stage = Stage::new(self.dir.idm(&self.task.id, images), &inputs, RUN_OUTPUTS)?;
         let name = format!("train inverse model {} ({})", self.task.id, images.name());
@@ -549,6 +557,7 @@ impl TaskJobs<'_> {
             idm: &idm.key,
             human: &human.key,
             grasp_rule: handoff_learn::label::GRASP_STATE_RULE,
+            learn_revision: handoff_learn::LEARN_REVISION,
         };
         let dir = self.dir.labels(&self.task.id, images);
         let stage = Stage::new(dir, &inputs, LABEL_OUTPUTS)?;
@@ -571,6 +580,7 @@ impl TaskJobs<'_> {
             config,
             play: &play.key,
             human: &human.key,
+            learn_revision: handoff_learn::LEARN_REVISION,
         };
         let stage = Stage::new(self.dir.cyclegan(&self.task.id), &inputs, RUN_OUTPUTS)?;
         let name = format!("train CycleGAN {}", self.task.id);
@@ -586,6 +596,7 @@ impl TaskJobs<'_> {
         let inputs = Inputs::Translate {
             cyclegan: &cyclegan.key,
             human: &human.key,
+            learn_revision: handoff_learn::LEARN_REVISION,
         };
         let task = &self.task.id;
         let stage = Stage::new(self.dir.translated(task), &inputs, TRANSLATE_OUTPUTS)?;
@@ -605,6 +616,7 @@ impl TaskJobs<'_> {
             idm: &idm.key,
             human: &translated.key,
             grasp_rule: handoff_learn::label::GRASP_STATE_RULE,
+            learn_revision: handoff_learn::LEARN_REVISION,
         };
         let task = &self.task.id;
         let stage = Stage::new(self.dir.translated_labels(task), &inputs, LABEL_OUTPUTS)?;
@@ -621,6 +633,7 @@ impl TaskJobs<'_> {
         let inputs = Inputs::TrueLabel {
             human: &human.key,
             grasp_rule: handoff_learn::label::GRASP_STATE_RULE,
+            learn_revision: handoff_learn::LEARN_REVISION,
         };
         let dir = self.dir.true_labels(&self.task.id);
         let stage = Stage::new(dir, &inputs, TRUE_LABEL_OUTPUTS)?;
@@ -639,6 +652,7 @@ impl TaskJobs<'_> {
             method,
             config: &config,
             data: sources.iter().map(|s| s.0.key.as_str()).collect(),
+            learn_revision: handoff_learn::LEARN_REVISION,
         };
         let stage = Stage::new(self.dir.bc(&self.task.id, method), &inputs, RUN_OUTPUTS)?;
         let name = format!("train BC {} {}", self.task.id, method.label());
@@ -653,6 +667,7 @@ impl TaskJobs<'_> {
         let inputs = Inputs::Evaluate {
             bc: &bc.key,
             eval: spec,
+            learn_revision: handoff_learn::LEARN_REVISION,
             task_file: self.task.task_file.as_deref(),
         };
         let dir = self.dir.eval(&self.task.id, method);
@@ -795,6 +810,34 @@ mod tests {
                     "{} needs {}",
                     job.name,
                     upstream.name
+                );
+            }
+        }
+    }
+
+    /// Stage keys hash inputs, not code: every stage records the revision of the code that
+    /// computes it, so a change to what the simulator or the learning code produces runs it again.
+    #[test]
+    fn every_stage_is_keyed_on_the_revision_of_the_code_that_computes_it() {
+        for job in toy_jobs() {
+            let (field, revision) = match job.phase() {
+                Phase::Collect => ("sim_revision", handoff_sim::SIM_REVISION),
+                _ => ("learn_revision", handoff_learn::LEARN_REVISION),
+            };
+            assert_eq!(
+                job.inputs[field],
+                serde_json::json!(revision),
+                "{}: {}",
+                job.name,
+                job.inputs
+            );
+            if job.phase() == Phase::Label {
+                let rule = handoff_learn::label::GRASP_STATE_RULE;
+                assert_eq!(
+                    job.inputs["grasp_rule"],
+                    serde_json::json!(rule),
+                    "{}",
+                    job.name
                 );
             }
         }

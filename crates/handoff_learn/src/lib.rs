@@ -54,6 +54,15 @@ pub mod train;
 pub mod training_data;
 pub mod weights;
 
+/// The revision of what this crate computes from given inputs and configs: the networks'
+/// weights after training (kernels, loss, sampling, augmentation, optimizer), the labels and
+/// translations they produce and the actions a trained policy takes. Bumped whenever a change
+/// alters those bits, so that cached experiment stages keyed on it are computed again (stage
+/// keys hash their inputs, not the code that runs them).
+///
+/// 1: the first keyed revision (2026-12-21).
+pub const LEARN_REVISION: u32 = 1;
+
 /// Makes mimalloc, the global allocator of the `handoff` binary and the benchmarks, keep the
 /// memory a training step frees for the next step instead of returning it to the OS after 1 s
 /// (its default; a paper-size policy step at batch 64 takes longer than that): otherwise every
