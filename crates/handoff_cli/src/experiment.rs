@@ -37,10 +37,12 @@ pub fn run(args: Args) -> Result<()> {
     let dir = ExperimentDir::new(&out);
     println!("{}", terminal_text(&outcome.report));
     println!(
-        "\n{} stages ran, {} came from the cache, in {:.0} s. Report: {}, {}",
+        "\n{} stages ran, {} came from the cache, in {:.0} s (the stages' own time, summed \
+         whichever run computed them: {:.0} s). Report: {}, {}",
         outcome.ran.len(),
         outcome.cached.len(),
         outcome.report.seconds,
+        outcome.report.stage_seconds,
         dir.file("report.md").display(),
         dir.file("report.html").display()
     );

@@ -9,7 +9,7 @@ use crate::report::{
     task_table, write_report, Figure, LabelQuality, LossCurve, Report, RolloutRecord,
 };
 use crate::spec::{Plan, TaskPlan};
-use crate::stage::{read_json, write_json};
+use crate::stage::{read_json, write_json, Stage};
 use handoff_sim::Catalog;
 use std::path::Path;
 use std::time::Instant;
@@ -36,8 +36,11 @@ pub fn run_experiment(plan: &Plan, catalog: &Catalog, out: &Path) -> Result<Outc
     let started = Instant::now();
     let dir = ExperimentDir::new(out);
     let _lock = dir.claim()?;
-    let log = run_jobs(plan_jobs(plan, &dir)?, catalog)?;
+    let jobs = plan_jobs(plan, &dir)?;
+    let stages: Vec<Stage> = jobs.iter().map(|j| j.stage.clone()).collect();
+    let log = run_jobs(jobs, catalog)?;
     let mut report = Report::empty(&plan.name);
+    report.stage_seconds = stages.iter().filter_map(Stage::recorded_seconds).sum();
     let mut all_records = vec![];
     for task in &plan.tasks {
         all_records.extend(add_task(&mut report, plan, task, &dir)?);

@@ -67,6 +67,14 @@ impl Stage {
             && self.missing_outputs().is_empty()
     }
 
+    /// The seconds the stage took when it ran, from its record (`None` without a record).
+    pub fn recorded_seconds(&self) -> Option<f64> {
+        let text = std::fs::read_to_string(self.record_path()).ok()?;
+        serde_json::from_str::<Record>(&text)
+            .ok()
+            .map(|r| r.seconds)
+    }
+
     /// The outputs the folder lacks.
     pub fn missing_outputs(&self) -> Vec<&'static str> {
         self.outputs

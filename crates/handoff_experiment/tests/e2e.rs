@@ -124,6 +124,9 @@ fn toy_experiment_runs_end_to_end_and_caches() {
 
     let again = run_experiment(&plan, &catalog, out.path()).unwrap();
     assert!(again.ran.is_empty(), "re-run did work: {:?}", again.ran);
+    // A run from the cache still states what the stages cost when they ran.
+    assert!(first.report.stage_seconds > 0.0);
+    assert_eq!(again.report.stage_seconds, first.report.stage_seconds);
 
     std::fs::remove_dir_all(
         out.path()

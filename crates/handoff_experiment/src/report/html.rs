@@ -272,6 +272,7 @@ mod tests {
             gifs: vec![],
             translations: vec![],
             seconds: 0.0,
+            stage_seconds: 0.0,
         }
     }
 

@@ -298,6 +298,10 @@ pub struct Report {
     pub translations: Vec<Figure>,
     /// Wall-clock seconds the run took (stages skipped from cache take ~0).
     pub seconds: f64,
+    /// The stages' own seconds, summed over every stage of the experiment, whichever run
+    /// computed it: what the experiment cost from nothing, in stage time (stages run up to two
+    /// at a time, so its wall clock from nothing is less).
+    pub stage_seconds: f64,
 }
 
 impl Report {
@@ -312,6 +316,7 @@ impl Report {
             gifs: vec![],
             translations: vec![],
             seconds: 0.0,
+            stage_seconds: 0.0,
         }
     }
 }
@@ -680,7 +685,12 @@ pub fn markdown(report: &Report) -> String {
     for g in &report.gifs {
         let _ = writeln!(s, "- {0}: ![{0}]({1})", g.title, g.path);
     }
-    let _ = writeln!(s, "\nRun time of this invocation: {:.0} s.", report.seconds);
+    let _ = writeln!(
+        s,
+        "\nRun time of this invocation: {:.0} s. The stages' own time, summed over every stage \
+         whichever run computed it: {:.0} s (up to two run at a time).",
+        report.seconds, report.stage_seconds
+    );
     s
 }
 
