@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Training and evaluation jobs run this many at a time: Flex trains on one core per job.
-const WORKERS: usize = 2;
+pub(crate) const WORKERS: usize = 2;
 
 /// The phases of an experiment, in the order they run; a job only reads the outputs of jobs of
 /// earlier phases.

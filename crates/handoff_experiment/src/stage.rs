@@ -58,21 +58,23 @@ impl Stage {
         self.dir.join(RECORD_FILE)
     }
 
-    /// Whether the stage already finished with these inputs and its outputs are all there.
-    pub fn is_done(&self) -> bool {
-        let Ok(text) = std::fs::read_to_string(self.record_path()) else {
-            return false;
-        };
-        serde_json::from_str::<Record>(&text).is_ok_and(|r| r.key == self.key)
-            && self.missing_outputs().is_empty()
-    }
-
-    /// The seconds the stage took when it ran, from its record (`None` without a record).
-    pub fn recorded_seconds(&self) -> Option<f64> {
+    /// The record of the stage finished with these inputs, if its folder holds one.
+    fn current_record(&self) -> Option<Record> {
         let text = std::fs::read_to_string(self.record_path()).ok()?;
         serde_json::from_str::<Record>(&text)
             .ok()
-            .map(|r| r.seconds)
+            .filter(|r| r.key == self.key)
+    }
+
+    /// Whether the stage already finished with these inputs and its outputs are all there.
+    pub fn is_done(&self) -> bool {
+        self.current_record().is_some() && self.missing_outputs().is_empty()
+    }
+
+    /// The seconds the stage took when it ran with these inputs, from its record (`None`
+    /// without one).
+    pub fn recorded_seconds(&self) -> Option<f64> {
+        self.current_record().map(|r| r.seconds)
     }
 
     /// The outputs the folder lacks.

@@ -118,7 +118,7 @@ pub use task::{
 /// 3: toy packing's toys weigh 2,000 kg/m³ (were 1,000); a placing demonstrator keeps hold of a
 /// tall toy whose centre swings away while the fingers still close on it. The builtin task files
 /// are part of what this covers: a test fails when their text changes without a bump.
-/// 5: 6-DoF play turns the wrist back upright as the demonstrators do and turns it steadily
-/// during some primitives (was: a random turn every step, drifting back at 0.3); 3-DoF data keep
-/// their bits. (4 was a cube-grasping start tried and reverted.)
+/// 5: 6-DoF play turns the wrist back upright as the demonstrators do and holds it tilted through
+/// some primitives (was: a random turn every step, drifting back at 0.3); 3-DoF data keep their
+/// bits. (4 was a cube-grasping start tried and reverted.)
 pub const SIM_REVISION: u32 = 5;

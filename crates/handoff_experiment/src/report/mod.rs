@@ -299,8 +299,8 @@ pub struct Report {
     /// Wall-clock seconds the run took (stages skipped from cache take ~0).
     pub seconds: f64,
     /// The stages' own seconds, summed over every stage of the experiment, whichever run
-    /// computed it: what the experiment cost from nothing, in stage time (stages run up to two
-    /// at a time, so its wall clock from nothing is less).
+    /// computed it: what the experiment cost from nothing, in stage time (stages run up to
+    /// `jobs::WORKERS` at a time, so its wall clock from nothing is less).
     pub stage_seconds: f64,
 }
 
@@ -688,8 +688,10 @@ pub fn markdown(report: &Report) -> String {
     let _ = writeln!(
         s,
         "\nRun time of this invocation: {:.0} s. The stages' own time, summed over every stage \
-         whichever run computed it: {:.0} s (up to two run at a time).",
-        report.seconds, report.stage_seconds
+         whichever run computed it: {:.0} s (up to {} run at a time).",
+        report.seconds,
+        report.stage_seconds,
+        crate::jobs::WORKERS
     );
     s
 }
