@@ -124,12 +124,15 @@ pub struct Demonstrator {
     aim_offset: [f32; 2],
     /// Where a held object's centre hangs from the fingertips (x, y), smoothed, metres.
     hold_offset_m: [f32; 2],
+    /// The fingers' offset at the last grasping step, metres: a squeeze lasts until they stop.
+    last_finger_offset_m: f32,
 }
 
 /// How a demonstrator approaches and closes on an object.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Habits {
-    /// Control steps spent closing the gripper, holding still, before lifting.
+    /// Control steps spent closing the gripper, holding still, before lifting (at least: a
+    /// squeeze also lasts until the fingers have stopped closing).
     pub squeeze_steps: u8,
     /// Descend diagonally towards the object, this many metres of height per metre still to go
     /// sideways, instead of holding height until above it (0).
@@ -168,6 +171,8 @@ const CARRY_MARGIN_M: f32 = 0.03;
 const PLACE_CLEARANCE_M: f32 = 0.03;
 /// Height of an object's bottom above its support at which it is let go, metres.
 const RELEASE_HEIGHT_M: f32 = 0.008;
+/// Finger travel per control step below which a squeeze has closed, metres.
+const FINGERS_SETTLED_M: f32 = 0.001;
 /// How much wider than shut on nothing the fingers stand while they hold something, metres.
 const HOLDING_MARGIN_M: f32 = 0.004;
 /// Height of an object's bottom above an open box's rim at which it is dropped in, metres.
@@ -201,6 +206,7 @@ impl Demonstrator {
             habits,
             aim_offset: [0.0; 2],
             hold_offset_m: [0.0; 2],
+            last_finger_offset_m: f32::INFINITY,
         };
         demonstrator.new_aim();
         demonstrator
@@ -322,7 +328,17 @@ impl Demonstrator {
         let grasp_height = pinch_height_m(self.habits.grasp_height_m, object);
         let missed = tcp[2] > bottom + grasp_height + 0.03 && z < object.rest_height_m + 0.01;
         let carry_to = self.carry_goal(z - object.rest_height_m);
-        let phase = self.next_phase(horizontal, tcp[2], bottom + grasp_height, top, missed);
+        // Still closing: the fingers moved in since the last step (a gripper takes a while).
+        let closing = self.last_finger_offset_m - state.finger_offset_m > FINGERS_SETTLED_M;
+        self.last_finger_offset_m = state.finger_offset_m;
+        let phase = self.next_phase(
+            horizontal,
+            tcp[2],
+            bottom + grasp_height,
+            top,
+            missed,
+            closing,
+        );
         let phase = match (phase, carry_to) {
             (Phase::Lift, Some(_)) => Phase::Carry,
             (Phase::Carry, None) => Phase::Lift,
@@ -429,6 +445,7 @@ impl Demonstrator {
         grasp_z: f32,
         top: f32,
         missed: bool,
+        closing: bool,
     ) -> Phase {
         let squeeze_steps = self.habits.squeeze_steps.max(1);
         match self.phase {
@@ -441,8 +458,8 @@ impl Demonstrator {
                     Phase::Approach
                 }
             }
-            Phase::Squeeze(n) if n + 1 >= squeeze_steps => Phase::Lift,
-            Phase::Squeeze(n) => Phase::Squeeze(n + 1),
+            Phase::Squeeze(n) if n + 1 >= squeeze_steps && !closing => Phase::Lift,
+            Phase::Squeeze(n) => Phase::Squeeze(n.saturating_add(1)),
             Phase::Lift | Phase::Carry if missed => Phase::Reopen(0),
             Phase::Reopen(n) if n >= 1 => Phase::Approach,
             Phase::Reopen(n) => Phase::Reopen(n + 1),

@@ -84,6 +84,8 @@ pub(crate) struct HandModel {
     pub max_force_n: f32,
     /// Mass of each finger body, kg.
     pub finger_mass_kg: f32,
+    /// How fast each finger's motor target travels, m/s: a parallel gripper's closing speed.
+    pub finger_speed_m_s: f32,
     pub camera: CameraMount,
 }
 
@@ -145,6 +147,9 @@ fn robot_gripper() -> HandModel {
         finger_height_m: 0.0,
         max_force_n: 25.0,
         finger_mass_kg: 0.15,
+        // A Franka Hand's fingers move at up to about 5 cm/s: closing on a 5 cm cube takes two
+        // of cube grasping's 0.2 s control periods.
+        finger_speed_m_s: 0.05,
         camera: CameraMount::eye_in_hand("robot_wrist", Vec3::new(-0.075, 0.0, 0.085), 16.0),
     }
 }
@@ -177,6 +182,8 @@ fn human_hand() -> HandModel {
         finger_height_m: 0.0,
         max_force_n: 18.0,
         finger_mass_kg: 0.2,
+        // A person's pinch closes within a control period.
+        finger_speed_m_s: 0.3,
         // The robot's camera, strapped to the forearm where it sees roughly what the robot's
         // does: a few millimetres off the robot's mount and a degree more tilted. The hand still
         // ends above the mask line (row 32 of 36), and a cube between the fingertips shows under

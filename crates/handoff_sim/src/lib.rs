@@ -121,4 +121,7 @@ pub use task::{
 /// 5: 6-DoF play turns the wrist back upright as the demonstrators do and holds it tilted through
 /// some primitives (was: a random turn every step, drifting back at 0.3); 3-DoF data keep their
 /// bits. (4 was a cube-grasping start tried and reverted.)
-pub const SIM_REVISION: u32 = 5;
+/// 6: the robot's fingers close and open at 5 cm/s (a person's at 30 cm/s) instead of within a
+/// physics step or two, a demonstrator's squeeze lasts until its fingers have stopped closing,
+/// and the solver runs four iterations per physics step (one let a slow squeeze push a cube out).
+pub const SIM_REVISION: u32 = 6;

@@ -50,6 +50,10 @@ pub(crate) struct Physics {
     substeps: usize,
     open_offset_m: f32,
     closed_offset_m: f32,
+    /// Where the finger motors aim now: it travels towards the commanded grip at
+    /// `finger_speed_m_s`, so the fingers close and open at a gripper's pace.
+    grip_target_m: f32,
+    finger_speed_m_s: f32,
 }
 
 impl Physics {
@@ -78,8 +82,9 @@ impl Physics {
         world.gravity = Vec3::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = PHYSICS_DT_S;
         world.integration_parameters.length_unit = 0.05;
-        // One solver iteration per 5 ms step: the 40 steps of a control period are the substeps.
-        world.integration_parameters.num_solver_iterations = 1;
+        // Four solver iterations per 5 ms step: with one, the finger joints and contacts gave way
+        // under a slow squeeze and a turned cube popped out of the closing fingers.
+        world.integration_parameters.num_solver_iterations = 4;
         insert_table(&mut world, plate);
         let objects = objects
             .iter()
@@ -97,6 +102,8 @@ impl Physics {
             substeps,
             open_offset_m: hand.open_offset_m,
             closed_offset_m: hand.closed_offset_m,
+            grip_target_m: hand.open_offset_m,
+            finger_speed_m_s: hand.finger_speed_m_s,
         }
     }
 
@@ -104,10 +111,10 @@ impl Physics {
     /// `world_from_wrist_target` (position and orientation), and the fingers are driven open or
     /// closed.
     pub fn advance(&mut self, world_from_wrist_target: Pose, close: bool) {
-        self.set_grip(close);
         let start = *self.world_from_wrist();
         let target = world_from_wrist_target;
         for i in 1..=self.substeps {
+            self.set_grip(close);
             let s = i as f32 / self.substeps as f32;
             let translation = start.translation.lerp(target.translation, s);
             let rotation = start.rotation.slerp(target.rotation, s);
@@ -120,20 +127,32 @@ impl Physics {
         }
     }
 
+    /// Moves the finger motors' target one physics step towards open or closed.
     fn set_grip(&mut self, close: bool) {
-        // Closing aims past the touching point so the motor force, not its position, holds the grasp.
-        let target_m = if close {
-            self.closed_offset_m - 0.02
+        // Closing aims past the touching point so the motor force, not its position, holds the
+        // grasp; opening starts from where the fingers are, not from that aim.
+        let (from, goal) = if close {
+            (self.grip_target_m, self.closed_offset_m - 0.02)
         } else {
-            self.open_offset_m
+            (
+                self.grip_target_m.max(self.finger_offset_m()),
+                self.open_offset_m,
+            )
         };
+        let step = self.finger_speed_m_s * PHYSICS_DT_S;
+        self.grip_target_m = from + (goal - from).clamp(-step, step);
         for joint in self.joints {
             self.world
                 .impulse_joints
                 .get_mut(joint, true)
                 .expect("the finger joints are inserted at construction and never removed")
                 .data
-                .set_motor_position(JointAxis::LinX, target_m, MOTOR_STIFFNESS, MOTOR_DAMPING);
+                .set_motor_position(
+                    JointAxis::LinX,
+                    self.grip_target_m,
+                    MOTOR_STIFFNESS,
+                    MOTOR_DAMPING,
+                );
         }
     }
 
@@ -431,11 +450,28 @@ mod tests {
             "{}",
             physics.finger_offset_m()
         );
+        // A gripper's pace: 4 cm of travel at 5 cm/s takes four 0.2 s control periods.
         physics.advance(Pose::from_translation(tcp), true);
+        let after_one = physics.finger_offset_m();
+        let expected = model.open_offset_m - model.finger_speed_m_s * 0.2;
+        assert!(
+            (after_one - expected).abs() < 0.003,
+            "{after_one} after one period"
+        );
+        for _ in 0..4 {
+            physics.advance(Pose::from_translation(tcp), true);
+        }
         assert!(
             (physics.finger_offset_m() - model.closed_offset_m).abs() < 0.003,
             "{}",
             physics.finger_offset_m()
+        );
+        // Opening starts from where the fingers are, not from the motor's aim past them.
+        physics.advance(Pose::from_translation(tcp), false);
+        let opened = physics.finger_offset_m() - model.closed_offset_m;
+        assert!(
+            (opened - model.finger_speed_m_s * 0.2).abs() < 0.003,
+            "opened {opened} in one period"
         );
     }
 }
