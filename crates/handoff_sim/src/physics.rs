@@ -140,7 +140,11 @@ impl Physics {
             )
         };
         let step = self.finger_speed_m_s * PHYSICS_DT_S;
-        self.grip_target_m = from + (goal - from).clamp(-step, step);
+        let target_m = from + (goal - from).clamp(-step, step);
+        if target_m == self.grip_target_m {
+            return;
+        }
+        self.grip_target_m = target_m;
         for joint in self.joints {
             self.world
                 .impulse_joints
