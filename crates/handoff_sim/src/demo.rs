@@ -134,6 +134,9 @@ pub struct Habits {
     /// Control steps spent closing the gripper, holding still, before lifting (at least: a
     /// squeeze also lasts until the fingers have stopped closing).
     pub squeeze_steps: u8,
+    /// Control steps spent opening the gripper, holding still, before backing off a placed
+    /// object.
+    pub release_steps: u8,
     /// Descend diagonally towards the object, this many metres of height per metre still to go
     /// sideways, instead of holding height until above it (0).
     pub approach_slope: f32,
@@ -147,13 +150,17 @@ pub struct Habits {
 }
 
 impl Habits {
-    /// The habits of a style: the robot expert closes for one step after a straight approach;
-    /// the person (at the full gap) squeezes for two after a diagonal one, pinching higher and a
-    /// little off centre. In between, each is interpolated (two squeeze steps from gap 0.5).
+    /// The habits of a style: the robot expert closes after a straight approach for as long as
+    /// its slow fingers take (three or four steps) and releases for one; the person (at the
+    /// full gap) squeezes for four steps after a diagonal approach, a moment longer than the
+    /// gripper needs although the hand shuts within one, pinching higher and a little off
+    /// centre, and releases for two. In between, each is interpolated (three squeeze steps and
+    /// two release steps at gap 0.5).
     pub fn of(style: DemoStyle) -> Habits {
         let gap = style.gap();
         Habits {
-            squeeze_steps: 1 + u8::from(gap.value() >= 0.5),
+            squeeze_steps: gap.mix(1.0, PERSON_SQUEEZE_STEPS).round() as u8,
+            release_steps: 1 + u8::from(gap.value() >= 0.5),
             approach_slope: gap.mix(0.0, 0.6),
             aim_error_m: [gap.mix(0.0, 0.005), gap.mix(0.0, 0.010)],
             grasp_height_m: gap.mix(0.012, 0.022),
@@ -161,6 +168,11 @@ impl Habits {
     }
 }
 
+/// How long the person holds a pinch before lifting, control steps (at the full gap). A
+/// person's hand shuts within a step, the robot's fingers within three or four; with the
+/// person lifting after two, a policy trained on both lifted before the gripper had closed and
+/// lost 14-17 points on the robot demos' own table (simulator revision 6).
+const PERSON_SQUEEZE_STEPS: f32 = 4.0;
 /// How far above the target's top the fingertips stop when reaching, metres.
 const REACH_CLEARANCE_M: f32 = 0.012;
 /// Height above the object's top at which the approach ends, metres.
@@ -421,7 +433,7 @@ impl Demonstrator {
         release_height_m: f32,
         dropped: bool,
     ) -> Phase {
-        let release_steps = self.habits.squeeze_steps.max(1);
+        let release_steps = self.habits.release_steps.max(1);
         match self.phase {
             Phase::Lift | Phase::Carry | Phase::Lower if dropped => Phase::Reopen(0),
             Phase::Lift if above > PLACE_CLEARANCE_M => Phase::Carry,

@@ -124,4 +124,6 @@ pub use task::{
 /// 6: the robot's fingers close and open at 5 cm/s (a person's at 30 cm/s) instead of within a
 /// physics step or two, a demonstrator's squeeze lasts until its fingers have stopped closing,
 /// and the solver runs four iterations per physics step (one let a slow squeeze push a cube out).
-pub const SIM_REVISION: u32 = 6;
+/// 7: the simulated person holds a pinch for four steps before lifting (was two, shorter than
+/// the robot's slow fingers need); the robot's data and play keep their bits.
+pub const SIM_REVISION: u32 = 7;

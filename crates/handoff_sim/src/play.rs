@@ -235,8 +235,10 @@ impl PlayGenerator {
         };
         // Teleoperators vary: some descend diagonally, some close a little off centre, some hold
         // the gripper closed a moment before lifting.
+        let squeeze_steps = self.rng.random_range(1..=3);
         let habits = Habits {
-            squeeze_steps: self.rng.random_range(1..=3),
+            squeeze_steps,
+            release_steps: squeeze_steps,
             approach_slope: if self.rng.random_bool(0.5) { 0.6 } else { 0.0 },
             aim_error_m: [
                 self.rng.random_range(0.0..0.005),
