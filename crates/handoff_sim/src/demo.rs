@@ -151,8 +151,8 @@ pub struct Habits {
 
 impl Habits {
     /// The habits of a style: the robot expert closes after a straight approach for as long as
-    /// its slow fingers take (three or four steps) and releases for one; the person (at the
-    /// full gap) squeezes for four steps after a diagonal approach, a moment longer than the
+    /// its slow fingers take (four or five steps) and releases for one; the person (at the
+    /// full gap) squeezes for four steps after a diagonal approach, about as long as the
     /// gripper needs although the hand shuts within one, pinching higher and a little off
     /// centre, and releases for two. In between, each is interpolated (three squeeze steps and
     /// two release steps at gap 0.5).
@@ -169,8 +169,8 @@ impl Habits {
 }
 
 /// How long the person holds a pinch before lifting, control steps (at the full gap). A
-/// person's hand shuts within a step, the robot's fingers within three or four; with the
-/// person lifting after two, a policy trained on both lifted before the gripper had closed and
+/// person's hand shuts within a step; the robot expert, waiting for its fingers, lifts four or
+/// five steps after closing. With the person lifting after two, a policy trained on both lifted before the gripper had closed and
 /// lost 14-17 points on the robot demos' own table (simulator revision 6).
 const PERSON_SQUEEZE_STEPS: f32 = 4.0;
 /// How far above the target's top the fingertips stop when reaching, metres.

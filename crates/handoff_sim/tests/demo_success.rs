@@ -92,6 +92,47 @@ fn a_person_without_a_style_gap_acts_like_the_expert() {
     );
 }
 
+/// Control steps from a demonstrator's first close to its first step up with the gripper
+/// closed, in its own body (`None` if it never lifts).
+fn hold_steps(embodiment: Embodiment, style: DemoStyle, seed: u64) -> Option<usize> {
+    let catalog = Catalog::builtin().unwrap();
+    let task = catalog.task("cube_grasping").unwrap();
+    let mut env = SimEnv::new(task, "white", embodiment).unwrap();
+    env.reset(seed).unwrap();
+    let mut demonstrator = Demonstrator::new(style, &task.success, seed);
+    let mut closed_at = None;
+    for step in 0..task.horizon {
+        let action = demonstrator.act(&env.state());
+        if action.closes() {
+            let first = *closed_at.get_or_insert(step);
+            if action.delta_position[2] > 0.0 {
+                return Some(step - first);
+            }
+        }
+        env.step(&action).unwrap();
+    }
+    None
+}
+
+/// The person holds a pinch about as long as the robot's slower fingers make the expert wait
+/// (four steps against four or five): a policy trained on both must not learn to lift before
+/// the gripper has closed.
+#[test]
+fn the_person_holds_a_pinch_about_as_long_as_the_gripper_needs() {
+    for seed in 0..6 {
+        let robot = hold_steps(Embodiment::Robot, DemoStyle::Robot, seed).unwrap();
+        let person = hold_steps(Embodiment::Human, DemoStyle::Human(StyleGap::FULL), seed).unwrap();
+        assert!(
+            robot >= 3,
+            "seed {seed}: the expert lifted {robot} steps after closing"
+        );
+        assert!(
+            person + 1 >= robot,
+            "seed {seed}: the person lifted {person} steps after closing, the expert {robot}"
+        );
+    }
+}
+
 #[test]
 fn a_style_gap_lies_within_zero_and_one() {
     assert_eq!(StyleGap::new(0.25).map(StyleGap::value), Some(0.25));
