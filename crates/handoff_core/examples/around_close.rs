@@ -13,7 +13,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let data = Dataset::read(Path::new(root))?;
     const BEFORE: usize = 2;
     const AFTER: usize = 9;
-    let mut sums = vec![[0.0f64; 5]; BEFORE + AFTER];
+    // Per offset: the summed action (x, y, z, gripper) and how many episodes had that step.
+    let mut sums = vec![([0.0f64; 4], 0usize); BEFORE + AFTER];
     for episode in &data.episodes {
         let Some(first) = episode
             .steps
@@ -22,7 +23,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         else {
             continue;
         };
-        for (k, sum) in sums.iter_mut().enumerate() {
+        for (k, (sum, count)) in sums.iter_mut().enumerate() {
             let Some(step) = (first + k)
                 .checked_sub(BEFORE)
                 .and_then(|i| episode.steps.get(i))
@@ -41,19 +42,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             {
                 *s += f64::from(*v);
             }
-            sum[4] += 1.0;
+            *count += 1;
         }
     }
-    for (k, s) in sums.iter().enumerate() {
-        let n = s[4].max(1.0);
+    for (k, (s, count)) in sums.iter().enumerate() {
+        let n = (*count).max(1) as f64;
         println!(
-            "{:+3}  x {:+.3} y {:+.3} z {:+.3} grip {:+.2}  (n {})",
+            "{:+3}  x {:+.3} y {:+.3} z {:+.3} grip {:+.2}  (n {count})",
             k as i64 - BEFORE as i64,
             s[0] / n,
             s[1] / n,
             s[2] / n,
             s[3] / n,
-            s[4]
         );
     }
     Ok(())

@@ -5,8 +5,8 @@
 //! closed near it but never lifted it, lifted it but not high enough (or dropped it), success.
 //!
 //! `cargo run --profile dev -p handoff_experiment --example rollout_trace -- <bc run> <task> <variant> [trials] [eval seed]`
-use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Embodiment, Env, Policy, GRIPPER_CLOSE};
+use handoff_experiment::eval::EvalSpec;
 use handoff_learn::TrainedPolicy;
 use handoff_sim::{Catalog, SimEnv};
 use std::collections::BTreeMap;
@@ -31,8 +31,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut policy = TrainedPolicy::load(Path::new(run))?;
     let all = std::env::var("ALL").is_ok();
     let mut kinds: BTreeMap<&str, usize> = BTreeMap::new();
-    for trial in 0..trials {
-        let seed = derive_seed(eval_seed, SeedStream::EvaluationTrial { trial });
+    // The seeds `handoff eval` and the experiment's evaluation use.
+    let seeds = EvalSpec {
+        task: task.clone(),
+        variants: vec![variant.clone()],
+        trials: trials as usize,
+        seed: eval_seed,
+    }
+    .seeds();
+    for (trial, seed) in seeds.into_iter().enumerate() {
         let mut observation = env.reset(seed)?;
         policy.reset();
         let mut lines = Vec::new();

@@ -170,8 +170,9 @@ impl Habits {
 
 /// How long the person holds a pinch before lifting, control steps (at the full gap). A
 /// person's hand shuts within a step; the robot expert, waiting for its fingers, lifts four or
-/// five steps after closing. With the person lifting after two, a policy trained on both lifted before the gripper had closed and
-/// lost 14-17 points on the robot demos' own table (simulator revision 6).
+/// five steps after closing. With the person lifting after two, a policy trained on both
+/// lifted before the gripper had closed and lost 14-17 points on the robot demos' own table
+/// (simulator revision 6).
 const PERSON_SQUEEZE_STEPS: f32 = 4.0;
 /// How far above the target's top the fingertips stop when reaching, metres.
 const REACH_CLEARANCE_M: f32 = 0.012;
