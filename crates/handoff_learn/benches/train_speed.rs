@@ -116,6 +116,7 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
         return;
     };
     let task = BcTask {
+        objective: bc.objective,
         mask: bc.mask,
         shift: bc.shift,
         samples: PhantomData,

@@ -1,5 +1,6 @@
-//! Training the BC policy: Gaussian negative log-likelihood on robot and labeled human demos.
-use crate::config::BcTrainConfig;
+//! Training the BC policy on robot and labeled human demos: the Gaussian's negative
+//! log-likelihood or its mean's squared error ([`BcObjective`]).
+use crate::config::{BcObjective, BcTrainConfig};
 use crate::data::{batch_shifts, bc_samples_paced, image_tensor, rows_tensor, BcSample};
 use crate::error::Result;
 use crate::nets::bc::BcPolicyNet;
@@ -13,8 +14,10 @@ use rand_chacha::ChaCha8Rng;
 use std::marker::PhantomData;
 use std::path::Path;
 
-/// The policy's batch loss: mean NLL of the recorded (or inferred) actions.
+/// The policy's batch loss on the recorded (or inferred) actions, averaged over the batch.
 pub struct BcTask<'a> {
+    /// What the loss measures.
+    pub objective: BcObjective,
     /// Mask applied to every image.
     pub mask: MaskSpec,
     /// Augmentation.
@@ -42,7 +45,11 @@ impl<'a> TrainTask for BcTask<'a> {
         let grasp = rows_tensor(&grasp_rows, 1, device); // [batch, 1]
         let rows: Vec<&[f32]> = batch.iter().map(|s| s.action.as_slice()).collect();
         let actions = rows_tensor(&rows, rows.first().map_or(0, |r| r.len()), device); // [batch, dim]
-        model.forward(images, grasp).nll(actions) // [1]
+        let policy = model.forward(images, grasp);
+        match self.objective {
+            BcObjective::GaussianNll => policy.nll(actions), // [1]
+            BcObjective::MeanSquaredError => policy.squared_error(actions), // [1]
+        }
     }
 }
 
@@ -73,6 +80,7 @@ pub fn train_bc(
         cyclegan: None,
     };
     let task = BcTask {
+        objective: config.objective,
         mask: config.mask,
         shift: config.shift,
         samples: PhantomData,

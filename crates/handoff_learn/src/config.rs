@@ -212,6 +212,31 @@ pub struct TrainFileConfig<N> {
     /// How the human demos' labeled motion is paced against the robot demos' (BC only).
     #[serde(default, skip_serializing_if = "HumanPace::is_as_labeled")]
     pub human_pace: HumanPace,
+    /// What a BC policy's training minimises (BC only).
+    #[serde(default, skip_serializing_if = "BcObjective::is_gaussian_nll")]
+    pub objective: BcObjective,
+}
+
+/// What a BC policy's training minimises. Either way the policy acts with the Gaussian's mean.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BcObjective {
+    /// The negative log-likelihood of the demonstrated action under the predicted diagonal
+    /// Gaussian (mean and standard deviation trained together).
+    #[default]
+    GaussianNll,
+    /// The squared error of the Gaussian's mean, summed over action components (the standard
+    /// deviation is not trained and nothing reads it). The likelihood weights each sample's
+    /// error by the inverse of the variance the network predicts for it, so the samples it
+    /// finds hard (a masked view that looks the same before and after a decision) count
+    /// least; the squared error weights every sample alike.
+    MeanSquaredError,
+}
+
+impl BcObjective {
+    fn is_gaussian_nll(&self) -> bool {
+        *self == BcObjective::GaussianNll
+    }
 }
 
 /// How a BC policy takes the pace of the labeled human demos.
@@ -414,6 +439,11 @@ impl<N: NetworkSizes> TrainFileConfig<N> {
             self.human_pace.is_as_labeled() || N::trains_on_labels(),
             "human_pace",
             "only a BC policy trains on the human demos' labels",
+        )?;
+        check(
+            self.objective.is_gaussian_nll() || N::trains_on_labels(),
+            "objective",
+            "only a BC policy has a choice of objective (the inverse model trains with L1)",
         )
     }
 
@@ -512,6 +542,10 @@ mod tests {
         idm.human_pace = HumanPace::MatchRobot;
         let err = idm.validate().unwrap_err().to_string();
         assert!(err.contains("human_pace"), "{err}");
+        let mut idm = IdmTrainConfig::preset(Preset::Cpu).unwrap();
+        idm.objective = BcObjective::MeanSquaredError;
+        let err = idm.validate().unwrap_err().to_string();
+        assert!(err.contains("objective"), "{err}");
         let mut ema = BcTrainConfig::preset(Preset::Cpu).unwrap();
         ema.train.ema_decay = Some(1.0);
         let err = ema.validate().unwrap_err().to_string();

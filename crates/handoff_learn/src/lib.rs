@@ -82,8 +82,8 @@ pub fn keep_freed_memory() {
 
 pub use bc::train_bc;
 pub use config::{
-    BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, Memory, NetworkSizes, Preset,
-    TrainConfig, TrainFileConfig,
+    BcObjective, BcSizes, BcTrainConfig, EncoderSizes, IdmTrainConfig, Memory, NetworkSizes,
+    Preset, TrainConfig, TrainFileConfig,
 };
 pub use cyclegan::{train_cyclegan, CycleGanSizes, CycleGanTrainConfig, Translator};
 pub use error::{LearnError, Result};

@@ -64,6 +64,7 @@ fn config(steps: usize) -> CycleGanTrainConfig {
             probability: 0.5,
         },
         human_pace: Default::default(),
+        objective: Default::default(),
     }
 }
 

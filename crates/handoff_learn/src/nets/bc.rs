@@ -61,6 +61,19 @@ impl Gaussian {
         let per_dim = z.powf_scalar(2.0).mul_scalar(0.5) + self.log_std.clone() + half_log_two_pi; // [batch, dim]
         per_dim.sum_dim(1).mean() // [1]
     }
+
+    /// Mean squared error of the means against `actions` (summed over components, averaged
+    /// over the batch); the standard deviations play no part.
+    ///
+    /// # Shapes
+    /// - `actions`: `[batch, action_dim]`
+    /// - output: `[1]`
+    pub fn squared_error(&self, actions: Tensor<2>) -> Tensor<1> {
+        (self.mean.clone() - actions)
+            .powf_scalar(2.0)
+            .sum_dim(1)
+            .mean() // [1]
+    }
 }
 
 /// The BC policy network.
@@ -112,5 +125,41 @@ impl BcPolicyNet {
             mean,
             log_std: log_std.clamp(LOG_STD_RANGE.0, LOG_STD_RANGE.1),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tensor(values: Vec<f32>, rows: usize) -> Tensor<2> {
+        let cols = values.len() / rows;
+        Tensor::from_data(
+            TensorData::new(values, [rows, cols]),
+            &crate::inference_device(),
+        )
+    }
+
+    fn scalar(t: Tensor<1>) -> f32 {
+        t.into_data().try_to_vec::<f32>().unwrap()[0]
+    }
+
+    #[test]
+    fn squared_error_sums_components_and_ignores_the_spread() {
+        let actions = tensor(vec![1.0, -1.0, 0.0, 0.5], 2);
+        let mean = tensor(vec![0.5, -1.0, 0.0, -0.5], 2);
+        let narrow = Gaussian {
+            mean: mean.clone(),
+            log_std: tensor(vec![-5.0; 4], 2),
+        };
+        let wide = Gaussian {
+            mean,
+            log_std: tensor(vec![1.0; 4], 2),
+        };
+        // rows: 0.25 + 0 and 0 + 1, averaged over the batch
+        assert!((scalar(narrow.squared_error(actions.clone())) - 0.625).abs() < 1e-6);
+        assert!((scalar(wide.squared_error(actions.clone())) - 0.625).abs() < 1e-6);
+        // the likelihood does depend on the spread
+        assert!(scalar(narrow.nll(actions.clone())) != scalar(wide.nll(actions)));
     }
 }

@@ -140,6 +140,7 @@ pub fn idm_config(steps: usize) -> IdmTrainConfig {
             probability: 0.8,
         },
         human_pace: Default::default(),
+        objective: Default::default(),
     }
 }
 
@@ -157,5 +158,6 @@ pub fn bc_config(steps: usize) -> BcTrainConfig {
             probability: 0.8,
         },
         human_pace: Default::default(),
+        objective: Default::default(),
     }
 }

@@ -125,6 +125,7 @@ pub fn bc_config(steps: usize) -> BcTrainConfig {
             probability: 0.8,
         },
         human_pace: Default::default(),
+        objective: Default::default(),
     }
 }
 
