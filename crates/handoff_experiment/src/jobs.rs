@@ -647,7 +647,7 @@ impl TaskJobs<'_> {
 
     /// The policy of `method`, trained on `sources` (each a stage and the dataset it leaves).
     fn bc(&mut self, method: Method, sources: &[(&Stage, PathBuf)]) -> Result<Stage> {
-        let config = self.plan.bc_config(method);
+        let config = self.plan.task_bc_config(self.task, method);
         let inputs = Inputs::TrainBc {
             method,
             config: &config,

@@ -73,6 +73,11 @@ pub struct TaskSpec {
     /// rest show the whole task). Absent: every human demo shows the whole task.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub human_after_subtask: Option<f32>,
+    /// This task's own BC training config (and steps), relative to the spec file, instead of
+    /// the experiment's `[bc]`: every method of the task trains with it, each still with its
+    /// own images and grasp-state choice.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bc: Option<NetworkSpec>,
 }
 
 impl TaskSpec {
@@ -242,6 +247,8 @@ pub struct TaskPlan {
     pub collections: [Collection; 4],
     /// Where and how often every policy is evaluated.
     pub eval: EvalSpec,
+    /// The task's own BC config (the spec's `bc` of the task), if it has one.
+    pub bc: Option<BcTrainConfig>,
 }
 
 impl TaskPlan {
@@ -295,17 +302,28 @@ impl Plan {
         config
     }
 
-    /// The BC config of `method`: its images and grasp-state override applied.
+    /// The experiment's BC config for `method`: its images and grasp-state override applied.
     pub fn bc_config(&self, method: Method) -> BcTrainConfig {
-        let recipe = method.recipe();
-        let mut config = self.bc.clone();
-        config.mask = mask(config.mask, recipe.images);
-        config.network.grasp_state = recipe.grasp_state;
-        if recipe.person_pace {
-            config.human_pace = HumanPace::AsLabeled;
-        }
-        config
+        method_bc_config(&self.bc, method)
     }
+
+    /// The BC config of `method` on `task`: the task's own config if it has one, else the
+    /// experiment's, with the method's images and grasp-state override applied.
+    pub fn task_bc_config(&self, task: &TaskPlan, method: Method) -> BcTrainConfig {
+        method_bc_config(task.bc.as_ref().unwrap_or(&self.bc), method)
+    }
+}
+
+/// `config` with `method`'s images, grasp state and pacing applied.
+fn method_bc_config(config: &BcTrainConfig, method: Method) -> BcTrainConfig {
+    let recipe = method.recipe();
+    let mut config = config.clone();
+    config.mask = mask(config.mask, recipe.images);
+    config.network.grasp_state = recipe.grasp_state;
+    if recipe.person_pace {
+        config.human_pace = HumanPace::AsLabeled;
+    }
+    config
 }
 
 fn mask(configured: MaskSpec, images: Images) -> MaskSpec {
@@ -378,7 +396,7 @@ impl ExperimentSpec {
                 id: Some(id),
                 ..t.clone()
             };
-            let task = self.task_plan(&t, &plan, catalog).map_err(bad)?;
+            let task = self.task_plan(&t, &plan, catalog, base).map_err(bad)?;
             plan.tasks.push(task);
         }
         if plan.tasks.is_empty() {
@@ -408,6 +426,7 @@ impl ExperimentSpec {
         t: &TaskSpec,
         plan: &Plan,
         catalog: &Catalog,
+        base: &Path,
     ) -> std::result::Result<TaskPlan, String> {
         let task = catalog.task(&t.task).map_err(|e| format!("tasks: {e}"))?;
         let known = task.variant_names();
@@ -501,7 +520,12 @@ impl ExperimentSpec {
                 t.task
             ));
         }
-        check_networks(plan, &t.task, task.action_space.dim())?;
+        let bc = match &t.bc {
+            Some(spec) => Some(read_bc(base, &format!("task {}: bc", t.task), spec)?),
+            None => None,
+        };
+        let task_bc = bc.as_ref().unwrap_or(&plan.bc);
+        check_networks(plan, task_bc, &t.task, task.action_space.dim())?;
         Ok(TaskPlan {
             task: t.task.clone(),
             id: t.id.clone().unwrap_or_else(|| t.task.clone()),
@@ -518,6 +542,7 @@ impl ExperimentSpec {
                 trials: t.trials,
                 seed: self.seed,
             },
+            bc,
         })
     }
 }
@@ -608,11 +633,20 @@ pub(crate) fn read_networks(
         c.train.steps = s;
         c.validate()
     })?;
-    let bc = read_network(base, "bc", bc, BcTrainConfig::from_toml_file, |c, s| {
+    Ok((idm, read_bc(base, "bc", bc)?))
+}
+
+/// A BC config of a spec (`field` names it in errors), read relative to `base` with its steps
+/// override.
+fn read_bc(
+    base: &Path,
+    field: &str,
+    spec: &NetworkSpec,
+) -> std::result::Result<BcTrainConfig, String> {
+    read_network(base, field, spec, BcTrainConfig::from_toml_file, |c, s| {
         c.train.steps = s;
         c.validate()
-    })?;
-    Ok((idm, bc))
+    })
 }
 
 /// Why a spec with the `cyclegan` method and no `[cyclegan]` section is refused.
@@ -656,15 +690,19 @@ fn read_network<C>(
 
 /// Both networks resolve for the robot camera's images and the task's action dimension, and a
 /// policy trained on labeled human data masks its images as the inverse model that labeled them.
-fn check_networks(plan: &Plan, task: &str, action_dim: usize) -> std::result::Result<(), String> {
+fn check_networks(
+    plan: &Plan,
+    bc: &BcTrainConfig,
+    task: &str,
+    action_dim: usize,
+) -> std::result::Result<(), String> {
     let camera = handoff_sim::camera_info(Embodiment::Robot);
     let image_size = [camera.height as usize, camera.width as usize];
     let fail = |what: &str, e: LearnError| format!("task {task}: {what}: {e}");
     plan.idm
         .resolve(image_size, action_dim)
         .map_err(|e| fail("idm", e))?;
-    plan.bc
-        .resolve(image_size, action_dim)
+    bc.resolve(image_size, action_dim)
         .map_err(|e| fail("bc", e))?;
     if let Some(cyclegan) = &plan.cyclegan {
         cyclegan
@@ -679,7 +717,7 @@ fn check_networks(plan: &Plan, task: &str, action_dim: usize) -> std::result::Re
                 _ => None,
             };
             if let Some(images) = labeled_by {
-                let (idm, bc) = (plan.idm_config(images).mask, plan.bc_config(m).mask);
+                let (idm, bc) = (plan.idm_config(images).mask, method_bc_config(bc, m).mask);
                 if idm != bc {
                     return Err(format!(
                         "method {}: the policy's mask {bc:?} differs from the mask {idm:?} of the inverse model that labels its human data",
