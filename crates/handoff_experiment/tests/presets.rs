@@ -47,33 +47,25 @@ fn a_task_trains_its_policies_with_its_own_bc_config() {
         .unwrap()
         .plan(&path, &mut catalog)
         .unwrap();
-    let objective = |id: &str, m: Method| {
+    let config = |id: &str, m: Method| {
         let task = plan.tasks.iter().find(|t| t.id == id).unwrap();
-        plan.task_bc_config(task, m).objective
+        plan.task_bc_config(task, m)
     };
     for id in ["toy_packing", "toy_packing_task_gen"] {
-        assert_eq!(objective(id, Method::Ours), BcObjective::MeanSquaredError);
+        // toy packing's own config: the squared error without the robot share
+        let ours = config(id, Method::Ours);
+        assert_eq!(ours.objective, BcObjective::MeanSquaredError);
+        assert_eq!(ours.robot_share, None);
         // the method's own choices still apply on top of the task's config
-        let task = plan.tasks.iter().find(|t| t.id == id).unwrap();
-        assert!(
-            !plan
-                .task_bc_config(task, Method::NoGraspState)
-                .network
-                .grasp_state
-        );
-        assert_eq!(
-            plan.task_bc_config(task, Method::NoMask).mask.top_fraction,
-            0.0
-        );
+        assert!(!config(id, Method::NoGraspState).network.grasp_state);
+        assert_eq!(config(id, Method::NoMask).mask.top_fraction, 0.0);
     }
+    // the other tasks train with the spec's [bc]
     assert_eq!(
-        objective("cube_grasping", Method::Ours),
-        BcObjective::GaussianNll
+        config("cube_grasping", Method::Ours),
+        plan.bc_config(Method::Ours)
     );
-    assert_eq!(
-        plan.bc_config(Method::Ours).objective,
-        BcObjective::GaussianNll
-    );
+    assert_eq!(plan.bc_config(Method::Ours).robot_share, Some(0.5));
 }
 
 #[test]

@@ -109,6 +109,7 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
             image: &images[i],
             grasp_state: 1.0,
             action: action.clone(),
+            human: false,
         })
         .collect();
     let refs: Vec<&BcSample> = samples.iter().collect();
@@ -117,6 +118,7 @@ fn bench_preset(preset: Preset, name: &str, steps: usize) {
     };
     let task = BcTask {
         objective: bc.objective,
+        robot_share: None,
         mask: bc.mask,
         shift: bc.shift,
         samples: PhantomData,

@@ -18,6 +18,8 @@ use std::path::Path;
 pub struct BcTask<'a> {
     /// What the loss measures.
     pub objective: BcObjective,
+    /// The share of robot samples in a batch, on average (`None`: every sample alike).
+    pub robot_share: Option<f32>,
     /// Mask applied to every image.
     pub mask: MaskSpec,
     /// Augmentation.
@@ -29,6 +31,24 @@ pub struct BcTask<'a> {
 impl<'a> TrainTask for BcTask<'a> {
     type Model = BcPolicyNet;
     type Sample = BcSample<'a>;
+
+    /// With a robot share and both robot and human samples: each robot sample weighs
+    /// `share / robot samples`, each human one `(1 - share) / human samples`.
+    fn sampling_weights(&self, samples: &[BcSample<'a>]) -> Option<Vec<f64>> {
+        let share = f64::from(self.robot_share?);
+        let humans = samples.iter().filter(|s| s.human).count();
+        let robots = samples.len() - humans;
+        if humans == 0 || robots == 0 {
+            return None;
+        }
+        let (robot, human) = (share / robots as f64, (1.0 - share) / humans as f64);
+        Some(
+            samples
+                .iter()
+                .map(|s| if s.human { human } else { robot })
+                .collect(),
+        )
+    }
 
     fn batch_loss(
         &self,
@@ -81,6 +101,7 @@ pub fn train_bc(
     };
     let task = BcTask {
         objective: config.objective,
+        robot_share: config.robot_share,
         mask: config.mask,
         shift: config.shift,
         samples: PhantomData,

@@ -215,6 +215,11 @@ pub struct TrainFileConfig<N> {
     /// What a BC policy's training minimises (BC only).
     #[serde(default, skip_serializing_if = "BcObjective::is_gaussian_nll")]
     pub objective: BcObjective,
+    /// The share of each batch, on average, drawn from robot data when a BC policy trains on
+    /// robot and human data together (BC only; within (0, 1)). Absent: every sample is as
+    /// likely as any other, as in the paper, so the larger or slower source dominates.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot_share: Option<f32>,
 }
 
 /// What a BC policy's training minimises. Either way the policy acts with the Gaussian's mean.
@@ -444,6 +449,17 @@ impl<N: NetworkSizes> TrainFileConfig<N> {
             self.objective.is_gaussian_nll() || N::trains_on_labels(),
             "objective",
             "only a BC policy has a choice of objective (the inverse model trains with L1)",
+        )?;
+        check(
+            self.robot_share.is_none() || N::trains_on_labels(),
+            "robot_share",
+            "only a BC policy trains on robot and human data together",
+        )?;
+        check(
+            self.robot_share
+                .is_none_or(|s| s.is_finite() && s > 0.0 && s < 1.0),
+            "robot_share",
+            "must lie strictly between 0 and 1",
         )
     }
 
@@ -546,6 +562,10 @@ mod tests {
         idm.objective = BcObjective::MeanSquaredError;
         let err = idm.validate().unwrap_err().to_string();
         assert!(err.contains("objective"), "{err}");
+        let mut share = BcTrainConfig::preset(Preset::Cpu).unwrap();
+        share.robot_share = Some(1.0);
+        let err = share.validate().unwrap_err().to_string();
+        assert!(err.contains("robot_share"), "{err}");
         let mut ema = BcTrainConfig::preset(Preset::Cpu).unwrap();
         ema.train.ema_decay = Some(1.0);
         let err = ema.validate().unwrap_err().to_string();

@@ -32,6 +32,8 @@ pub struct BcSample<'a> {
     pub grasp_state: f32,
     /// Action at t (recorded for robot demos, inferred for labeled human demos).
     pub action: Vec<f32>,
+    /// Whether it comes from a human dataset (else a robot's).
+    pub human: bool,
 }
 
 /// Training and validation samples.
@@ -345,6 +347,7 @@ pub fn bc_samples_paced<'a>(
     };
     let (episodes, skipped) = per_episode(datasets, |d, e, ep| {
         let mut samples = Vec::new();
+        let human = is_human(datasets[d]);
         let factor = pacing.as_ref().and_then(|p| p.factor(d, e));
         for (t, step) in ep.steps.iter().enumerate() {
             let Some(action) = &step.action else { continue };
@@ -360,6 +363,7 @@ pub fn bc_samples_paced<'a>(
                 image: &step.observation.image,
                 grasp_state,
                 action,
+                human,
             });
         }
         Ok(samples)

@@ -38,6 +38,12 @@ pub trait TrainTask {
         device: &Device,
     ) -> Tensor<1>;
 
+    /// How likely each training sample is to be drawn into a batch, relative to the others;
+    /// `None` (the default) draws every sample alike.
+    fn sampling_weights(&self, _samples: &[Self::Sample]) -> Option<Vec<f64>> {
+        None
+    }
+
     /// Writes what the task keeps between steps besides the model (e.g. CycleGAN's image
     /// history) into the checkpoint folder being staged; nothing by default.
     fn save_state(&self, _checkpoint_dir: &Path) -> Result<()> {
@@ -108,8 +114,9 @@ pub fn train<T: TrainTask>(
     let mut last_checkpoint = (step > 0).then_some(step);
     let mut last_val = None;
     let mut ema = start_ema(&model, config, settings)?;
+    let sampler = Sampler::new(task.sampling_weights(&splits.train));
     while step < config.steps {
-        let batch = sample_batch(&splits.train, config.batch_size, &mut rng);
+        let batch = sampler.batch(&splits.train, config.batch_size, &mut rng);
         let (next, loss) = train_step(
             task,
             model,
@@ -240,11 +247,46 @@ fn start<T: TrainTask>(
     Ok((model, adam(config), fresh))
 }
 
-/// Uniform sampling with replacement (reproducible from the RNG state alone).
-fn sample_batch<'s, S>(samples: &'s [S], batch_size: usize, rng: &mut ChaCha8Rng) -> Vec<&'s S> {
-    (0..batch_size)
-        .map(|_| &samples[rng.random_range(0..samples.len())])
-        .collect()
+/// Sampling with replacement, reproducible from the RNG state alone: uniform, or in proportion
+/// to per-sample weights (their running sums).
+struct Sampler {
+    cumulative: Option<Vec<f64>>,
+}
+
+impl Sampler {
+    fn new(weights: Option<Vec<f64>>) -> Sampler {
+        let cumulative = weights.map(|w| {
+            w.iter()
+                .scan(0.0, |sum, &x| {
+                    *sum += x;
+                    Some(*sum)
+                })
+                .collect()
+        });
+        Sampler { cumulative }
+    }
+
+    fn batch<'s, S>(
+        &self,
+        samples: &'s [S],
+        batch_size: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<&'s S> {
+        (0..batch_size)
+            .map(|_| &samples[self.index(samples.len(), rng)])
+            .collect()
+    }
+
+    fn index(&self, len: usize, rng: &mut ChaCha8Rng) -> usize {
+        match self.cumulative.as_deref() {
+            None => rng.random_range(0..len),
+            Some(cumulative) => {
+                let total = cumulative.last().copied().unwrap_or(0.0);
+                let u = rng.random::<f64>() * total;
+                cumulative.partition_point(|&c| c <= u).min(len - 1)
+            }
+        }
+    }
 }
 
 /// One forward + backward + Adam step; refuses a non-finite loss before touching the weights.
@@ -329,7 +371,33 @@ fn progress_bar(show: bool, steps: usize, start: usize) -> ProgressBar {
 
 #[cfg(test)]
 mod tests {
-    use super::validation_samples;
+    use super::{validation_samples, Sampler};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn the_sampler_is_uniform_without_weights_and_follows_them_with() {
+        let samples: Vec<usize> = (0..4).collect();
+        // without weights it draws exactly as a uniform draw from the same RNG
+        let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(7), ChaCha8Rng::seed_from_u64(7));
+        let drawn: Vec<usize> = Sampler::new(None)
+            .batch(&samples, 50, &mut a)
+            .into_iter()
+            .copied()
+            .collect();
+        let uniform: Vec<usize> = (0..50).map(|_| b.random_range(0..4)).collect();
+        assert_eq!(drawn, uniform);
+        // weights 3:1:0:0 give about three draws of the first per draw of the second
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let weighted = Sampler::new(Some(vec![3.0, 1.0, 0.0, 0.0]));
+        let mut counts = [0usize; 4];
+        for &i in weighted.batch(&samples, 8000, &mut rng) {
+            counts[i] += 1;
+        }
+        assert_eq!(counts[2] + counts[3], 0, "{counts:?}");
+        let ratio = counts[0] as f64 / counts[1] as f64;
+        assert!((ratio - 3.0).abs() < 0.3, "{counts:?}");
+    }
 
     #[test]
     fn validation_passes_stay_small_next_to_the_training_between_them() {

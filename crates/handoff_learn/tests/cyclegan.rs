@@ -65,6 +65,7 @@ fn config(steps: usize) -> CycleGanTrainConfig {
         },
         human_pace: Default::default(),
         objective: Default::default(),
+        robot_share: None,
     }
 }
 

@@ -141,6 +141,7 @@ pub fn idm_config(steps: usize) -> IdmTrainConfig {
         },
         human_pace: Default::default(),
         objective: Default::default(),
+        robot_share: None,
     }
 }
 
@@ -159,5 +160,6 @@ pub fn bc_config(steps: usize) -> BcTrainConfig {
         },
         human_pace: Default::default(),
         objective: Default::default(),
+        robot_share: None,
     }
 }

@@ -126,6 +126,7 @@ pub fn bc_config(steps: usize) -> BcTrainConfig {
         },
         human_pace: Default::default(),
         objective: Default::default(),
+        robot_share: None,
     }
 }
 
