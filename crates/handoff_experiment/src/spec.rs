@@ -308,17 +308,9 @@ impl Plan {
     }
 
     /// The BC config of `method` on `task`: the task's own config if it has one, else the
-    /// experiment's, with the method's images and grasp-state override applied. A
-    /// task-generalization task drops the config's `robot_share`: its robot demos show only the
-    /// subtask, and giving them half of each batch teaches the policy to stop where they stop
-    /// (`full`, seed 0: stacking 10.0 -> 0.0 %, pick-and-place 42.5 -> 5.0 % with it, while
-    /// the grasp alone rose to 82.5 and 92.5 %).
+    /// experiment's, with the method's images and grasp-state override applied.
     pub fn task_bc_config(&self, task: &TaskPlan, method: Method) -> BcTrainConfig {
-        let mut config = method_bc_config(task.bc.as_ref().unwrap_or(&self.bc), method);
-        if task.robot_subtask.is_some() {
-            config.robot_share = None;
-        }
-        config
+        method_bc_config(task.bc.as_ref().unwrap_or(&self.bc), method)
     }
 }
 

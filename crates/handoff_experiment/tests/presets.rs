@@ -66,10 +66,6 @@ fn a_task_trains_its_policies_with_its_own_bc_config() {
         plan.bc_config(Method::Ours)
     );
     assert_eq!(plan.bc_config(Method::Ours).robot_share, Some(0.5));
-    // a task-generalization task drops the robot share: its robot demos do only the grasp
-    let stacking = config("cube_stacking", Method::Ours);
-    assert_eq!(stacking.robot_share, None);
-    assert_eq!(stacking.objective, BcObjective::MeanSquaredError);
 }
 
 #[test]
