@@ -525,7 +525,7 @@ impl TaskJobs<'_> {
         let inputs = Inputs::Collect {
             collection,
             play_episode_steps: handoff_sim::PLAY_EPISODE_STEPS,
-            sim_revision: handoff_sim::SIM_REVISION,
+            sim_revision: handoff_sim::data_revision(collection.embodiment),
             task_file: self.task.task_file.as_deref(),
         };
         let dir = self.dir.data(&self.task.id, data);
@@ -821,7 +821,12 @@ mod tests {
     fn every_stage_is_keyed_on_the_revision_of_the_code_that_computes_it() {
         for job in toy_jobs() {
             let (field, revision) = match job.phase() {
-                Phase::Collect => ("sim_revision", handoff_sim::SIM_REVISION),
+                Phase::Collect => {
+                    let embodiment: handoff_core::Embodiment =
+                        serde_json::from_value(job.inputs["collection"]["embodiment"].clone())
+                            .expect("a collect stage is keyed on its collection's embodiment");
+                    ("sim_revision", handoff_sim::data_revision(embodiment))
+                }
                 _ => ("learn_revision", handoff_learn::LEARN_REVISION),
             };
             assert_eq!(

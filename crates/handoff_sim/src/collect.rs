@@ -342,10 +342,28 @@ pub fn record_demo_from(
             break;
         }
     }
+    if let (Embodiment::Human, Some(last)) = (env.embodiment(), steps.last()) {
+        let last = last
+            .true_action
+            .expect("human steps keep their true action");
+        steps.push(labelled_step(Embodiment::Human, observation, still(last)));
+    }
     if start > 0 && steps.len() >= start + 2 {
         steps.drain(..start);
     }
     Ok(episode(env, steps, Some(success)))
+}
+
+/// What a person does once the demonstration is over: hold still, the hand as it was left.
+/// A person's video runs on past the last move, so it ends with the frame after it: the
+/// inverse model sees that move (a release that ends a placing task, most of all) between the
+/// last two frames, where without the frame no pair would show it.
+fn still(last: Action) -> Action {
+    Action {
+        delta_position: [0.0; 3],
+        delta_rotation: last.delta_rotation.map(|_| [0.0; 3]),
+        gripper: last.gripper,
+    }
 }
 
 /// Runs `length` steps of play from `seed`.
@@ -455,6 +473,39 @@ mod tests {
                 .steps
                 .iter()
                 .all(|s| s.action.is_none() && s.true_action.is_some()));
+        }
+    }
+
+    /// A person's video ends with the frame after the last move: a placing demo's release lies
+    /// between its last two frames, and the last frame holds still, the hand open.
+    #[test]
+    fn a_human_demo_ends_with_the_frame_after_its_last_move() {
+        let catalog = Catalog::builtin().unwrap();
+        for embodiment in [Embodiment::Human, Embodiment::Robot] {
+            let req = CollectRequest::new(
+                "cube_pick_and_place",
+                &["white"],
+                embodiment,
+                EpisodeKind::Demo,
+                Amount::Episodes(2),
+                9,
+            );
+            for e in collect(&catalog, &req, &|_| {}).unwrap() {
+                assert_eq!(e.success, Some(true));
+                let act = |s: &Step| s.action.or(s.true_action).unwrap();
+                let [.., before, release, last] = &e.steps[..] else {
+                    panic!("{} steps", e.len())
+                };
+                assert!(act(before).closes(), "{embodiment:?}: carried closed");
+                match embodiment {
+                    Embodiment::Human => {
+                        assert!(!act(release).closes(), "the release is the last move");
+                        assert_eq!(act(last), Action::position([0.0; 3], 1.0));
+                    }
+                    // The robot's own last action is its release, recorded with it.
+                    Embodiment::Robot => assert!(!act(last).closes() && act(release).closes()),
+                }
+            }
         }
     }
 

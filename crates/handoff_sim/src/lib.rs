@@ -126,4 +126,16 @@ pub use task::{
 /// and the solver runs four iterations per physics step (one let a slow squeeze push a cube out).
 /// 7: the simulated person holds a pinch for four steps before lifting (was two, shorter than
 /// the robot's slow fingers need); the robot's data and play keep their bits.
-pub const SIM_REVISION: u32 = 7;
+/// 8: a person's video ends with the frame after the last move (a placing task's release was
+/// never between two frames); robot data and play keep their bits and their revision 7
+/// ([`data_revision`]).
+pub const SIM_REVISION: u32 = 8;
+
+/// The revision of what a collection by `embodiment` yields, for cache keys: [`SIM_REVISION`]
+/// for a person's videos; 7 for robot data and play, which revision 8 left as they were.
+pub fn data_revision(embodiment: handoff_core::Embodiment) -> u32 {
+    match embodiment {
+        handoff_core::Embodiment::Human => SIM_REVISION,
+        handoff_core::Embodiment::Robot => 7,
+    }
+}
