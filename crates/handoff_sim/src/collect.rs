@@ -329,9 +329,11 @@ pub fn record_demo_from(
     let mut steps = Vec::with_capacity(env.task().horizon);
     let mut success = false;
     let mut start = 0;
+    let mut last = None;
     for _ in 0..env.task().horizon {
         let action = expert.act(&env.state());
         let outcome = env.step(&action)?;
+        last = Some(action);
         steps.push(labelled_step(env.embodiment(), observation, action));
         observation = outcome.observation;
         if start == 0 && from.is_some_and(|i| env.subtasks_done().get(i) == Some(&true)) {
@@ -342,14 +344,11 @@ pub fn record_demo_from(
             break;
         }
     }
-    if let (Embodiment::Human, Some(last)) = (env.embodiment(), steps.last()) {
-        let last = last
-            .true_action
-            .expect("human steps keep their true action");
-        steps.push(labelled_step(Embodiment::Human, observation, still(last)));
-    }
     if start > 0 && steps.len() >= start + 2 {
         steps.drain(..start);
+    }
+    if let (Embodiment::Human, Some(last)) = (env.embodiment(), last) {
+        steps.push(labelled_step(Embodiment::Human, observation, still(last)));
     }
     Ok(episode(env, steps, Some(success)))
 }

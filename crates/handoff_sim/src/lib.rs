@@ -131,11 +131,30 @@ pub use task::{
 /// ([`data_revision`]).
 pub const SIM_REVISION: u32 = 8;
 
+/// Revisions that changed a person's videos alone: robot data and play kept their bits.
+const HUMAN_ONLY_REVISIONS: &[u32] = &[8];
+
 /// The revision of what a collection by `embodiment` yields, for cache keys: [`SIM_REVISION`]
-/// for a person's videos; 7 for robot data and play, which revision 8 left as they were.
+/// for a person's videos; for robot data and play, the latest revision that was not
+/// [`HUMAN_ONLY_REVISIONS`] (7 now), so any later bump reaches them again.
 pub fn data_revision(embodiment: handoff_core::Embodiment) -> u32 {
     match embodiment {
         handoff_core::Embodiment::Human => SIM_REVISION,
-        handoff_core::Embodiment::Robot => 7,
+        handoff_core::Embodiment::Robot => (1..=SIM_REVISION)
+            .rev()
+            .find(|r| !HUMAN_ONLY_REVISIONS.contains(r))
+            .unwrap_or(SIM_REVISION),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use handoff_core::Embodiment;
+
+    /// Revision 8 changed a person's videos alone: robot data and play keep 7's cache keys.
+    #[test]
+    fn robot_data_keep_the_revision_before_a_human_only_one() {
+        assert_eq!(super::data_revision(Embodiment::Human), super::SIM_REVISION);
+        assert_eq!(super::data_revision(Embodiment::Robot), 7);
     }
 }
