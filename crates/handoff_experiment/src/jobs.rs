@@ -281,6 +281,7 @@ fn collect(catalog: &Catalog, c: &Collection, dir: &Path) -> Result<()> {
     let amount = c.amount.to_sim();
     let mut request = CollectRequest::new(&c.task, &names, c.embodiment, c.kind, amount, c.seed);
     request.style_gap = c.style_gap();
+    request.play_episode_steps = c.play_episode_steps();
     request.after_subtask =
         c.after_subtask
             .as_ref()
@@ -524,7 +525,7 @@ impl TaskJobs<'_> {
         let collection = self.task.collection(data);
         let inputs = Inputs::Collect {
             collection,
-            play_episode_steps: handoff_sim::PLAY_EPISODE_STEPS,
+            play_episode_steps: collection.play_episode_steps(),
             sim_revision: handoff_sim::data_revision(collection.embodiment),
             task_file: self.task.task_file.as_deref(),
         };

@@ -47,6 +47,10 @@ pub struct TaskSpec {
     /// Steps of robot play (0 with `play_from`).
     #[serde(default)]
     pub play_steps: usize,
+    /// Length of each play episode, steps (default [`handoff_sim::PLAY_EPISODE_STEPS`]): each
+    /// episode starts from the task's start, so shorter episodes show the start more often.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub play_episode_steps: Option<usize>,
     /// Train on the play data of this earlier task of the spec instead of collecting its own:
     /// its play, its inverse models (so the labels come from them) and its CycleGAN's robot
     /// domain. The paper shares each play set between an environment-generalization and a
@@ -215,9 +219,19 @@ pub struct Collection {
     /// every demo whole, so the stage keys of specs that do not set it are unchanged).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub after_subtask: Option<(String, f32)>,
+    /// Play cut into episodes of this many steps (absent: [`handoff_sim::PLAY_EPISODE_STEPS`]).
+    /// The stage key holds the length either way, so it is not serialized here.
+    #[serde(skip)]
+    pub play_episode_steps: Option<usize>,
 }
 
 impl Collection {
+    /// The length of this collection's play episodes.
+    pub fn play_episode_steps(&self) -> usize {
+        self.play_episode_steps
+            .unwrap_or(handoff_sim::PLAY_EPISODE_STEPS)
+    }
+
     /// The simulator's style gap of this collection.
     pub fn style_gap(&self) -> StyleGap {
         self.style_gap
@@ -508,12 +522,17 @@ impl ExperimentSpec {
                     t.task
                 ));
             }
-            if t.play_steps != 0 || !t.play_variants.is_empty() {
+            if t.play_steps != 0 || !t.play_variants.is_empty() || t.play_episode_steps.is_some() {
                 return Err(format!(
-                    "task {}: its play comes from {from}; remove play_steps and play_variants",
+                    "task {}: its play comes from {from}; remove play_steps, play_variants and play_episode_steps",
                     t.task
                 ));
             }
+        } else if t.play_episode_steps == Some(0) {
+            return Err(format!(
+                "task {}: play_episode_steps must be at least 1",
+                t.task
+            ));
         } else if needs_play && (t.play_steps == 0 || t.play_variants.is_empty()) {
             return Err(format!(
                 "task {}: robot_play and the inverse model need play_steps and play_variants",
@@ -599,6 +618,7 @@ fn collection(t: &TaskSpec, data: DataKind, seed: u64) -> Collection {
             (DataKind::HumanDemos, Some(sub), Some(f)) => Some((sub.clone(), f)),
             _ => None,
         },
+        play_episode_steps: t.play_episode_steps.filter(|_| data == DataKind::Play),
     }
 }
 

@@ -343,6 +343,35 @@ fn a_style_gap_changes_the_human_demos_only_and_is_checked() {
     }
 }
 
+#[test]
+fn a_play_episode_length_changes_the_play_only_and_is_checked() {
+    let good = std::fs::read_to_string(spec_path()).unwrap();
+    let with_length = |steps: &str| {
+        good.replace(
+            "trials = 1\n",
+            &format!("trials = 1\nplay_episode_steps = {steps}\n"),
+        )
+    };
+    let default = plan_of(&good);
+    let short = plan_of(&with_length("50"));
+    for (d, s) in default.tasks[0]
+        .collections
+        .iter()
+        .zip(&short.tasks[0].collections)
+    {
+        let play = d.data == handoff_experiment::DataKind::Play;
+        assert_eq!(
+            s.play_episode_steps(),
+            if play { 50 } else { 200 },
+            "{:?}",
+            d.data
+        );
+        assert_eq!(d.play_episode_steps(), handoff_sim::PLAY_EPISODE_STEPS);
+    }
+    let e = plan_error(&with_length("0"));
+    assert!(e.contains("play_episode_steps"), "{e}");
+}
+
 /// A toy task-generalization spec: robot demos that only grasp, human demos that stack.
 const TASK_GEN: &str = r#"
 name = "toy_task_gen"
