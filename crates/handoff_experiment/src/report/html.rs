@@ -1,8 +1,9 @@
 //! `report.html`: one self-contained page, written with `maud` (every value escaped). Charts
 //! are inline SVG drawn from the runs' data; GIFs are data URIs.
 use super::{
-    averages, bar_chart, comparisons, lag_text, round, GroupAverage, Report, TaskTable,
-    AVERAGES_TITLE, DIAGNOSTICS_NOTE, DIAGNOSTICS_TITLE, TRANSLATIONS_NOTE, TRANSLATIONS_TITLE,
+    averages, bar_chart, comparisons, diagnostic_averages, lag_text, round, GroupAverage, Report,
+    TaskTable, AVERAGES_TITLE, DIAGNOSTICS_NOTE, DIAGNOSTICS_TITLE, TRANSLATIONS_NOTE,
+    TRANSLATIONS_TITLE,
 };
 use crate::error::{ExperimentError, Result};
 use crate::layout::ExperimentDir;
@@ -128,6 +129,10 @@ pub fn html(page: &Page) -> String {
                         h3 { (t.task) }
                         (table(t))
                     }
+                    @for a in &diagnostic_averages(r) {
+                        h3 { (a.group) ": " (AVERAGES_TITLE) }
+                        (averages_table(a)) p { (a.note()) }
+                    }
                 }
                 (labels(page))
                 @if !page.translations.is_empty() {
@@ -217,7 +222,9 @@ fn averages_table(a: &GroupAverage) -> Markup {
         table {
             tr { th { (a.group) } @for m in &a.methods { th { (m.label()) } } }
             tr { td { "average" } @for c in a.cells() { td { (c) } } }
-            tr class="robot" { td { "the paper" } @for c in a.paper_cells() { td { (c) } } }
+            @if !a.paper.is_empty() {
+                tr class="robot" { td { "the paper" } @for c in a.paper_cells() { td { (c) } } }
+            }
         }
     }
 }

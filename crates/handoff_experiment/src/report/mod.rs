@@ -395,6 +395,16 @@ const PAPER_TASK_GEN: &[(Method, f64)] = &[
 
 /// The averages of each group with two or more tasks that share their methods.
 pub fn averages(report: &Report) -> Vec<GroupAverage> {
+    group_averages(&report.tables, true)
+}
+
+/// The same averages over the diagnostic tables (no paper row: the paper could not run them).
+pub fn diagnostic_averages(report: &Report) -> Vec<GroupAverage> {
+    group_averages(&report.diagnostics, false)
+}
+
+/// The averages of `tables` per group, with the paper's rows where `paper` is set.
+fn group_averages(tables: &[TaskTable], paper: bool) -> Vec<GroupAverage> {
     let groups = [
         (
             "environment generalization",
@@ -406,9 +416,8 @@ pub fn averages(report: &Report) -> Vec<GroupAverage> {
     ];
     groups
         .into_iter()
-        .filter_map(|(group, pooled, task_gen, paper)| {
-            let tables: Vec<&TaskTable> = report
-                .tables
+        .filter_map(|(group, pooled, task_gen, paper_rows)| {
+            let tables: Vec<&TaskTable> = tables
                 .iter()
                 .filter(|t| t.robot_subtask.is_some() == task_gen)
                 .collect();
@@ -431,7 +440,7 @@ pub fn averages(report: &Report) -> Vec<GroupAverage> {
                 tasks: tables.iter().map(|t| t.task.clone()).collect(),
                 methods,
                 rates,
-                paper,
+                paper: if paper { paper_rows } else { &[] },
             })
         })
         .collect()
@@ -461,9 +470,14 @@ impl GroupAverage {
 
     /// The line under the table: what was averaged, and what the paper's row is.
     fn note(&self) -> String {
+        let paper = if self.paper.is_empty() {
+            ""
+        } else {
+            "; the paper's row is its average over its own four tasks"
+        };
         format!(
             "Mean over the {} {} tasks ({}) of each task's {} rate, each task counting once as in \
-             the paper's last row; the paper's row is its average over its own four tasks.",
+             the paper's last row{paper}.",
             self.tasks.len(),
             self.group,
             self.tasks.join(", "),
@@ -477,13 +491,17 @@ pub const AVERAGES_TITLE: &str = "Averages over tasks";
 
 fn md_averages(a: &GroupAverage) -> String {
     let labels: Vec<&str> = a.methods.iter().map(|m| m.label()).collect();
+    let paper = if a.paper.is_empty() {
+        String::new()
+    } else {
+        format!("| the paper | {} |\n", a.paper_cells().join(" | "))
+    };
     format!(
-        "| {} | {} |\n|---|{}\n| average | {} |\n| the paper | {} |\n\n{}\n",
+        "| {} | {} |\n|---|{}\n| average | {} |\n{paper}\n{}\n",
         a.group,
         labels.join(" | "),
         "---|".repeat(a.methods.len()),
         a.cells().join(" | "),
-        a.paper_cells().join(" | "),
         a.note()
     )
 }
@@ -644,6 +662,14 @@ pub fn markdown(report: &Report) -> String {
         let _ = writeln!(s, "\n## {DIAGNOSTICS_TITLE}\n\n{DIAGNOSTICS_NOTE}");
         for t in &report.diagnostics {
             let _ = writeln!(s, "\n### {}\n\n{}", t.task, md_table(t));
+        }
+        for a in diagnostic_averages(report) {
+            let _ = writeln!(
+                s,
+                "\n### {}: {AVERAGES_TITLE}\n\n{}",
+                a.group,
+                md_averages(&a)
+            );
         }
     }
     let _ = writeln!(
@@ -972,5 +998,30 @@ mod tests {
             "{md}"
         );
         assert!(terminal_text(&report).contains("environment generalization average over 2 tasks"));
+        // The diagnostics average the same way, without a paper row.
+        let diagnostic = |task| {
+            task_table(
+                task,
+                "base",
+                None,
+                &variants,
+                &[Method::HumanOnly],
+                &records,
+            )
+        };
+        assert!(diagnostic_averages(&report).is_empty());
+        report.diagnostics = vec![diagnostic("a"), diagnostic("b")];
+        let d = diagnostic_averages(&report);
+        assert_eq!(
+            (d.len(), d[0].methods.as_slice()),
+            (1, &[Method::HumanOnly][..])
+        );
+        let md = markdown(&report);
+        let (_, diagnostics) = md.split_once(DIAGNOSTICS_TITLE).unwrap();
+        assert!(
+            diagnostics.contains("environment generalization: Averages over tasks")
+                && !diagnostics.contains("the paper |"),
+            "{diagnostics}"
+        );
     }
 }
