@@ -10,6 +10,7 @@ use handoff_core::seed::{derive_seed, SeedStream};
 use handoff_core::{Embodiment, Frame};
 use handoff_learn::TrainedPolicy;
 use handoff_sim::{Catalog, SimEnv};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -86,7 +87,9 @@ pub struct PolicyRollout {
 }
 
 /// Rolls out the policy of `run_dir` in every variant of `spec`, writing the first success and
-/// the first failure of each variant as GIFs into `eval_dir` (named relative to `root`).
+/// the first failure of each variant as GIFs into `eval_dir` (named relative to `root`). The
+/// variants run in parallel on the current rayon pool, each with its own copy of the policy;
+/// the records come in the spec's order and are the same as one variant after another gives.
 pub fn rollouts(
     catalog: &Catalog,
     spec: &EvalSpec,
@@ -95,37 +98,54 @@ pub fn rollouts(
     root: &Path,
 ) -> Result<Vec<PolicyRollout>> {
     let task = catalog.task(&spec.task)?;
-    let mut policy = TrainedPolicy::load(run_dir)?;
+    let policy = TrainedPolicy::load(run_dir)?;
     if let Some(warning) = check_policy_fits(spec, task.action_space, &policy, run_dir)? {
         eprintln!("warning: {warning}");
     }
-    let seeds = spec.seeds();
+    drop(policy);
+    let per_variant: Vec<Vec<PolicyRollout>> = spec
+        .variants
+        .par_iter()
+        .map(|variant| variant_rollouts(catalog, spec, variant, run_dir, eval_dir, root))
+        .collect::<Result<_>>()?;
+    Ok(per_variant.into_iter().flatten().collect())
+}
+
+/// The rollouts of one variant, with its own policy loaded from `run_dir`.
+fn variant_rollouts(
+    catalog: &Catalog,
+    spec: &EvalSpec,
+    variant: &str,
+    run_dir: &Path,
+    eval_dir: &Path,
+    root: &Path,
+) -> Result<Vec<PolicyRollout>> {
+    let task = catalog.task(&spec.task)?;
+    let mut policy = TrainedPolicy::load(run_dir)?;
     let names = task.action_space.names();
-    let mut records = vec![];
-    for variant in &spec.variants {
-        let mut env = SimEnv::new(task, variant, Embodiment::Robot)?;
-        let rolls = handoff_learn::evaluate(&mut env, &mut policy, &seeds, task.horizon, true)?;
-        let mut kept = Kept::default();
-        for r in rolls {
-            let (gif, action_trace) = match (&r.frames, kept.first(r.success)) {
-                (Some(frames), true) => {
-                    let gif = write_gif(eval_dir, root, variant, &r, frames)?;
-                    let trace = write_action_trace(eval_dir, root, variant, &r, &names)?;
-                    (Some(gif), Some(trace))
-                }
-                _ => (None, None),
-            };
-            records.push(PolicyRollout {
-                task: spec.task.clone(),
-                variant: variant.clone(),
-                seed: r.seed,
-                success: r.success,
-                steps: r.steps,
-                subtasks: subtask_outcomes(&task.subtask_names(), &r.subtasks),
-                gif,
-                action_trace,
-            });
-        }
+    let mut env = SimEnv::new(task, variant, Embodiment::Robot)?;
+    let rolls = handoff_learn::evaluate(&mut env, &mut policy, &spec.seeds(), task.horizon, true)?;
+    let mut kept = Kept::default();
+    let mut records = Vec::with_capacity(rolls.len());
+    for r in rolls {
+        let (gif, action_trace) = match (&r.frames, kept.first(r.success)) {
+            (Some(frames), true) => {
+                let gif = write_gif(eval_dir, root, variant, &r, frames)?;
+                let trace = write_action_trace(eval_dir, root, variant, &r, &names)?;
+                (Some(gif), Some(trace))
+            }
+            _ => (None, None),
+        };
+        records.push(PolicyRollout {
+            task: spec.task.clone(),
+            variant: variant.to_string(),
+            seed: r.seed,
+            success: r.success,
+            steps: r.steps,
+            subtasks: subtask_outcomes(&task.subtask_names(), &r.subtasks),
+            gif,
+            action_trace,
+        });
     }
     Ok(records)
 }

@@ -155,6 +155,36 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     );
     assert!(ours.join("model.safetensors").is_file());
     assert_eq!(fourth.report.tables[0].rows, first.report.tables[0].rows);
+
+    // The variants of an evaluation run in parallel: the records are the ones a single
+    // thread gives, in the spec's order.
+    let spec = handoff_experiment::eval::EvalSpec {
+        task: "cube_grasping".into(),
+        variants: rows(table),
+        trials: 2,
+        seed: 3,
+    };
+    let on_threads = |threads: usize| {
+        let dir = tempfile::tempdir().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let records = pool
+            .install(|| {
+                handoff_experiment::eval::rollouts(&catalog, &spec, &ours, dir.path(), dir.path())
+            })
+            .unwrap();
+        (records, dir)
+    };
+    let (one, _one_dir) = on_threads(1);
+    let (two, _two_dir) = on_threads(2);
+    assert_eq!(one.len(), 6);
+    assert_eq!(one, two);
+    let variants: Vec<&str> = two.iter().map(|r| r.variant.as_str()).collect();
+    let mut expected: Vec<&str> = spec.variants.iter().map(String::as_str).collect();
+    expected = expected.into_iter().flat_map(|v| [v, v]).collect();
+    assert_eq!(variants, expected);
 }
 
 fn write_spec(dir: &Path, text: &str) -> std::path::PathBuf {
