@@ -182,8 +182,7 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     assert_eq!(one.len(), 6);
     assert_eq!(one, two);
     let variants: Vec<&str> = two.iter().map(|r| r.variant.as_str()).collect();
-    let mut expected: Vec<&str> = spec.variants.iter().map(String::as_str).collect();
-    expected = expected.into_iter().flat_map(|v| [v, v]).collect();
+    let expected: Vec<&str> = spec.variants.iter().flat_map(|v| [v.as_str(); 2]).collect();
     assert_eq!(variants, expected);
 }
 
