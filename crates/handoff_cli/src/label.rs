@@ -67,49 +67,63 @@ pub fn run(args: Args) -> Result<()> {
         let dir = args
             .report
             .unwrap_or_else(|| PathBuf::from(format!("{}_report", args.out.display())));
-        let files = handoff_learn::write_label_report(&dir, &report, &labeled)?;
+        print_report(&report, "true actions from the simulator");
+        write_report(&dir, &report, &labeled)?;
+    }
+    Ok(())
+}
+
+/// Prints a label-quality report; `truth` says what the labels were compared with.
+pub(crate) fn print_report(report: &handoff_learn::LabelReport, truth: &str) {
+    println!(
+        "label quality over {} episodes, {} steps ({truth}):",
+        report.episodes, report.steps
+    );
+    println!(
+        "  gripper accuracy {:.1}%, mean L1 {:.3}",
+        100.0 * report.gripper_accuracy,
+        report.mean_l1
+    );
+    for (dim, l1) in report.dims.iter().zip(&report.l1_per_dim) {
+        println!("  L1 {dim:<12} {l1:.3}");
+    }
+    for a in &report.sign_agreement {
+        let pct = a
+            .agreement
+            .map(|v| format!("{:.1}%", 100.0 * v))
+            .unwrap_or_else(|| "n/a".into());
+        let slope = a
+            .slope
+            .map(|v| format!("{v:.2}"))
+            .unwrap_or_else(|| "n/a".into());
         println!(
-            "label quality over {} episodes, {} steps (true actions from the simulator):",
-            report.episodes, report.steps
+            "  sign agreement {:<8} {pct} over {} steps with |true| >= 0.2; slope of labels on truth {slope}",
+            a.axis, a.steps
         );
+    }
+    for v in &report.by_variant {
         println!(
-            "  gripper accuracy {:.1}%, mean L1 {:.3}",
-            100.0 * report.gripper_accuracy,
-            report.mean_l1
+            "  gripper accuracy {:<16} {:.1}% over {} steps",
+            v.variant,
+            100.0 * v.gripper_accuracy,
+            v.steps
         );
-        for (dim, l1) in report.dims.iter().zip(&report.l1_per_dim) {
-            println!("  L1 {dim:<12} {l1:.3}");
-        }
-        for a in &report.sign_agreement {
-            let pct = a
-                .agreement
-                .map(|v| format!("{:.1}%", 100.0 * v))
-                .unwrap_or_else(|| "n/a".into());
-            let slope = a
-                .slope
-                .map(|v| format!("{v:.2}"))
-                .unwrap_or_else(|| "n/a".into());
-            println!(
-                "  sign agreement {:<8} {pct} over {} steps with |true| >= 0.2; slope of labels on truth {slope}",
-                a.axis, a.steps
-            );
-        }
-        for v in &report.by_variant {
-            println!(
-                "  gripper accuracy {:<16} {:.1}% over {} steps",
-                v.variant,
-                100.0 * v.gripper_accuracy,
-                v.steps
-            );
-        }
-        if let Some(lag) = report.mean_close_lag_steps {
-            println!(
-                "  first close labeled {lag:+.2} steps after the true one (mean over episodes)"
-            );
-        }
-        for f in files {
-            println!("  wrote {}", f.display());
-        }
+    }
+    if let Some(lag) = report.mean_close_lag_steps {
+        println!("  first close labeled {lag:+.2} steps after the true one (mean over episodes)");
+    }
+}
+
+/// Writes the report's files into `dir` and lists them.
+pub(crate) fn write_report(
+    dir: &Path,
+    report: &handoff_learn::LabelReport,
+    labeled: &Dataset,
+) -> Result<()> {
+    let files = handoff_learn::write_label_report(dir, report, labeled)
+        .with_context(|| format!("writing the label report into {}", dir.display()))?;
+    for f in files {
+        println!("  wrote {}", f.display());
     }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! `handoff`: teach a robot arm from a few robot demonstrations plus many eye-in-hand human videos.
 //!
 //! One file per subcommand; each parses its arguments, loads its config and calls one library function.
+mod check_idm;
 mod collect;
 mod eval;
 mod experiment;
@@ -37,6 +38,8 @@ enum Command {
     TrainIdm(train::Args),
     /// Label human videos with the inverse model (and measure label quality where ground truth exists).
     Label(label::Args),
+    /// Measure an inverse model against the actions a dataset recorded (robot demos, held-out play, robot logs).
+    CheckIdm(check_idm::Args),
     /// Train the grasp-conditioned BC policy on robot demos plus labeled human demos.
     TrainBc(train::Args),
     /// Train a CycleGAN on unpaired robot and human frames (the CycleGAN baseline).
@@ -63,6 +66,7 @@ fn main() -> anyhow::Result<()> {
         Command::Show(args) => show::run(args),
         Command::TrainIdm(args) => train::run_idm(args),
         Command::Label(args) => label::run(args),
+        Command::CheckIdm(args) => check_idm::run(args),
         Command::TrainBc(args) => train::run_bc(args),
         Command::TrainCyclegan(args) => train::run_cyclegan(args),
         Command::Translate(args) => translate::run(args),

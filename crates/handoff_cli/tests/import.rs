@@ -177,6 +177,34 @@ fn a_recordings_experiment_trains_labels_and_judges_offline_then_caches() {
         "{out}"
     );
     assert!(d("exp/translated/cube_grasping/translations.png").is_file());
+    assert!(
+        out.contains("The inverse models on the held-out robot demos"),
+        "{out}"
+    );
+    assert!(d("exp/checked/cube_grasping/masked/label_report.json").is_file());
+    // The same check by hand, on any dataset that recorded its actions.
+    let idm = d("exp/idm/cube_grasping/masked");
+    let checked = ok(&["check-idm", "--idm", s(&idm), "--data", s(&d("demo"))]);
+    assert!(
+        checked.contains("the actions the dataset recorded") && checked.contains("slope"),
+        "{checked}"
+    );
+    let on_play = ok(&["check-idm", "--idm", s(&idm), "--data", s(&d("play"))]);
+    assert!(on_play.contains("trained on"), "{on_play}");
+    ok(&[
+        "check-idm",
+        "--idm",
+        s(&idm),
+        "--data",
+        s(&d("demo")),
+        "--report",
+        s(&d("demo_check")),
+    ]);
+    assert!(d("demo_check/label_report.json").is_file());
+    refused(
+        &["check-idm", "--idm", s(&idm), "--data", s(&d("human"))],
+        "no recorded action",
+    );
     let again = ok(&["experiment", s(&d("real.toml")), "--out", s(&d("exp"))]);
     assert!(again.contains("0 stages ran"), "{again}");
     std::fs::write(

@@ -83,6 +83,11 @@ enum Inputs<'a> {
         grasp_rule: u32,
         learn_revision: u32,
     },
+    CheckIdm {
+        idm: &'a str,
+        robot_demos: &'a str,
+        learn_revision: u32,
+    },
     TrainCycleGan {
         config: &'a CycleGanTrainConfig,
         play: &'a str,
@@ -123,6 +128,7 @@ const LABEL_OUTPUTS: &[&str] = &[
     "label_report.json",
 ];
 const TRUE_LABEL_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data"];
+pub(crate) const CHECK_OUTPUTS: &[&str] = &["label_report.json"];
 pub(crate) const TRANSLATE_OUTPUTS: &[&str] =
     &["dataset/meta/info.json", "dataset/data", "translations.png"];
 const EVAL_OUTPUTS: &[&str] = &[ROLLOUTS_FILE];
@@ -143,6 +149,10 @@ enum Work {
     TrueLabel {
         human: PathBuf,
         dataset: PathBuf,
+    },
+    CheckIdm {
+        idm: PathBuf,
+        robot_demos: PathBuf,
     },
     TrainCycleGan {
         config: CycleGanTrainConfig,
@@ -173,7 +183,7 @@ impl Work {
             Work::Collect(_) => Phase::Collect,
             Work::TrainIdm { .. } | Work::TrainCycleGan { .. } => Phase::TrainIdm,
             Work::Translate { .. } => Phase::Translate,
-            Work::Label { .. } | Work::TrueLabel { .. } => Phase::Label,
+            Work::Label { .. } | Work::TrueLabel { .. } | Work::CheckIdm { .. } => Phase::Label,
             Work::TrainBc { .. } => Phase::TrainBc,
             Work::Evaluate { .. } => Phase::Evaluate,
         }
@@ -240,6 +250,7 @@ impl Work {
                 dataset,
             } => label(idm, human, &stage.dir, dataset),
             Work::TrueLabel { human, dataset } => true_label(human, dataset),
+            Work::CheckIdm { idm, robot_demos } => check_idm(idm, robot_demos, &stage.dir),
             Work::TrainCycleGan {
                 config,
                 play,
@@ -328,6 +339,17 @@ fn label(idm: &Path, human: &Path, dir: &Path, dataset: &Path) -> Result<()> {
     labeled.write(dataset, WriteMode::Overwrite)?;
     if let Some(report) = report {
         handoff_learn::write_label_report(dir, &report, &labeled)?;
+    }
+    Ok(())
+}
+
+/// Measures the inverse model `idm` against the actions the robot demos `robot_demos` recorded;
+/// the report goes into `dir`.
+pub(crate) fn check_idm(idm: &Path, robot_demos: &Path, dir: &Path) -> Result<()> {
+    let demos = InputDataset::read(robot_demos)?;
+    let check = handoff_learn::check_inverse_model(idm, &demos)?;
+    if let Some(report) = check.report {
+        handoff_learn::write_label_report(dir, &report, &check.labeled)?;
     }
     Ok(())
 }
@@ -461,6 +483,10 @@ impl TaskJobs<'_> {
                 None => self.idm(images, play)?,
             };
             labeled.push((images, self.label(images, &idm, human)?));
+            if checks_idm(self.plan) {
+                let robot = data_stage(DataKind::RobotDemos).expect("the robot demos are planned");
+                self.check_idm(images, &idm, robot)?;
+            }
             idms.push((images, idm));
         }
         let own = SharedPlay {
@@ -569,6 +595,28 @@ impl TaskJobs<'_> {
             dataset: self.dir.labeled_dataset(&self.task.id, images),
         };
         Ok(self.push(Job::new(name, stage, &[idm, human], work)))
+    }
+
+    /// The inverse model against the robot demos' recorded actions (the report's in-domain
+    /// rows).
+    fn check_idm(&mut self, images: Images, idm: &Stage, robot: &Stage) -> Result<Stage> {
+        let inputs = Inputs::CheckIdm {
+            idm: &idm.key,
+            robot_demos: &robot.key,
+            learn_revision: handoff_learn::LEARN_REVISION,
+        };
+        let dir = self.dir.idm_check(&self.task.id, images);
+        let stage = Stage::new(dir, &inputs, CHECK_OUTPUTS)?;
+        let name = format!(
+            "check inverse model {} ({}) on the robot demos",
+            self.task.id,
+            images.name()
+        );
+        let work = Work::CheckIdm {
+            idm: idm.dir.clone(),
+            robot_demos: robot.dir.clone(),
+        };
+        Ok(self.push(Job::new(name, stage, &[idm, robot], work)))
     }
 
     fn cyclegan(
@@ -684,6 +732,14 @@ impl TaskJobs<'_> {
     }
 }
 
+/// Whether the plan checks its inverse models against the robot demos: wherever it collects
+/// them.
+pub(crate) fn checks_idm(plan: &Plan) -> bool {
+    plan.methods
+        .iter()
+        .any(|&m| needs_data(m, DataKind::RobotDemos))
+}
+
 /// Whether `method` needs the task's dataset `data`, directly or through the inverse model.
 fn needs_data(method: Method, data: DataKind) -> bool {
     method.recipe().sources.iter().any(|&s| {
@@ -784,9 +840,9 @@ mod tests {
                 shared += 1;
             }
         }
-        // Per task: robot demos, human demos, play, the masked inverse model and labels, and
-        // robot-only's and ours' policies and evaluations.
-        assert_eq!(shared, 2 * 9, "stages shared with quick");
+        // Per task: robot demos, human demos, play, the masked inverse model, its labels and its
+        // check on the robot demos, and robot-only's and ours' policies and evaluations.
+        assert_eq!(shared, 2 * 10, "stages shared with quick");
     }
 
     #[test]
@@ -800,8 +856,8 @@ mod tests {
         let counts = Phase::ALL.map(count);
         assert_eq!(
             counts,
-            [4, 3, 1, 4, 11, 11],
-            "collect, idm + cyclegan, translate, label, bc, eval"
+            [4, 3, 1, 6, 11, 11],
+            "collect, idm + cyclegan, translate, label (+ the inverse models' checks), bc, eval"
         );
         for job in &jobs {
             for need in &job.needs {
@@ -837,7 +893,8 @@ mod tests {
                 job.name,
                 job.inputs
             );
-            if job.phase() == Phase::Label {
+            // Labels that policies train on carry the grasp-state rule; a check's do not.
+            if matches!(job.inputs["stage"].as_str(), Some("label" | "true_label")) {
                 let rule = handoff_learn::label::GRASP_STATE_RULE;
                 assert_eq!(
                     job.inputs["grasp_rule"],

@@ -8,6 +8,7 @@
 //! <out>/idm/<task>/{masked,unmasked}/                  inverse-model run folders
 //! <out>/labeled/<task>/{masked,unmasked}/              labeled human data (dataset/) + label report
 //! <out>/labeled/<task>/true_labels/dataset/            human data with the simulator's true labels
+//! <out>/checked/<task>/{masked,unmasked}/              the inverse model against the robot demos' actions
 //! <out>/cyclegan/<task>/                               CycleGAN run folder (the cyclegan method)
 //! <out>/translated/<task>/{dataset/,translations.png}  human demos translated into robot frames
 //! <out>/labeled/<task>/cyclegan/                       the translations labeled (dataset/) + label report
@@ -115,6 +116,12 @@ impl ExperimentDir {
     /// The labeled human dataset inside [`ExperimentDir::labels`].
     pub fn labeled_dataset(&self, task: &str, images: Images) -> PathBuf {
         self.labels(task, images).join("dataset")
+    }
+
+    /// The folder of the stage that checks an inverse model against the robot demos' recorded
+    /// actions (label report and traces).
+    pub fn idm_check(&self, task: &str, images: Images) -> PathBuf {
+        self.root.join("checked").join(task).join(images.name())
     }
 
     /// The folder of the stage that labels the human demos with their true actions.

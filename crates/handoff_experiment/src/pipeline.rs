@@ -2,7 +2,7 @@
 //! write the report from what the stages left (see [`crate::layout`] for the folder).
 use crate::error::Result;
 use crate::eval::ROLLOUTS_FILE;
-use crate::jobs::{plan_jobs, run_jobs};
+use crate::jobs::{checks_idm, plan_jobs, run_jobs};
 use crate::layout::ExperimentDir;
 use crate::method::{Images, Method};
 use crate::report::{
@@ -91,6 +91,11 @@ fn add_task(
     }
     for images in plan.idm_images() {
         report.labels.push(label_quality(name, images, dir)?);
+        if checks_idm(plan) {
+            let check = dir.idm_check(name, images);
+            let quality = label_quality_at(name, images, &check, dir)?;
+            report.labels.push(quality.of_robot_demos());
+        }
         if task.play_from.is_some() {
             continue; // the inverse model is the other task's, and its curve is shown there
         }

@@ -3,7 +3,9 @@
 //! forearm videos), with no simulator and so no closed-loop evaluation. Each policy is judged
 //! offline instead, by its action error on robot demo episodes held out from training
 //! ([`handoff_learn::offline_error`]), and the labels by their statistics next to the play
-//! actions the inverse model learned from (real videos carry no true actions).
+//! actions the inverse model learned from (real videos carry no true actions), and each inverse
+//! model by its labels of the held-out robot demos against the actions they recorded
+//! ([`handoff_learn::check_inverse_model`]).
 //!
 //! ```toml
 //! name = "kitchen"
@@ -99,6 +101,15 @@ pub struct LabelStats {
     pub play_close_fraction: f64,
 }
 
+/// One inverse model against the actions the held-out robot demos recorded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HeldOutCheck {
+    /// The inverse model's images.
+    pub images: Images,
+    /// Its labels of the held-out robot demos against their recorded actions.
+    pub report: handoff_learn::LabelReport,
+}
+
 /// One method's offline result.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MethodResult {
@@ -117,6 +128,9 @@ pub struct TaskResult {
     pub robot_episodes: [usize; 2],
     /// Label statistics per inverse model.
     pub labels: Vec<LabelStats>,
+    /// Each inverse model on the held-out robot demos (absent in older reports).
+    #[serde(default)]
+    pub idm_checks: Vec<HeldOutCheck>,
     /// Offline errors per method, in report order.
     pub methods: Vec<MethodResult>,
 }
@@ -322,7 +336,7 @@ const SPLIT_OUTPUTS: &[&str] = &[
 const LABEL_OUTPUTS: &[&str] = &["dataset/meta/info.json", "dataset/data", LABEL_STATS_FILE];
 const OFFLINE_OUTPUTS: &[&str] = &[OFFLINE_FILE];
 const LABEL_STATS_FILE: &str = "label_stats.json";
-use crate::jobs::TRANSLATE_OUTPUTS;
+use crate::jobs::{check_idm, CHECK_OUTPUTS, TRANSLATE_OUTPUTS};
 const OFFLINE_FILE: &str = "offline.json";
 
 fn options() -> RunOptions {
@@ -350,6 +364,7 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
     let mut labels = Vec::new();
     let mut labeled: Vec<(Images, Stage)> = Vec::new();
     let mut idms: Vec<(Images, Stage)> = Vec::new();
+    let mut idm_checks = Vec::new();
     for images in plan.idm_images() {
         let (play, human) = (
             r.play.as_deref().expect("checked"),
@@ -375,6 +390,24 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
         )?;
         labels.push(read_json::<LabelStats>(&stage.path(LABEL_STATS_FILE))?);
         labeled.push((images, stage));
+        let check = run_stage(
+            log,
+            format!(
+                "{task}: check inverse model ({}) on the held-out robot demos",
+                images.name()
+            ),
+            Stage::new(
+                dir.idm_check(task, images),
+                &(&idm.key, &split.key),
+                CHECK_OUTPUTS,
+            )?,
+            |out| check_idm(&idm.dir, &held_dir, out),
+        )?;
+        let files = handoff_learn::LabelReportFiles::new(&check.dir);
+        idm_checks.push(HeldOutCheck {
+            images,
+            report: read_json(&files.report())?,
+        });
         idms.push((images, idm));
     }
     let translated = match &plan.cyclegan {
@@ -459,6 +492,7 @@ fn run_task(plan: &Plan, r: &Recordings, dir: &ExperimentDir, log: &mut Log) -> 
         task: task.into(),
         robot_episodes: [train, held_out.episodes.len()],
         labels,
+        idm_checks,
         methods,
     })
 }
@@ -708,8 +742,31 @@ pub fn markdown(r: &RecordingsReport) -> String {
                 ));
             }
         }
+        if !t.idm_checks.is_empty() {
+            md.push_str("\nThe inverse models on the held-out robot demos, against the actions the robot recorded (on real data the one measure of label quality there is; a slope below 1 means the labels shrink the motion):\n\n| inverse model | steps | gripper accuracy | sign agreement (x, y, z) | slope of labels on recorded (x, y, z) | L1 per component |\n|---|---|---|---|---|---|\n");
+            for c in &t.idm_checks {
+                md.push_str(&check_row(c));
+            }
+        }
         md.push('\n');
     }
     md.push_str(&format!("Run time {:.0} s.\n", r.seconds));
     md
+}
+
+/// One row of the held-out check table.
+fn check_row(c: &HeldOutCheck) -> String {
+    let r = &c.report;
+    let joined = |v: Vec<String>| v.join(" / ");
+    let pct = |v: Option<f32>| v.map_or("n/a".into(), |f| format!("{:.1} %", 100.0 * f));
+    let slope = |v: Option<f32>| v.map_or("n/a".into(), |f| format!("{f:.2}"));
+    format!(
+        "| {} | {} | {:.1} % | {} | {} | {} |\n",
+        c.images.name(),
+        r.steps,
+        100.0 * r.gripper_accuracy,
+        joined(r.sign_agreement.iter().map(|a| pct(a.agreement)).collect()),
+        joined(r.sign_agreement.iter().map(|a| slope(a.slope)).collect()),
+        joined(r.l1_per_dim.iter().map(|v| format!("{v:.3}")).collect()),
+    )
 }

@@ -56,6 +56,8 @@ fn toy_experiment_runs_end_to_end_and_caches() {
         "train CycleGAN cube_grasping",
         "translate human demos cube_grasping (CycleGAN)",
         "label translated human demos cube_grasping (unmasked)",
+        "check inverse model cube_grasping (masked) on the robot demos",
+        "check inverse model cube_grasping (unmasked) on the robot demos",
     ] {
         assert!(
             first.ran.iter().any(|s| s == stage),
@@ -102,6 +104,11 @@ fn toy_experiment_runs_end_to_end_and_caches() {
     assert!(md.contains("## CycleGAN translations"));
     assert!(md.contains("translated/cube_grasping/translations.png"));
     assert!(md.contains("| cube_grasping | cyclegan-translated (unmasked) |"));
+    assert!(md.contains("| cube_grasping | masked, robot demos' own actions |"));
+    assert!(out
+        .path()
+        .join("checked/cube_grasping/masked/label_report.json")
+        .is_file());
     assert!(out
         .path()
         .join("translated/cube_grasping/translations.png")
@@ -547,13 +554,23 @@ fn a_task_can_share_an_earlier_tasks_play_and_inverse_model() {
     assert!(!ran("train inverse model cube_pick_and_place (masked)"));
     assert!(!ran("collect cube_pick_and_place play"));
     assert!(!out.join("data/cube_pick_and_place/play").exists());
-    let labels: Vec<&str> = outcome
+    use handoff_experiment::report::Labeled::{self, HumanDemos, RobotDemos};
+    let labels: Vec<(&str, Labeled)> = outcome
         .report
         .labels
         .iter()
-        .map(|l| l.task.as_str())
+        .map(|l| (l.task.as_str(), l.labeled))
         .collect();
-    assert_eq!(labels, ["cube_grasping", "cube_pick_and_place"]);
+    assert_eq!(
+        labels,
+        [
+            ("cube_grasping", HumanDemos),
+            ("cube_grasping", RobotDemos),
+            ("cube_pick_and_place", HumanDemos),
+            ("cube_pick_and_place", RobotDemos)
+        ],
+        "the shared inverse model checked on each task's own robot demos"
+    );
     assert_eq!(outcome.report.tables.len(), 2);
 
     let e = plan_error(

@@ -16,9 +16,11 @@ use crate::error::{LearnError, Result};
 use crate::json::write_json;
 use crate::nets::idm::InverseModel;
 use crate::plot::{label_trace_charts, write_png};
+use crate::policy::read_training_data;
 use crate::preprocessing::Preprocessing;
 use crate::run::{ModelCard, ModelKind};
 use crate::run_dir::RunDir;
+use crate::training_data::{same_folder, InputDataset};
 use crate::weights::load_weights;
 use burn::prelude::*;
 use handoff_core::{
@@ -136,7 +138,75 @@ pub struct Labeling {
 /// any recorded action) and data of another action space.
 pub fn label(run_dir: &Path, human: &Dataset) -> Result<Labeling> {
     check_human(human)?;
+    label_with(&Labeler::load(run_dir)?, human)
+}
+
+/// What [`check_inverse_model`] measures.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IdmCheck {
+    /// The dataset with the model's labels as actions and its recorded actions as true ones.
+    pub labeled: Dataset,
+    /// The labels against the recorded actions (none when no episode has a pair of frames).
+    pub report: Option<LabelReport>,
+    /// The run's `training_data.json` names this dataset's folder: the numbers then say how well
+    /// the model fit it, not how well it labels what it has not seen.
+    pub trained_on_it: bool,
+}
+
+/// Measures the inverse model of `run_dir` against the actions a dataset recorded (robot demos,
+/// held-out play, a real robot's logs): the report [`label`] gives where the simulator's true
+/// actions exist, with the recorded actions as the truth. On real data it is the one measure of
+/// label quality there is; in the simulator, set beside the report on the person's videos, it
+/// tells what the model cannot see in an image from what differs between robot and person.
+/// Refuses a dataset with a step (other than an episode's last) that recorded no action.
+pub fn check_inverse_model(run_dir: &Path, recorded: &InputDataset) -> Result<IdmCheck> {
+    let truth = recorded_as_truth(&recorded.dataset)?;
     let labeler = Labeler::load(run_dir)?;
+    let Labeling {
+        labeled, report, ..
+    } = label_with(&labeler, &truth)?;
+    let trained_on = read_training_data(&RunDir::new(run_dir))?;
+    let trained_on_it = trained_on.is_some_and(|t| {
+        t.datasets
+            .iter()
+            .any(|d| same_folder(&d.path, &recorded.path))
+    });
+    Ok(IdmCheck {
+        labeled,
+        report,
+        trained_on_it,
+    })
+}
+
+/// A copy of `data` whose recorded actions are its true actions, with no action left to label
+/// over.
+fn recorded_as_truth(data: &Dataset) -> Result<Dataset> {
+    let mut truth = data.clone();
+    for (e, episode) in truth.episodes.iter_mut().enumerate() {
+        let last = episode.steps.len().saturating_sub(1);
+        for (t, step) in episode.steps.iter_mut().enumerate() {
+            match step.action.take() {
+                Some(action) => step.true_action = Some(action),
+                None if t == last => {}
+                None => {
+                    return Err(LearnError::Data {
+                        dataset: 0,
+                        episode: e,
+                        step: t,
+                        reason: "no recorded action to check the inverse model against (human \
+                                 video is measured by `label` where it carries true actions)"
+                            .into(),
+                    })
+                }
+            }
+        }
+    }
+    Ok(truth)
+}
+
+/// Labels every episode of `data` (of the model's action space) and measures the labels where
+/// true actions exist.
+fn label_with(labeler: &Labeler, human: &Dataset) -> Result<Labeling> {
     if human.info.action_space != labeler.card.action_space {
         let reason = format!(
             "dataset has {:?}, the inverse model predicts {:?}",

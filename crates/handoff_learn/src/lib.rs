@@ -91,7 +91,10 @@ pub use eval::{evaluate, Rollout};
 pub use handoff_core::output::OnExisting;
 pub use handoff_vision::{MaskSpec, ShiftSpec};
 pub use idm::train_idm;
-pub use label::{label, write_label_report, LabelReport, LabelReportFiles, Labeler, Labeling};
+pub use label::{
+    check_inverse_model, label, write_label_report, IdmCheck, LabelReport, LabelReportFiles,
+    Labeler, Labeling,
+};
 pub use offline::{offline_error, OfflineError};
 pub use policy::TrainedPolicy;
 pub use preprocessing::{Normalization, Preprocessing};

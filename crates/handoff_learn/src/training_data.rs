@@ -46,6 +46,11 @@ pub fn check_distinct(inputs: &[InputDataset]) -> Result<()> {
     Ok(())
 }
 
+/// Whether two paths name the same folder, however they are spelled.
+pub(crate) fn same_folder(a: &Path, b: &Path) -> bool {
+    canonical(a) == canonical(b)
+}
+
 /// `path` with links and `.`/`..` resolved where it exists, otherwise made absolute.
 fn canonical(path: &Path) -> PathBuf {
     path.canonicalize()

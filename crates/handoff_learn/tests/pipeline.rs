@@ -335,6 +335,45 @@ fn labeling_sets_grasp_state_from_previous_prediction_and_reports_quality() {
     assert!(written.iter().all(|p| p.exists()));
 }
 
+#[test]
+fn an_inverse_model_is_checked_against_recorded_actions_as_labels_are_against_true_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("idm");
+    let play = play();
+    train_idm(&idm_config(30), &play, &run, quiet()).unwrap();
+    let robot = dataset(3, 12, 5, Embodiment::Robot, EpisodeKind::Demo);
+    let demos = InputDataset::new(dir.path().join("robot_demos"), robot.clone());
+    let check = check_inverse_model(&run, &demos).unwrap();
+    assert!(!check.trained_on_it);
+    // The same frames as a person's video whose true actions are the recorded ones.
+    let mut human = robot.clone();
+    human.info.embodiment = Embodiment::Human;
+    for step in human.episodes.iter_mut().flat_map(|e| e.steps.iter_mut()) {
+        step.true_action = step.action.take();
+    }
+    let labeled = label(&run, &human).unwrap();
+    assert_eq!(check.report, labeled.report);
+    assert_eq!(check.report.as_ref().unwrap().steps, 3 * 11);
+    let recorded: Vec<_> = robot.episodes[0].steps.iter().map(|s| s.action).collect();
+    let truth: Vec<_> = check.labeled.episodes[0]
+        .steps
+        .iter()
+        .map(|s| s.true_action)
+        .collect();
+    assert_eq!(recorded, truth);
+    // The play it trained on is named as such, however its folder is spelled.
+    let spelled = InputDataset::new("./memory/play", play[0].dataset.clone());
+    assert!(check_inverse_model(&run, &spelled).unwrap().trained_on_it);
+    // A step with no recorded action (other than an episode's last) is refused by name.
+    let mut gap = robot.clone();
+    gap.episodes[1].steps[4].action = None;
+    let err = check_inverse_model(&run, &InputDataset::new("gap", gap)).unwrap_err();
+    assert!(err.to_string().contains("episode 1, step 4"), "{err}");
+    let mut last = robot;
+    last.episodes[1].steps[11].action = None;
+    assert!(check_inverse_model(&run, &InputDataset::new("last", last)).is_ok());
+}
+
 /// A one-dimensional toy environment: progress on every step whose x command is positive,
 /// success at `goal`. It records what it was sent, so a test can replay the rollout by hand.
 struct CountingEnv {

@@ -1,9 +1,9 @@
 //! `report.html`: one self-contained page, written with `maud` (every value escaped). Charts
 //! are inline SVG drawn from the runs' data; GIFs are data URIs.
 use super::{
-    averages, bar_chart, comparisons, diagnostic_averages, lag_text, round, GroupAverage, Report,
-    TaskTable, AVERAGES_TITLE, DIAGNOSTICS_NOTE, DIAGNOSTICS_TITLE, TRANSLATIONS_NOTE,
-    TRANSLATIONS_TITLE,
+    averages, bar_chart, comparisons, diagnostic_averages, lag_text, round, GroupAverage, Labeled,
+    Report, TaskTable, AVERAGES_TITLE, DIAGNOSTICS_NOTE, DIAGNOSTICS_TITLE, LABELS_NOTE,
+    LABELS_TITLE, TRANSLATIONS_NOTE, TRANSLATIONS_TITLE,
 };
 use crate::error::{ExperimentError, Result};
 use crate::layout::ExperimentDir;
@@ -52,9 +52,10 @@ impl<'a> Page<'a> {
         }
         let mut traces = vec![];
         for l in &report.labels {
-            let path = match l.translated {
-                true => dir.translated_labeled_dataset(&l.task),
-                false => dir.labeled_dataset(&l.task, l.images),
+            let path = match l.labeled {
+                Labeled::HumanDemos => dir.labeled_dataset(&l.task, l.images),
+                Labeled::Translations => dir.translated_labeled_dataset(&l.task),
+                Labeled::RobotDemos => continue, // its traces are PNGs beside its report
             };
             let labeled = Dataset::read(&path)?;
             let names = labeled.info.action_space.names();
@@ -164,7 +165,8 @@ pub fn html(page: &Page) -> String {
 
 fn labels(page: &Page) -> Markup {
     html! {
-        h2 { "Inverse-model label quality (held-out human demos)" }
+        h2 { (LABELS_TITLE) }
+        p { (LABELS_NOTE) }
         table {
             tr {
                 th { "task" } th { "images" } th { "gripper accuracy %" }
@@ -267,7 +269,7 @@ mod tests {
             labels: vec![LabelQuality {
                 task: "t<1>".into(),
                 images: Images::Masked,
-                translated: false,
+                labeled: Labeled::HumanDemos,
                 l1: vec![0.5],
                 gripper_accuracy_pct: 90.0,
                 sign_agreement_pct: vec![Some(50.0), None],

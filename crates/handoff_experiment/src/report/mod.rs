@@ -168,6 +168,20 @@ fn paired_starts(a: &[(u64, f64)], b: &[(u64, f64)]) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// What a label-quality row's inverse model labeled, and against which truth.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Labeled {
+    /// The human demos, against the simulator's true actions.
+    HumanDemos,
+    /// The CycleGAN's translations of the human demos (labeled unmasked), against the same.
+    Translations,
+    /// The robot demos, against the actions they recorded: in the robot's own domain, so where
+    /// these labels shrink too the model cannot see the motion, and where only the human rows
+    /// do, the person's video differs.
+    RobotDemos,
+}
+
 /// Label quality of one inverse model, as the labeling stage measured it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LabelQuality {
@@ -175,8 +189,8 @@ pub struct LabelQuality {
     pub task: String,
     /// The images the inverse model saw.
     pub images: Images,
-    /// Whether the labeled videos are the CycleGAN's translations (labeled unmasked).
-    pub translated: bool,
+    /// What the inverse model labeled.
+    pub labeled: Labeled,
     /// Mean L1 error per action dimension.
     pub l1: Vec<f64>,
     /// Gripper accuracy, %.
@@ -203,7 +217,7 @@ impl LabelQuality {
         LabelQuality {
             task: task.into(),
             images,
-            translated: false,
+            labeled: Labeled::HumanDemos,
             l1: r.l1_per_dim.iter().map(|&v| v as f64).collect(),
             gripper_accuracy_pct: 100.0 * r.gripper_accuracy as f64,
             sign_agreement_pct: r
@@ -224,16 +238,26 @@ impl LabelQuality {
     /// The same, for the CycleGAN's translations.
     pub fn of_translations(self) -> Self {
         LabelQuality {
-            translated: true,
+            labeled: Labeled::Translations,
             ..self
         }
     }
 
-    /// What was labeled, for the tables: the images, or the CycleGAN's translations.
-    pub fn name(&self) -> &'static str {
-        match self.translated {
-            true => "cyclegan-translated (unmasked)",
-            false => self.images.name(),
+    /// The same, for the robot demos against their recorded actions.
+    pub fn of_robot_demos(self) -> Self {
+        LabelQuality {
+            labeled: Labeled::RobotDemos,
+            ..self
+        }
+    }
+
+    /// What was labeled, for the tables: the images, the CycleGAN's translations, or the robot
+    /// demos.
+    pub fn name(&self) -> String {
+        match self.labeled {
+            Labeled::HumanDemos => self.images.name().to_string(),
+            Labeled::Translations => "cyclegan-translated (unmasked)".to_string(),
+            Labeled::RobotDemos => format!("{}, robot demos' own actions", self.images.name()),
         }
     }
 
@@ -531,6 +555,17 @@ pub fn terminal_text(report: &Report) -> String {
     s
 }
 
+/// The heading of the label-quality table.
+pub const LABELS_TITLE: &str = "Inverse-model label quality";
+
+/// What the label-quality table's rows measure.
+pub const LABELS_NOTE: &str = "Each inverse model labels the held-out human demos, judged \
+    against the simulator's true actions, and the robot demos (rows marked \"robot demos' own \
+    actions\"), judged against the actions the robot recorded. The robot demos are the robot's \
+    own domain: where their labels are good and the human demos' are not, the person's video \
+    differs from the robot's; where both shrink (slope below 1), the model cannot see the motion \
+    in the image.";
+
 /// The heading of the diagnostic tables.
 pub const DIAGNOSTICS_TITLE: &str = "Diagnostics (simulator ground truth)";
 
@@ -672,10 +707,7 @@ pub fn markdown(report: &Report) -> String {
             );
         }
     }
-    let _ = writeln!(
-        s,
-        "\n## Inverse-model label quality (held-out human demos)\n"
-    );
+    let _ = writeln!(s, "\n## {LABELS_TITLE}\n\n{LABELS_NOTE}\n");
     let _ = writeln!(s, "| task | images | gripper accuracy % | first close, steps late | sign agreement % (x, y, z) | slope of labels on truth (x, y, z) | L1 per dimension |\n|---|---|---|---|---|---|---|");
     for l in &report.labels {
         let _ = writeln!(

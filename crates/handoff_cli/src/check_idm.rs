@@ -1,0 +1,56 @@
+//! `handoff check-idm`: measure an inverse model against the actions a dataset recorded.
+use crate::label::{print_report, write_report};
+use anyhow::{bail, Context, Result};
+use handoff_core::output::check_not_input;
+use handoff_learn::InputDataset;
+use std::path::PathBuf;
+
+/// Arguments of `handoff check-idm`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The inverse-model run folder (from `handoff train-idm`).
+    #[arg(long)]
+    idm: PathBuf,
+    /// A dataset that recorded its actions: robot demos, play the model did not train on, a real
+    /// robot's logs (`handoff import`).
+    #[arg(long)]
+    data: PathBuf,
+    /// A folder for `label_report.json` and the trace plots; without it the report is only printed.
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+/// Labels the dataset's frames with the inverse model and prints how the labels compare with the
+/// recorded actions.
+pub fn run(args: Args) -> Result<()> {
+    if let Some(dir) = &args.report {
+        check_not_input(dir, &[&args.data, &args.idm])?;
+    }
+    let data = InputDataset::read(&args.data)
+        .with_context(|| format!("reading {}", args.data.display()))?;
+    let check = handoff_learn::check_inverse_model(&args.idm, &data).with_context(|| {
+        format!(
+            "checking {} against {}",
+            args.idm.display(),
+            args.data.display()
+        )
+    })?;
+    let Some(report) = check.report else {
+        bail!(
+            "{} has no pair of consecutive frames to label (every episode has one frame)",
+            args.data.display()
+        );
+    };
+    if check.trained_on_it {
+        println!(
+            "note: {} trained on {}; these numbers say how well it fit that data, not how well it labels data it has not seen",
+            args.idm.display(),
+            args.data.display()
+        );
+    }
+    print_report(&report, "the actions the dataset recorded");
+    if let Some(dir) = args.report {
+        write_report(&dir, &report, &check.labeled)?;
+    }
+    Ok(())
+}
