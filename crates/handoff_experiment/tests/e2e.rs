@@ -126,6 +126,11 @@ fn toy_experiment_runs_end_to_end_and_caches() {
         html.contains("data:image/png;base64,"),
         "the translation sheet is inlined"
     );
+    assert_eq!(
+        html.matches("data:image/png;base64,").count(),
+        1 + 2,
+        "the translation sheet and the two robot-demo checks' traces"
+    );
     let kind = handoff_core::output::OutputKind::of(out.path()).unwrap();
     assert_eq!(kind, Some(handoff_core::output::OutputKind::Experiment));
 

@@ -29,6 +29,9 @@ pub struct Page<'a> {
     pub bar_chart: Chart,
     /// Label traces (caption, one chart per action component) per inverse model.
     pub traces: Vec<(String, Vec<Chart>)>,
+    /// Label traces of the robot-demo checks (caption, PNG bytes): a check keeps no labeled
+    /// dataset to draw them from.
+    pub check_traces: Vec<(String, Vec<u8>)>,
     /// Loss curves (caption, chart).
     pub loss: Vec<(String, Chart)>,
     /// Rollout GIFs (caption, file bytes).
@@ -73,11 +76,26 @@ impl<'a> Page<'a> {
             report,
             bar_chart: bar_chart(report),
             traces,
+            check_traces: read_figures(&check_trace_figures(report), dir)?,
             loss,
             gifs: read_figures(&report.gifs, dir)?,
             translations: read_figures(&report.translations, dir)?,
         })
     }
+}
+
+/// The trace PNG of every robot-demo check row that has one.
+fn check_trace_figures(report: &Report) -> Vec<super::Figure> {
+    report
+        .labels
+        .iter()
+        .filter(|l| l.labeled == Labeled::RobotDemos)
+        .filter_map(|l| {
+            let path = l.traces_png.clone()?;
+            let title = format!("label traces {} ({})", l.task, l.name());
+            Some(super::Figure { title, path })
+        })
+        .collect()
 }
 
 /// The caption and bytes of each figure's file.
@@ -188,6 +206,12 @@ fn labels(page: &Page) -> Markup {
                 figcaption { (title) }
             }
         }
+        @for (title, bytes) in &page.check_traces {
+            figure {
+                img title=(title) alt=(title) src=(data_uri("image/png", bytes));
+                figcaption { (title) }
+            }
+        }
     }
 }
 
@@ -290,6 +314,7 @@ mod tests {
             report,
             bar_chart: bar_chart(report),
             traces: vec![],
+            check_traces: vec![],
             loss: vec![],
             gifs: vec![("a \"gif\"".into(), b"GIF89a".to_vec())],
             translations: vec![],
