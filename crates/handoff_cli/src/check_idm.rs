@@ -48,6 +48,15 @@ pub fn run(args: Args) -> Result<()> {
             args.data.display()
         );
     }
+    if let Some(tasks) = &check.other_tasks {
+        println!(
+            "note: {} trained on {} data, and {} is {}",
+            args.idm.display(),
+            tasks.join(", "),
+            args.data.display(),
+            data.dataset.info.task
+        );
+    }
     print_report(&report, "the actions the dataset recorded");
     if let Some(dir) = args.report {
         write_report(&dir, &report, &check.labeled)?;

@@ -151,6 +151,9 @@ pub struct IdmCheck {
     /// The run's `training_data.json` names this dataset's folder: the numbers then say how well
     /// the model fit it, not how well it labels what it has not seen.
     pub trained_on_it: bool,
+    /// The tasks the model trained on, where they do not include the dataset's task (none when
+    /// they do, or when the run predates `training_data.json`).
+    pub other_tasks: Option<Vec<String>>,
 }
 
 /// Measures the inverse model of `run_dir` against the actions a dataset recorded (robot demos,
@@ -166,15 +169,22 @@ pub fn check_inverse_model(run_dir: &Path, recorded: &InputDataset) -> Result<Id
         labeled, report, ..
     } = label_with(&labeler, &truth)?;
     let trained_on = read_training_data(&RunDir::new(run_dir))?;
-    let trained_on_it = trained_on.is_some_and(|t| {
+    let trained_on_it = trained_on.as_ref().is_some_and(|t| {
         t.datasets
             .iter()
             .any(|d| same_folder(&d.path, &recorded.path))
     });
+    let task = recorded.dataset.info.task.as_str();
+    let other_tasks = trained_on
+        .as_ref()
+        .map(|t| t.tasks())
+        .filter(|tasks| !tasks.contains(&task))
+        .map(|tasks| tasks.into_iter().map(String::from).collect());
     Ok(IdmCheck {
         labeled,
         report,
         trained_on_it,
+        other_tasks,
     })
 }
 

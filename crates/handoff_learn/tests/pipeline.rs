@@ -345,6 +345,11 @@ fn an_inverse_model_is_checked_against_recorded_actions_as_labels_are_against_tr
     let demos = InputDataset::new(dir.path().join("robot_demos"), robot.clone());
     let check = check_inverse_model(&run, &demos).unwrap();
     assert!(!check.trained_on_it);
+    assert_eq!(check.other_tasks, None, "the same task as its play");
+    let mut elsewhere = demos.clone();
+    elsewhere.dataset.info.task = "circle".into();
+    let other = check_inverse_model(&run, &elsewhere).unwrap().other_tasks;
+    assert_eq!(other, Some(vec!["square".to_string()]));
     // The same frames as a person's video whose true actions are the recorded ones.
     let mut human = robot.clone();
     human.info.embodiment = Embodiment::Human;
