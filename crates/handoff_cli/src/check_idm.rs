@@ -28,7 +28,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let data = InputDataset::read(&args.data)
         .with_context(|| format!("reading {}", args.data.display()))?;
-    let check = handoff_learn::check_inverse_model(&args.idm, &data).with_context(|| {
+    let check = handoff_learn::check_inverse_model(&args.idm, data).with_context(|| {
         format!(
             "checking {} against {}",
             args.idm.display(),
@@ -54,7 +54,7 @@ pub fn run(args: Args) -> Result<()> {
             args.idm.display(),
             tasks.join(", "),
             args.data.display(),
-            data.dataset.info.task
+            check.labeled.info.task
         );
     }
     print_report(&report, "the actions the dataset recorded");

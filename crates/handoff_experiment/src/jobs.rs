@@ -346,8 +346,7 @@ fn label(idm: &Path, human: &Path, dir: &Path, dataset: &Path) -> Result<()> {
 /// Measures the inverse model `idm` against the actions the robot demos `robot_demos` recorded;
 /// the report goes into `dir`.
 pub(crate) fn check_idm(idm: &Path, robot_demos: &Path, dir: &Path) -> Result<()> {
-    let demos = InputDataset::read(robot_demos)?;
-    let check = handoff_learn::check_inverse_model(idm, &demos)?;
+    let check = handoff_learn::check_inverse_model(idm, InputDataset::read(robot_demos)?)?;
     if let Some(report) = check.report {
         handoff_learn::write_label_report(dir, &report, &check.labeled)?;
     }

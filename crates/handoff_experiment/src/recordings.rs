@@ -31,6 +31,7 @@
 use crate::error::{ExperimentError, Result};
 use crate::layout::ExperimentDir;
 use crate::method::{Images, Method, Source};
+use crate::report::{round, LabelQuality};
 use crate::spec::{read_networks, NetworkSpec, Plan};
 use crate::stage::{fnv1a, read_json, write_json, Stage};
 use handoff_core::{Dataset, Embodiment, WriteMode};
@@ -743,9 +744,9 @@ pub fn markdown(r: &RecordingsReport) -> String {
             }
         }
         if !t.idm_checks.is_empty() {
-            md.push_str("\nThe inverse models on the held-out robot demos, against the actions the robot recorded (on real data the one measure of label quality there is; a slope below 1 means the labels shrink the motion):\n\n| inverse model | steps | gripper accuracy | sign agreement (x, y, z) | slope of labels on recorded (x, y, z) | L1 per component |\n|---|---|---|---|---|---|\n");
+            md.push_str("\nThe inverse models on the held-out robot demos, against the actions the robot recorded (on real data the one measure of label quality there is; a slope below 1 means the labels shrink the motion):\n\n| inverse model | steps | gripper accuracy % | sign agreement % (x, y, z) | slope of labels on recorded (x, y, z) | L1 per component |\n|---|---|---|---|---|---|\n");
             for c in &t.idm_checks {
-                md.push_str(&check_row(c));
+                md.push_str(&check_row(&t.task, c));
             }
         }
         md.push('\n');
@@ -754,19 +755,16 @@ pub fn markdown(r: &RecordingsReport) -> String {
     md
 }
 
-/// One row of the held-out check table.
-fn check_row(c: &HeldOutCheck) -> String {
-    let r = &c.report;
-    let joined = |v: Vec<String>| v.join(" / ");
-    let pct = |v: Option<f32>| v.map_or("n/a".into(), |f| format!("{:.1} %", 100.0 * f));
-    let slope = |v: Option<f32>| v.map_or("n/a".into(), |f| format!("{f:.2}"));
+/// One row of the held-out check table, in the cells the simulated report's label table uses.
+fn check_row(task: &str, c: &HeldOutCheck) -> String {
+    let q = LabelQuality::new(task, c.images, &c.report, None);
     format!(
-        "| {} | {} | {:.1} % | {} | {} | {} |\n",
+        "| {} | {} | {:.1} | {} | {} | {:?} |\n",
         c.images.name(),
-        r.steps,
-        100.0 * r.gripper_accuracy,
-        joined(r.sign_agreement.iter().map(|a| pct(a.agreement)).collect()),
-        joined(r.sign_agreement.iter().map(|a| slope(a.slope)).collect()),
-        joined(r.l1_per_dim.iter().map(|v| format!("{v:.3}")).collect()),
+        c.report.steps,
+        q.gripper_accuracy_pct,
+        q.sign_agreement_text(),
+        q.slope_text(),
+        round(&q.l1)
     )
 }

@@ -162,19 +162,18 @@ pub struct IdmCheck {
 /// label quality there is; in the simulator, set beside the report on the person's videos, it
 /// tells what the model cannot see in an image from what differs between robot and person.
 /// Refuses a dataset with a step (other than an episode's last) that recorded no action.
-pub fn check_inverse_model(run_dir: &Path, recorded: &InputDataset) -> Result<IdmCheck> {
-    let truth = recorded_as_truth(&recorded.dataset)?;
+pub fn check_inverse_model(run_dir: &Path, recorded: InputDataset) -> Result<IdmCheck> {
+    let InputDataset { path, dataset } = recorded;
+    let truth = recorded_as_truth(dataset)?;
     let labeler = Labeler::load(run_dir)?;
     let Labeling {
         labeled, report, ..
     } = label_with(&labeler, &truth)?;
     let trained_on = read_training_data(&RunDir::new(run_dir))?;
-    let trained_on_it = trained_on.as_ref().is_some_and(|t| {
-        t.datasets
-            .iter()
-            .any(|d| same_folder(&d.path, &recorded.path))
-    });
-    let task = recorded.dataset.info.task.as_str();
+    let trained_on_it = trained_on
+        .as_ref()
+        .is_some_and(|t| t.datasets.iter().any(|d| same_folder(&d.path, &path)));
+    let task = labeled.info.task.as_str();
     let other_tasks = trained_on
         .as_ref()
         .map(|t| t.tasks())
@@ -188,10 +187,8 @@ pub fn check_inverse_model(run_dir: &Path, recorded: &InputDataset) -> Result<Id
     })
 }
 
-/// A copy of `data` whose recorded actions are its true actions, with no action left to label
-/// over.
-fn recorded_as_truth(data: &Dataset) -> Result<Dataset> {
-    let mut truth = data.clone();
+/// `data` with its recorded actions moved into its true actions, no action left to label over.
+fn recorded_as_truth(mut truth: Dataset) -> Result<Dataset> {
     for (e, episode) in truth.episodes.iter_mut().enumerate() {
         let last = episode.steps.len().saturating_sub(1);
         for (t, step) in episode.steps.iter_mut().enumerate() {

@@ -343,12 +343,12 @@ fn an_inverse_model_is_checked_against_recorded_actions_as_labels_are_against_tr
     train_idm(&idm_config(30), &play, &run, quiet()).unwrap();
     let robot = dataset(3, 12, 5, Embodiment::Robot, EpisodeKind::Demo);
     let demos = InputDataset::new(dir.path().join("robot_demos"), robot.clone());
-    let check = check_inverse_model(&run, &demos).unwrap();
+    let check = check_inverse_model(&run, demos.clone()).unwrap();
     assert!(!check.trained_on_it);
     assert_eq!(check.other_tasks, None, "the same task as its play");
     let mut elsewhere = demos.clone();
     elsewhere.dataset.info.task = "circle".into();
-    let other = check_inverse_model(&run, &elsewhere).unwrap().other_tasks;
+    let other = check_inverse_model(&run, elsewhere).unwrap().other_tasks;
     assert_eq!(other, Some(vec!["square".to_string()]));
     // The same frames as a person's video whose true actions are the recorded ones.
     let mut human = robot.clone();
@@ -368,15 +368,15 @@ fn an_inverse_model_is_checked_against_recorded_actions_as_labels_are_against_tr
     assert_eq!(recorded, truth);
     // The play it trained on is named as such, however its folder is spelled.
     let spelled = InputDataset::new("./memory/play", play[0].dataset.clone());
-    assert!(check_inverse_model(&run, &spelled).unwrap().trained_on_it);
+    assert!(check_inverse_model(&run, spelled).unwrap().trained_on_it);
     // A step with no recorded action (other than an episode's last) is refused by name.
     let mut gap = robot.clone();
     gap.episodes[1].steps[4].action = None;
-    let err = check_inverse_model(&run, &InputDataset::new("gap", gap)).unwrap_err();
+    let err = check_inverse_model(&run, InputDataset::new("gap", gap)).unwrap_err();
     assert!(err.to_string().contains("episode 1, step 4"), "{err}");
     let mut last = robot;
     last.episodes[1].steps[11].action = None;
-    assert!(check_inverse_model(&run, &InputDataset::new("last", last)).is_ok());
+    assert!(check_inverse_model(&run, InputDataset::new("last", last)).is_ok());
 }
 
 /// A one-dimensional toy environment: progress on every step whose x command is positive,

@@ -262,7 +262,7 @@ impl LabelQuality {
     }
 
     /// Sign agreement rounded for the tables (`NaN` for an axis without moving steps).
-    fn sign_agreement_text(&self) -> String {
+    pub(crate) fn sign_agreement_text(&self) -> String {
         let pct: Vec<f64> = self
             .sign_agreement_pct
             .iter()
@@ -272,7 +272,7 @@ impl LabelQuality {
     }
 
     /// Label-on-truth slopes with two decimals (`n/a` for an axis whose truth never varies).
-    fn slope_text(&self) -> String {
+    pub(crate) fn slope_text(&self) -> String {
         let parts: Vec<String> = self
             .slopes
             .iter()
@@ -612,7 +612,7 @@ fn lag_text(l: &LabelQuality) -> String {
         .map_or_else(|| "n/a".to_string(), |v| format!("{v:+.2}"))
 }
 
-fn round(v: &[f64]) -> Vec<f64> {
+pub(crate) fn round(v: &[f64]) -> Vec<f64> {
     v.iter().map(|x| (x * 1000.0).round() / 1000.0).collect()
 }
 
