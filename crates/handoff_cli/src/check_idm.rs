@@ -2,6 +2,7 @@
 use crate::label::{print_report, write_report};
 use anyhow::{bail, Context, Result};
 use handoff_core::output::check_not_input;
+use handoff_core::CoreError;
 use handoff_learn::InputDataset;
 use std::path::PathBuf;
 
@@ -24,7 +25,14 @@ pub struct Args {
 /// recorded actions.
 pub fn run(args: Args) -> Result<()> {
     if let Some(dir) = &args.report {
-        check_not_input(dir, &[&args.data, &args.idm])?;
+        match check_not_input(dir, &[&args.data, &args.idm]) {
+            Err(CoreError::OutputIsInput { input, .. }) => bail!(
+                "the report folder {} is (or contains, or lies inside) the input {}; choose another --report",
+                dir.display(),
+                input.display()
+            ),
+            other => other?,
+        }
     }
     let data = InputDataset::read(&args.data)
         .with_context(|| format!("reading {}", args.data.display()))?;
@@ -41,10 +49,18 @@ pub fn run(args: Args) -> Result<()> {
             args.data.display()
         );
     };
-    if check.trained_on_it {
+    if check.seen_episodes == check.episodes {
         println!(
             "note: {} trained on {}; these numbers say how well it fit that data, not how well it labels data it has not seen",
             args.idm.display(),
+            args.data.display()
+        );
+    } else if check.seen_episodes > 0 {
+        println!(
+            "note: {} trained on {} of the {} episodes of {} (the same frames); for those, these numbers say how well it fit them, not how well it labels data it has not seen",
+            args.idm.display(),
+            check.seen_episodes,
+            check.episodes,
             args.data.display()
         );
     }

@@ -9,6 +9,20 @@ use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
+/// `handoff check-idm` of the inverse model `idm` on `data`, its report written to `report`.
+fn check_idm_args<'a>(idm: &'a Path, data: &'a Path, report: &'a Path) -> [&'a str; 7] {
+    let (idm, data, report) = (s(idm), s(data), s(report));
+    [
+        "check-idm",
+        "--idm",
+        idm,
+        "--data",
+        data,
+        "--report",
+        report,
+    ]
+}
+
 /// A 4 s, 30 fps forearm clip of a texture sliding left (libx264).
 fn forearm_clip(path: &Path) {
     let (w, h, frames) = (160u32, 120u32, 120usize);
@@ -191,15 +205,21 @@ fn a_recordings_experiment_trains_labels_and_judges_offline_then_caches() {
     );
     let on_play = ok(&["check-idm", "--idm", s(&idm), "--data", s(&d("play"))]);
     assert!(on_play.contains("trained on"), "{on_play}");
-    ok(&[
-        "check-idm",
-        "--idm",
-        s(&idm),
-        "--data",
-        s(&d("demo")),
-        "--report",
-        s(&d("demo_check")),
-    ]);
+    // A copy of that play is known by its frames.
+    let copy = d("play_copy");
+    let copied = Command::new("cp")
+        .arg("-r")
+        .arg(d("play"))
+        .arg(&copy)
+        .status();
+    assert!(copied.unwrap().success());
+    let on_copy = ok(&["check-idm", "--idm", s(&idm), "--data", s(&copy)]);
+    assert!(on_copy.contains("trained on"), "{on_copy}");
+    refused(
+        &check_idm_args(&idm, &d("demo"), &d("demo/report")),
+        "choose another --report",
+    );
+    ok(&check_idm_args(&idm, &d("demo"), &d("demo_check")));
     assert!(d("demo_check/label_report.json").is_file());
     refused(
         &["check-idm", "--idm", s(&idm), "--data", s(&d("human"))],

@@ -1,5 +1,6 @@
 //! Typed data: frames, actions, observations, steps and episodes.
 use crate::error::{CoreError, Result};
+use crate::hash::{fnv1a_extend, FNV1A_START};
 use serde::{Deserialize, Serialize};
 
 /// Side of the square eye-in-hand image, in pixels (the paper's 100×100).
@@ -325,6 +326,23 @@ impl Episode {
     pub fn is_empty(&self) -> bool {
         self.steps.is_empty()
     }
+
+    /// A hash of what the episode shows: its length and the pixels of its first, middle and last
+    /// frames. It tells the same recording wherever its dataset was copied or whatever actions
+    /// label it (a person's video and its labeled copy agree), and two recordings apart in
+    /// practice always: no two simulated starts, or camera takes, share those three frames.
+    pub fn frames_fingerprint(&self) -> u64 {
+        let len = self.steps.len();
+        let mut hash = fnv1a_extend(FNV1A_START, &(len as u64).to_le_bytes());
+        if len > 0 {
+            for t in [0, len / 2, len - 1] {
+                let frame = &self.steps[t].observation.image;
+                hash = fnv1a_extend(hash, &frame.width().to_le_bytes());
+                hash = fnv1a_extend(hash, frame.pixels());
+            }
+        }
+        hash
+    }
 }
 
 #[cfg(test)]
@@ -391,6 +409,38 @@ mod tests {
                 values[at] = bad;
                 prop_assert!(Action::from_slice(ActionSpace::Position, &values).is_err());
             }
+        }
+    }
+
+    #[test]
+    fn an_episodes_fingerprint_follows_its_frames_not_its_actions() {
+        let step = |shade: u8, action: Option<Action>| {
+            let mut image = Frame::black(4, 4);
+            image.set(1, 2, [shade, 0, 0]);
+            Step {
+                observation: Observation {
+                    image,
+                    grasp_state: GRIPPER_OPEN,
+                },
+                action,
+                true_action: None,
+            }
+        };
+        let episode = |shades: &[u8], action: Option<Action>| Episode {
+            task: "t".into(),
+            variant: "v".into(),
+            steps: shades.iter().map(|&s| step(s, action)).collect(),
+            success: None,
+        };
+        let recorded = episode(&[1, 2, 3, 4, 5], Some(Action::position([0.1; 3], -1.0)));
+        let video = episode(&[1, 2, 3, 4, 5], None);
+        assert_eq!(recorded.frames_fingerprint(), video.frames_fingerprint());
+        for other in [&[1, 2, 7, 4, 5][..], &[1, 2, 3, 4, 9], &[1, 2, 3, 4], &[]] {
+            assert_ne!(
+                episode(other, None).frames_fingerprint(),
+                video.frames_fingerprint(),
+                "{other:?}"
+            );
         }
     }
 

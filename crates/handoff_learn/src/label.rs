@@ -20,7 +20,7 @@ use crate::policy::read_training_data;
 use crate::preprocessing::Preprocessing;
 use crate::run::{ModelCard, ModelKind};
 use crate::run_dir::RunDir;
-use crate::training_data::{same_folder, InputDataset};
+use crate::training_data::InputDataset;
 use crate::weights::load_weights;
 use burn::prelude::*;
 use handoff_core::{
@@ -148,9 +148,13 @@ pub struct IdmCheck {
     pub labeled: Dataset,
     /// The labels against the recorded actions (none when no episode has a pair of frames).
     pub report: Option<LabelReport>,
-    /// The run's `training_data.json` names this dataset's folder: the numbers then say how well
-    /// the model fit it, not how well it labels what it has not seen.
-    pub trained_on_it: bool,
+    /// How many of the dataset's episodes the model trained on: all when the run's
+    /// `training_data.json` names its folder, else those whose frames match a training episode
+    /// (a copied or renamed dataset, or part of one). The numbers then say, for those episodes,
+    /// how well the model fit them, not how well it labels what it has not seen.
+    pub seen_episodes: usize,
+    /// The dataset's number of episodes.
+    pub episodes: usize,
     /// The tasks the model trained on, where they do not include the dataset's task (none when
     /// they do, or when the run predates `training_data.json`).
     pub other_tasks: Option<Vec<String>>,
@@ -163,16 +167,16 @@ pub struct IdmCheck {
 /// tells what the model cannot see in an image from what differs between robot and person.
 /// Refuses a dataset with a step (other than an episode's last) that recorded no action.
 pub fn check_inverse_model(run_dir: &Path, recorded: InputDataset) -> Result<IdmCheck> {
-    let InputDataset { path, dataset } = recorded;
-    let truth = recorded_as_truth(dataset)?;
+    let trained_on = read_training_data(&RunDir::new(run_dir))?;
+    let seen_episodes = trained_on
+        .as_ref()
+        .map_or(0, |t| t.seen_episodes(&recorded));
+    let episodes = recorded.dataset.episodes.len();
+    let truth = recorded_as_truth(recorded.dataset)?;
     let labeler = Labeler::load(run_dir)?;
     let Labeling {
         labeled, report, ..
     } = label_with(&labeler, &truth)?;
-    let trained_on = read_training_data(&RunDir::new(run_dir))?;
-    let trained_on_it = trained_on
-        .as_ref()
-        .is_some_and(|t| t.datasets.iter().any(|d| same_folder(&d.path, &path)));
     let task = labeled.info.task.as_str();
     let other_tasks = trained_on
         .as_ref()
@@ -182,7 +186,8 @@ pub fn check_inverse_model(run_dir: &Path, recorded: InputDataset) -> Result<Idm
     Ok(IdmCheck {
         labeled,
         report,
-        trained_on_it,
+        seen_episodes,
+        episodes,
         other_tasks,
     })
 }

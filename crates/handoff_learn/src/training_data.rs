@@ -4,6 +4,7 @@
 use crate::error::{LearnError, Result};
 use handoff_core::{ActionSpace, Dataset};
 use serde::{Deserialize, Serialize};
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 /// A dataset given to training, with the folder it was read from.
@@ -46,8 +47,14 @@ pub fn check_distinct(inputs: &[InputDataset]) -> Result<()> {
     Ok(())
 }
 
+/// A fingerprint as `training_data.json` writes it: 16 hex digits (JSON numbers lose a u64's
+/// low bits in most readers).
+fn fingerprint_hex(fingerprint: u64) -> String {
+    format!("{fingerprint:016x}")
+}
+
 /// Whether two paths name the same folder, however they are spelled.
-pub(crate) fn same_folder(a: &Path, b: &Path) -> bool {
+fn same_folder(a: &Path, b: &Path) -> bool {
     canonical(a) == canonical(b)
 }
 
@@ -70,6 +77,11 @@ pub struct TrainedOn {
     pub action_space: ActionSpace,
     /// Its number of episodes.
     pub episodes: usize,
+    /// Each episode's [`Episode::frames_fingerprint`](handoff_core::Episode::frames_fingerprint),
+    /// in hex: what tells a copy of this data, or some of its episodes, from data the run has
+    /// not seen (absent in runs that predate it).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub episode_fingerprints: Vec<String>,
 }
 
 /// `training_data.json`: every dataset of a run, in the order given.
@@ -90,9 +102,39 @@ impl TrainingData {
                 task: i.dataset.info.task.clone(),
                 action_space: i.dataset.info.action_space,
                 episodes: i.dataset.episodes.len(),
+                episode_fingerprints: i
+                    .dataset
+                    .episodes
+                    .iter()
+                    .map(|e| fingerprint_hex(e.frames_fingerprint()))
+                    .collect(),
             })
             .collect();
         TrainingData { datasets }
+    }
+
+    /// How many of the episodes of `input` the run trained on: all of them when its folder is
+    /// one the run read, however spelled; otherwise those whose frames match an episode of the
+    /// run's data (a copy of a training dataset, or part of one, moved or renamed).
+    pub fn seen_episodes(&self, input: &InputDataset) -> usize {
+        if self
+            .datasets
+            .iter()
+            .any(|d| same_folder(&d.path, &input.path))
+        {
+            return input.dataset.episodes.len();
+        }
+        let trained: HashSet<&str> = self
+            .datasets
+            .iter()
+            .flat_map(|d| d.episode_fingerprints.iter().map(String::as_str))
+            .collect();
+        input
+            .dataset
+            .episodes
+            .iter()
+            .filter(|e| trained.contains(fingerprint_hex(e.frames_fingerprint()).as_str()))
+            .count()
     }
 
     /// The tasks trained on, each once, in order of first appearance.

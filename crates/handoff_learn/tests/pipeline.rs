@@ -344,7 +344,7 @@ fn an_inverse_model_is_checked_against_recorded_actions_as_labels_are_against_tr
     let robot = dataset(3, 12, 5, Embodiment::Robot, EpisodeKind::Demo);
     let demos = InputDataset::new(dir.path().join("robot_demos"), robot.clone());
     let check = check_inverse_model(&run, demos.clone()).unwrap();
-    assert!(!check.trained_on_it);
+    assert_eq!((check.seen_episodes, check.episodes), (0, 3));
     assert_eq!(check.other_tasks, None, "the same task as its play");
     let mut elsewhere = demos.clone();
     elsewhere.dataset.info.task = "circle".into();
@@ -368,7 +368,22 @@ fn an_inverse_model_is_checked_against_recorded_actions_as_labels_are_against_tr
     assert_eq!(recorded, truth);
     // The play it trained on is named as such, however its folder is spelled.
     let spelled = InputDataset::new("./memory/play", play[0].dataset.clone());
-    assert!(check_inverse_model(&run, spelled).unwrap().trained_on_it);
+    let all = play[0].dataset.episodes.len();
+    assert_eq!(
+        check_inverse_model(&run, spelled).unwrap().seen_episodes,
+        all
+    );
+    // And so is a copy elsewhere, or one of its episodes among others, by their frames.
+    let copied = InputDataset::new(dir.path().join("copy"), play[0].dataset.clone());
+    assert_eq!(
+        check_inverse_model(&run, copied).unwrap().seen_episodes,
+        all
+    );
+    let mut mixed = demos.clone();
+    let episode = play[0].dataset.episodes[1].clone();
+    mixed.dataset.episodes.push(episode);
+    let check_mixed = check_inverse_model(&run, mixed).unwrap();
+    assert_eq!((check_mixed.seen_episodes, check_mixed.episodes), (1, 4));
     // A step with no recorded action (other than an episode's last) is refused by name.
     let mut gap = robot.clone();
     gap.episodes[1].steps[4].action = None;
