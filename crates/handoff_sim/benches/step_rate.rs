@@ -4,7 +4,11 @@
 //!
 //! Run with `cargo bench --profile dev -p handoff_sim`. Besides wall-clock time it reports the
 //! thread's CPU time (from `/proc/thread-self/stat`), which stays meaningful when other work
-//! shares the machine's cores.
+//! shares the machine's cores. On a shared virtual machine both still vary by 10 % from run to
+//! run; to compare two builds of the renderer or the physics, count instructions instead, which
+//! do not vary: `valgrind --tool=callgrind target/debug/deps/step_rate-<hash> toy_packing/black`
+//! (about 90 s), then `callgrind_annotate --inclusive=yes` on its output for `Renderer::render`
+//! and `Physics::advance`.
 use handoff_core::hash::{fnv1a_extend, FNV1A_START};
 use handoff_core::{Embodiment, Env, EpisodeKind};
 use handoff_sim::{

@@ -5,12 +5,12 @@
 //! are re-sampled with four more rays, which anti-aliases edges at a fraction of the cost of full
 //! supersampling. Light is ambient plus one directional light from above with cast shadows. Every
 //! primitive's screen-space bounding rectangle (its box clipped at the camera plane) is computed
-//! once per frame, so a ray only tests the primitives that can cover its pixel, nearest first,
-//! and stops at the first one that cannot come closer than its best hit (the larger of the
+//! once per frame, so a ray only tests the primitives whose rectangle meets its row and its block
+//! of ten columns, nearest first, and stops at the first one that cannot come closer than its best hit (the larger of the
 //! distances to its bounding sphere and box). Shadow rays from a primitive try only the casters
 //! whose rectangle in the light's view overlaps the primitive's, then reject them by that
 //! rectangle and a bounding sphere; a table point tries only the casters whose footprint's
-//! screen rectangle holds its pixel. None of this changes an image: the benchmark's frame
+//! screen rectangle holds its pixel. The edges to re-sample are found once, after the first pass. None of this changes an image: the benchmark's frame
 //! hashes and the golden renders check it.
 pub(crate) mod texture;
 
@@ -499,6 +499,11 @@ pub(crate) struct Renderer {
     row_prims: Vec<u16>,
     /// Casters whose footprint's screen rectangle meets the current row (band).
     row_casters: Vec<u16>,
+    /// Of `row_prims` and `row_casters`, those that meet the current block of columns.
+    block_prims: Vec<u16>,
+    block_casters: Vec<u16>,
+    /// Per pixel of the last primary pass, whether it is an edge to re-sample.
+    edges: Vec<bool>,
     /// Unit pixel-centre ray directions in camera coordinates (right, up, forward), for `rays_fov`.
     rays: Vec<Vec3>,
     rays_fov: f32,
@@ -548,6 +553,9 @@ impl Renderer {
             cull: Culling::default(),
             row_prims: Vec::new(),
             row_casters: Vec::new(),
+            block_prims: Vec::new(),
+            block_casters: Vec::new(),
+            edges: Vec::new(),
             rays: Vec::new(),
             rays_fov: f32::NAN,
         }
@@ -705,80 +713,112 @@ impl Renderer {
 
     fn primary_pass(&mut self, scene: &Scene, camera: &Camera) {
         self.prepare_rays(camera);
-        for row in 0..self.size {
+        let n = self.size;
+        for row in 0..n {
             let py = row as f32 + 0.5;
-            rows_candidates(
-                &self.cull.order,
-                &self.cull.rects,
-                [py, py],
-                &mut self.row_prims,
-            );
-            casters_in_rows(&self.cull.footprint_rects, [py, py], &mut self.row_casters);
-            let view = View {
-                scene,
-                camera,
-                cull: &self.cull,
-                table_casters: &self.row_casters,
-            };
-            for col in 0..self.size {
-                let px = col as f32 + 0.5;
-                let d = self.rays[row * self.size + col];
-                let dir = camera.right * d.x + camera.up * d.y + camera.forward * d.z;
-                let sample = view.trace(&self.row_prims, px, py, dir);
-                self.linear[row * self.size + col] = sample.color;
-                self.ids[row * self.size + col] = sample.id;
+            self.narrow_to_rows([py, py]);
+            for block in column_blocks(n) {
+                let cols = [block.start as f32 + 0.5, block.end as f32 - 0.5];
+                self.narrow_to_columns(cols);
+                let view = View {
+                    scene,
+                    camera,
+                    cull: &self.cull,
+                    table_casters: &self.block_casters,
+                };
+                for col in block {
+                    let px = col as f32 + 0.5;
+                    let d = self.rays[row * n + col];
+                    let dir = camera.right * d.x + camera.up * d.y + camera.forward * d.z;
+                    let sample = view.trace(&self.block_prims, px, py, dir);
+                    self.linear[row * n + col] = sample.color;
+                    self.ids[row * n + col] = sample.id;
+                }
             }
         }
+    }
+
+    /// Into `row_prims` and `row_casters`, the primitives (nearest first) and the casters whose
+    /// screen rectangle (of the primitive; of its shadow's footprint) meets the image rows from
+    /// `top` to `bottom`.
+    fn narrow_to_rows(&mut self, rows: [f32; 2]) {
+        rows_candidates(
+            &self.cull.order,
+            &self.cull.rects,
+            rows,
+            &mut self.row_prims,
+        );
+        casters_in_rows(&self.cull.footprint_rects, rows, &mut self.row_casters);
+    }
+
+    /// Into `block_prims` and `block_casters`, those of `row_prims` and `row_casters` whose
+    /// screen rectangle meets the image columns from `left` to `right`: a ray of those columns
+    /// meets no other (the order, nearest first, is kept).
+    fn narrow_to_columns(&mut self, cols: [f32; 2]) {
+        in_columns(
+            &self.row_prims,
+            &self.cull.rects,
+            cols,
+            &mut self.block_prims,
+        );
+        let footprints = &self.cull.footprint_rects;
+        in_columns(&self.row_casters, footprints, cols, &mut self.block_casters);
     }
 
     fn edge_pass(&mut self, scene: &Scene, camera: &Camera) {
         let n = self.size;
+        self.find_edges();
         // The primitives whose rectangle meets this row's band of the image (every edge sample
         // of the row lies within it), nearest first, and the casters whose footprint may fall
-        // there; built only for rows with an edge.
-        let mut band = std::mem::take(&mut self.row_prims);
-        let mut band_casters = std::mem::take(&mut self.row_casters);
+        // there; built only for rows with an edge, then narrowed to each block of columns with one.
         for row in 0..n {
-            let Some(first) = (0..n).find(|&col| self.is_edge(row, col)) else {
+            let edges = &self.edges[row * n..(row + 1) * n];
+            if !edges.contains(&true) {
                 continue;
-            };
-            let band_rows = [row as f32, row as f32 + 1.0];
-            rows_candidates(&self.cull.order, &self.cull.rects, band_rows, &mut band);
-            casters_in_rows(&self.cull.footprint_rects, band_rows, &mut band_casters);
-            let view = View {
-                scene,
-                camera,
-                cull: &self.cull,
-                table_casters: &band_casters,
-            };
-            for col in first..n {
-                if !self.is_edge(row, col) {
+            }
+            self.narrow_to_rows([row as f32, row as f32 + 1.0]);
+            for block in column_blocks(n) {
+                if !self.edges[row * n + block.start..row * n + block.end].contains(&true) {
                     continue;
                 }
-                let mut sum = self.linear[row * n + col];
-                for [dx, dy] in EDGE_SAMPLES {
-                    let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
-                    sum += view
-                        .trace(&band, px, py, camera.ray(px, py, n as f32))
-                        .color;
+                self.narrow_to_columns([block.start as f32, block.end as f32]);
+                let view = View {
+                    scene,
+                    camera,
+                    cull: &self.cull,
+                    table_casters: &self.block_casters,
+                };
+                for col in block.filter(|&col| self.edges[row * n + col]) {
+                    let mut sum = self.linear[row * n + col];
+                    for [dx, dy] in EDGE_SAMPLES {
+                        let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
+                        sum += view
+                            .trace(&self.block_prims, px, py, camera.ray(px, py, n as f32))
+                            .color;
+                    }
+                    self.linear[row * n + col] = sum / (1 + EDGE_SAMPLES.len()) as f32;
                 }
-                self.linear[row * n + col] = sum / (1 + EDGE_SAMPLES.len()) as f32;
             }
         }
-        self.row_prims = band;
-        self.row_casters = band_casters;
     }
 
-    #[inline]
-    fn is_edge(&self, row: usize, col: usize) -> bool {
+    /// Marks in `edges` each pixel whose hit id differs from a neighbour's (row-major).
+    fn find_edges(&mut self) {
         let n = self.size;
-        let i = row * n + col;
-        let id = self.ids[i];
-        let left = if col > 0 { self.ids[i - 1] } else { id };
-        let right = if col + 1 < n { self.ids[i + 1] } else { id };
-        let up = if row > 0 { self.ids[i - n] } else { id };
-        let down = if row + 1 < n { self.ids[i + n] } else { id };
-        (left ^ id) | (right ^ id) | (up ^ id) | (down ^ id) != 0
+        self.edges.clear();
+        self.edges.resize(n * n, false);
+        let ids = &self.ids;
+        for row in 0..n {
+            for col in 0..n {
+                let i = row * n + col;
+                let id = ids[i];
+                let left = if col > 0 { ids[i - 1] } else { id };
+                let right = if col + 1 < n { ids[i + 1] } else { id };
+                let up = if row > 0 { ids[i - n] } else { id };
+                let down = if row + 1 < n { ids[i + n] } else { id };
+                self.edges[i] = (left ^ id) | (right ^ id) | (up ^ id) | (down ^ id) != 0;
+            }
+        }
     }
 }
 
@@ -798,6 +838,34 @@ fn rows_candidates(order: &[u16], rects: &[[f32; 4]], rows: [f32; 2], candidates
 #[inline]
 fn holds(r: [f32; 4], px: f32, py: f32) -> bool {
     !(px < r[0] || px > r[1] || py < r[2] || py > r[3])
+}
+
+/// Pixels per block of columns that share one narrowed candidate list.
+const COLUMN_BLOCK: usize = 10;
+
+/// The blocks of [`COLUMN_BLOCK`] columns of an image `n` pixels wide.
+fn column_blocks(n: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
+    (0..n)
+        .step_by(COLUMN_BLOCK)
+        .map(move |start| start..(start + COLUMN_BLOCK).min(n))
+}
+
+/// Into `narrowed`, those of `indices` (into `rects`) whose rectangle meets the image columns
+/// from `left` to `right`, in their order.
+fn in_columns(indices: &[u16], rects: &[[f32; 4]], cols: [f32; 2], narrowed: &mut Vec<u16>) {
+    narrowed.clear();
+    narrowed.extend(
+        indices
+            .iter()
+            .copied()
+            .filter(|&i| meets_columns(rects[i as usize], cols)),
+    );
+}
+
+/// Whether the pixel rectangle `r` meets the image columns from `left` to `right`.
+#[inline]
+fn meets_columns(r: [f32; 4], [left, right]: [f32; 2]) -> bool {
+    r[0] <= right && r[1] >= left
 }
 
 /// Whether the pixel rectangle `r` meets the image rows from `top` to `bottom`.
