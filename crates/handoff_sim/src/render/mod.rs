@@ -6,12 +6,12 @@
 //! supersampling. Light is ambient plus one directional light from above with cast shadows. Every
 //! primitive's screen-space bounding rectangle (its box clipped at the camera plane) is computed
 //! once per frame, so a ray only tests the primitives whose rectangle meets its row and its block
-//! of ten columns, nearest first, and stops at the first one that cannot come closer than its best hit (the larger of the
-//! distances to its bounding sphere and box). Shadow rays from a primitive try only the casters
+//! of ten columns, nearest first, and stops at the first one that cannot come closer than its
+//! best hit (the larger of the distances to its bounding sphere and box). Shadow rays from a primitive try only the casters
 //! whose rectangle in the light's view overlaps the primitive's, then reject them by that
 //! rectangle and a bounding sphere; a table point tries only the casters whose footprint's
-//! screen rectangle holds its pixel. The edges to re-sample are found once, after the first pass. None of this changes an image: the benchmark's frame
-//! hashes and the golden renders check it.
+//! screen rectangle holds its pixel. The edges to re-sample are found once, after the first pass.
+//! None of this changes an image: the benchmark's frame hashes and the golden renders check it.
 pub(crate) mod texture;
 
 use crate::embodiment::{CameraMount, ColorResponse};
@@ -742,27 +742,36 @@ impl Renderer {
     /// screen rectangle (of the primitive; of its shadow's footprint) meets the image rows from
     /// `top` to `bottom`.
     fn narrow_to_rows(&mut self, rows: [f32; 2]) {
-        rows_candidates(
-            &self.cull.order,
+        let meets = |r: [f32; 4]| meets_rows(r, rows);
+        keep_meeting(
+            self.cull.order.iter().copied(),
             &self.cull.rects,
-            rows,
+            meets,
             &mut self.row_prims,
         );
-        casters_in_rows(&self.cull.footprint_rects, rows, &mut self.row_casters);
+        let casters = 0..self.cull.footprint_rects.len() as u16;
+        let footprints = &self.cull.footprint_rects;
+        keep_meeting(casters, footprints, meets, &mut self.row_casters);
     }
 
     /// Into `block_prims` and `block_casters`, those of `row_prims` and `row_casters` whose
     /// screen rectangle meets the image columns from `left` to `right`: a ray of those columns
     /// meets no other (the order, nearest first, is kept).
     fn narrow_to_columns(&mut self, cols: [f32; 2]) {
-        in_columns(
-            &self.row_prims,
+        let meets = |r: [f32; 4]| meets_columns(r, cols);
+        keep_meeting(
+            self.row_prims.iter().copied(),
             &self.cull.rects,
-            cols,
+            meets,
             &mut self.block_prims,
         );
         let footprints = &self.cull.footprint_rects;
-        in_columns(&self.row_casters, footprints, cols, &mut self.block_casters);
+        keep_meeting(
+            self.row_casters.iter().copied(),
+            footprints,
+            meets,
+            &mut self.block_casters,
+        );
     }
 
     fn edge_pass(&mut self, scene: &Scene, camera: &Camera) {
@@ -822,16 +831,16 @@ impl Renderer {
     }
 }
 
-/// Into `candidates`, the primitives of `order` (nearest first) whose screen rectangle meets the
-/// image rows from `top` to `bottom` (pixel coordinates, inclusive).
-fn rows_candidates(order: &[u16], rects: &[[f32; 4]], rows: [f32; 2], candidates: &mut Vec<u16>) {
-    candidates.clear();
-    candidates.extend(
-        order
-            .iter()
-            .copied()
-            .filter(|&i| meets_rows(rects[i as usize], rows)),
-    );
+/// Into `kept`, those of `indices` (into `rects`) whose rectangle `meets` accepts, in their
+/// order.
+fn keep_meeting(
+    indices: impl IntoIterator<Item = u16>,
+    rects: &[[f32; 4]],
+    meets: impl Fn([f32; 4]) -> bool,
+    kept: &mut Vec<u16>,
+) {
+    kept.clear();
+    kept.extend(indices.into_iter().filter(|&i| meets(rects[i as usize])));
 }
 
 /// Whether the pixel rectangle `r` ([x0, x1, y0, y1]) holds the image point (px, py).
@@ -850,18 +859,6 @@ fn column_blocks(n: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
         .map(move |start| start..(start + COLUMN_BLOCK).min(n))
 }
 
-/// Into `narrowed`, those of `indices` (into `rects`) whose rectangle meets the image columns
-/// from `left` to `right`, in their order.
-fn in_columns(indices: &[u16], rects: &[[f32; 4]], cols: [f32; 2], narrowed: &mut Vec<u16>) {
-    narrowed.clear();
-    narrowed.extend(
-        indices
-            .iter()
-            .copied()
-            .filter(|&i| meets_columns(rects[i as usize], cols)),
-    );
-}
-
 /// Whether the pixel rectangle `r` meets the image columns from `left` to `right`.
 #[inline]
 fn meets_columns(r: [f32; 4], [left, right]: [f32; 2]) -> bool {
@@ -872,19 +869,6 @@ fn meets_columns(r: [f32; 4], [left, right]: [f32; 2]) -> bool {
 #[inline]
 fn meets_rows(r: [f32; 4], [top, bottom]: [f32; 2]) -> bool {
     r[2] <= bottom && r[3] >= top
-}
-
-/// Into `candidates`, the casters whose footprint's screen rectangle (`footprint_rects`) meets
-/// the image rows from `top` to `bottom`.
-fn casters_in_rows(footprint_rects: &[[f32; 4]], rows: [f32; 2], candidates: &mut Vec<u16>) {
-    candidates.clear();
-    candidates.extend(
-        footprint_rects
-            .iter()
-            .enumerate()
-            .filter(|(_, &r)| meets_rows(r, rows))
-            .map(|(k, _)| k as u16),
-    );
 }
 
 /// What one frame's rays are cast against.
