@@ -1,5 +1,5 @@
 //! Control steps per second on one core for cube-grasping and toy-packing scenes: each step is
-//! the physics of one 0.2 s control period (40 rapier steps of 5 ms) plus one rendered 100×100
+//! the physics of one 0.2 s control period (20 rapier steps of 10 ms; 25 per 0.25 s for toy packing) plus one rendered 100×100
 //! frame.
 //!
 //! Run with `cargo bench --profile dev -p handoff_sim`. Besides wall-clock time it reports the

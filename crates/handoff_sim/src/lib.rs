@@ -9,7 +9,7 @@
 //!   or loaded from a path) declare the instruction, action space, horizon, success criterion
 //!   ([`SuccessSpec`]), the start range of the end-effector and the variants (background and
 //!   objects with placement ranges). Bad files fail with the file and the field named.
-//! - **Physics**: a table, boxes and cylinders with gravity, friction and contacts (5 ms steps, 40
+//! - **Physics**: a table, boxes and cylinders with gravity, friction and contacts (10 ms steps, 20
 //!   per 0.2 s control period), an optional fixed plate, and a kinematic wrist moved by
 //!   end-effector deltas with two fingers on prismatic joints driven by force-based motors, so
 //!   grasps hold by friction.
@@ -129,14 +129,16 @@ pub use task::{
 /// 8: a person's video ends with the frame after the last move (a placing task's release was
 /// never between two frames); robot data and play keep their bits and their revision 7
 /// ([`data_revision`]).
-pub const SIM_REVISION: u32 = 8;
+/// 9: physics steps of 10 ms (were 5) with contacts at 45 Hz (were rapier's 30): the same grasps
+/// at 1.3 times the rate; every trajectory moves a little.
+pub const SIM_REVISION: u32 = 9;
 
 /// Revisions that changed a person's videos alone: robot data and play kept their bits.
 const HUMAN_ONLY_REVISIONS: &[u32] = &[8];
 
 /// The revision of what a collection by `embodiment` yields, for cache keys: [`SIM_REVISION`]
 /// for a person's videos; for robot data and play, the latest revision that was not
-/// [`HUMAN_ONLY_REVISIONS`] (7 now), so any later bump reaches them again.
+/// [`HUMAN_ONLY_REVISIONS`] (9 now), so any later bump reaches them again.
 pub fn data_revision(embodiment: handoff_core::Embodiment) -> u32 {
     match embodiment {
         handoff_core::Embodiment::Human => SIM_REVISION,
@@ -151,10 +153,12 @@ pub fn data_revision(embodiment: handoff_core::Embodiment) -> u32 {
 mod tests {
     use handoff_core::Embodiment;
 
-    /// Revision 8 changed a person's videos alone: robot data and play keep 7's cache keys.
+    /// Revision 8 changed a person's videos alone: robot data and play kept 7's cache keys
+    /// until revision 9 changed them too.
     #[test]
-    fn robot_data_keep_the_revision_before_a_human_only_one() {
+    fn robot_data_skip_only_the_human_only_revisions() {
         assert_eq!(super::data_revision(Embodiment::Human), super::SIM_REVISION);
-        assert_eq!(super::data_revision(Embodiment::Robot), 7);
+        assert_eq!(super::data_revision(Embodiment::Robot), 9);
+        assert!(!super::HUMAN_ONLY_REVISIONS.contains(&super::SIM_REVISION));
     }
 }

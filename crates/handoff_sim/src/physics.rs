@@ -14,8 +14,17 @@ use rapier3d::prelude::{
     PrismaticJointBuilder, RigidBodyBuilder, RigidBodyHandle,
 };
 
-/// Physics time step, seconds.
-pub const PHYSICS_DT_S: f32 = 0.005;
+/// Physics time step, seconds (revision 9; was 5 ms). Each step runs four solver iterations of
+/// 2.5 ms, finer than rapier's default of four in 1/60 s, and a 4 Hz toy-packing control step
+/// costs 25 physics steps instead of 50.
+pub const PHYSICS_DT_S: f32 = 0.01;
+/// Natural frequency of the contacts between moving bodies, Hz (rapier's default is 30; a
+/// contact with a fixed body, the table or a plate, is twice as stiff, as in rapier). rapier's
+/// soft contacts give way under a steady push by more the longer the step. The expert grasping a
+/// cube (seed 0) pressed it 3.1 mm into the table at 5 ms and 30 Hz (revision 8), and its squeeze
+/// took five control steps to settle. At 10 ms and 30 Hz it took seven, longer than a person
+/// holds a pinch. At 10 ms and 45 Hz it presses the cube 0.5 mm in and settles in three.
+const CONTACT_HZ: f32 = 45.0;
 /// Finger-motor stiffness, N/m (force-based).
 const MOTOR_STIFFNESS: f32 = 3000.0;
 /// Finger-motor damping, N·s/m (force-based).
@@ -82,9 +91,17 @@ impl Physics {
         world.gravity = Vec3::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = PHYSICS_DT_S;
         world.integration_parameters.length_unit = 0.05;
-        // Four solver iterations per 5 ms step: with one, the finger joints and contacts gave way
-        // under a slow squeeze and a turned cube popped out of the closing fingers.
+        // Four solver iterations per step: with one (at 5 ms), the finger joints and contacts gave
+        // way under a slow squeeze and a turned cube popped out of the closing fingers.
         world.integration_parameters.num_solver_iterations = 4;
+        world
+            .integration_parameters
+            .contact_softness
+            .natural_frequency = CONTACT_HZ;
+        world
+            .integration_parameters
+            .static_contact_softness
+            .natural_frequency = 2.0 * CONTACT_HZ;
         insert_table(&mut world, plate);
         let objects = objects
             .iter()

@@ -1466,7 +1466,7 @@ mod tests {
         });
         assert_eq!(
             (crate::SIM_REVISION, hash),
-            (8, 0x5819_c4a7_b14b_537f),
+            (9, 0x5819_c4a7_b14b_537f),
             "the builtin task files changed: bump SIM_REVISION and set the pair here to (new revision, {hash:#018x})"
         );
     }
