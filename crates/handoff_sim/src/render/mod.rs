@@ -7,10 +7,10 @@
 //! primitive's screen-space bounding rectangle (its box clipped at the camera plane) is computed
 //! once per frame, so a ray only tests the primitives whose rectangle meets its row and its block
 //! of ten columns, nearest first, and stops at the first one that cannot come closer than its
-//! best hit (the larger of the distances to its bounding sphere and box). Shadow rays from a primitive try only the casters
-//! whose rectangle in the light's view overlaps the primitive's, then reject them by that
-//! rectangle and a bounding sphere; a table point tries only the casters whose footprint's
-//! screen rectangle holds its pixel. The edges to re-sample are found once, after the first pass.
+//! best hit (the larger of the distances to its bounding sphere and box). Shadow rays from a
+//! primitive try only the casters whose rectangle in the light's view overlaps the primitive's,
+//! then reject them by that rectangle and a bounding sphere; a table point tries only the
+//! casters whose footprint's screen rectangle holds its pixel. The edges to re-sample are found once, after the first pass.
 //! None of this changes an image: the benchmark's frame hashes and the golden renders check it.
 pub(crate) mod texture;
 
