@@ -188,7 +188,7 @@ fn human_hand() -> HandModel {
         // does: a few millimetres off the robot's mount and a degree more tilted. The hand still
         // ends above the mask line (row 32 of 36), and a cube between the fingertips shows under
         // it as for the robot; a mount further back hid the grasp cues, and the labelled grasps
-        // lagged (README, measurements).
+        // lagged (MEASUREMENTS.md).
         camera: CameraMount::eye_in_hand("human_forearm", Vec3::new(-0.078, 0.01, 0.088), 17.0),
     }
 }
