@@ -145,7 +145,7 @@ pub fn run(args: Args) -> Result<()> {
                 subtask: a.subtask.clone(),
                 fraction: a.fraction,
             }),
-        fps: handoff_sim::CONTROL_HZ as u32,
+        fps: task.control_hz,
         action_space: task.action_space,
         embodiment,
         kind,

@@ -1,16 +1,19 @@
 //! Tasks are data: a task defined only in a temporary TOML file (never compiled in) is
-//! collected, trained on and evaluated through the shipped binary, named by its path.
+//! collected, trained on and evaluated through the shipped binary, named by its path, at the
+//! control rate the file sets.
 mod common;
 
 use common::{handoff, ok, refused, repo, s};
 use std::path::PathBuf;
 
-/// A lift task of a yellow block on an off-centre plate: nothing like it is built in.
+/// A lift task of a yellow block on an off-centre plate at 4 Hz (every builtin task runs at 5):
+/// nothing like it is built in.
 const TASK: &str = r#"
 name = "yellow_block_lift"
 instruction = "Grasp the yellow block and lift it."
 action_space = "position"
 horizon = 40
+control_hz = 4
 
 [success]
 kind = "lift"
@@ -51,6 +54,7 @@ fn a_task_file_is_collected_trained_on_and_evaluated_without_a_rebuild() {
     assert!(out.contains("teal_plate"), "{out}");
     let demos = handoff_core::Dataset::read(&d("demos")).unwrap();
     assert_eq!(demos.episodes.len(), 2);
+    assert_eq!(demos.info.fps, 4, "the dataset records the task's rate");
     assert!(demos
         .episodes
         .iter()
@@ -78,6 +82,46 @@ fn a_task_file_is_collected_trained_on_and_evaluated_without_a_rebuild() {
     assert!(out.contains("teal_plate"), "{out}");
     let rollouts = std::fs::read_to_string(d("eval/rollouts.json")).unwrap();
     assert!(rollouts.contains("yellow_block_lift"), "{rollouts}");
+    // The same task at another rate: evaluated, with a warning naming both rates.
+    std::fs::write(
+        d("yellow5.toml"),
+        TASK.replace("control_hz = 4", "control_hz = 5"),
+    )
+    .unwrap();
+    let out = handoff(&[
+        "eval",
+        "--policy",
+        s(&d("bc")),
+        "--task",
+        s(&d("yellow5.toml")),
+        "--trials",
+        "1",
+        "--out",
+        s(&d("eval5")),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stderr.contains("trained on 4 Hz data") && stderr.contains("5 Hz"),
+        "{stderr}"
+    );
+    // A rate that is no whole number of physics steps is refused, naming the field.
+    std::fs::write(
+        d("yellow3.toml"),
+        TASK.replace("control_hz = 4", "control_hz = 3"),
+    )
+    .unwrap();
+    refused(
+        &[
+            "collect",
+            "--task",
+            s(&d("yellow3.toml")),
+            "--episodes",
+            "1",
+            "--out",
+            s(&d("x")),
+        ],
+        "control_hz",
+    );
     // A name that is neither builtin nor a file is refused, naming the known tasks.
     let out = handoff(&["eval", "--policy", s(&d("bc")), "--task", "juggling"]);
     let stderr = String::from_utf8_lossy(&out.stderr);

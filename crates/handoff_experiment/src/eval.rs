@@ -99,7 +99,7 @@ pub fn rollouts(
 ) -> Result<Vec<PolicyRollout>> {
     let task = catalog.task(&spec.task)?;
     let policy = TrainedPolicy::load(run_dir)?;
-    if let Some(warning) = check_policy_fits(spec, task.action_space, &policy, run_dir)? {
+    for warning in check_policy_fits(spec, task, &policy, run_dir)? {
         eprintln!("warning: {warning}");
     }
     drop(policy);
@@ -130,7 +130,7 @@ fn variant_rollouts(
     for r in rolls {
         let (gif, action_trace) = match (&r.frames, kept.first(r.success)) {
             (Some(frames), true) => {
-                let gif = write_gif(eval_dir, root, variant, &r, frames)?;
+                let gif = write_gif(eval_dir, root, variant, &r, frames, task.control_hz)?;
                 let trace = write_action_trace(eval_dir, root, variant, &r, &names)?;
                 (Some(gif), Some(trace))
             }
@@ -159,14 +159,16 @@ fn subtask_outcomes(names: &[&str], done: &[bool]) -> BTreeMap<String, bool> {
         .collect()
 }
 
-/// Refuses a policy whose action space is not the task's; returns a warning when the policy's
-/// training data (where the run recorded it) holds no episode of the evaluated task.
+/// Refuses a policy whose action space is not the task's; returns warnings when the policy's
+/// training data (where the run recorded it) holds no episode of the evaluated task, or was
+/// recorded at another control rate than the task runs at.
 fn check_policy_fits(
     spec: &EvalSpec,
-    action_space: handoff_core::ActionSpace,
+    task: &handoff_sim::TaskSpec,
     policy: &TrainedPolicy,
     run_dir: &Path,
-) -> Result<Option<String>> {
+) -> Result<Vec<String>> {
+    let action_space = task.action_space;
     let trained = policy.card().action_space;
     if trained != action_space {
         return Err(ExperimentError::Eval {
@@ -177,15 +179,31 @@ fn check_policy_fits(
             ),
         });
     }
-    Ok(match policy.trained_tasks() {
-        Some(tasks) if !tasks.contains(&spec.task.as_str()) => Some(format!(
-            "the policy in {} was trained on {} data only, not on {}",
-            run_dir.display(),
-            tasks.join(", "),
-            spec.task
-        )),
-        _ => None,
-    })
+    let mut warnings = Vec::new();
+    if let Some(tasks) = policy.trained_tasks() {
+        if !tasks.contains(&spec.task.as_str()) {
+            warnings.push(format!(
+                "the policy in {} was trained on {} data only, not on {}",
+                run_dir.display(),
+                tasks.join(", "),
+                spec.task
+            ));
+        }
+    }
+    if let Some(hz) = policy.training_data().and_then(|t| t.control_hz()) {
+        if hz != task.control_hz {
+            warnings.push(format!(
+                "the policy in {} was trained on {hz} Hz data, {} runs at {} Hz: each of its \
+                 actions now lasts {:.0} ms instead of {:.0}",
+                run_dir.display(),
+                spec.task,
+                task.control_hz,
+                task.control_period_s() * 1e3,
+                1e3 / hz as f32
+            ));
+        }
+    }
+    Ok(warnings)
 }
 
 /// Whether a success and a failure have been kept as GIFs yet.
@@ -227,9 +245,10 @@ fn write_gif(
     variant: &str,
     r: &handoff_learn::Rollout,
     frames: &[Frame],
+    fps: u32,
 ) -> Result<String> {
     let path = eval_dir.join(format!("{}.gif", kept_stem(variant, r)));
-    handoff_core::media::write_gif(&path, frames, handoff_sim::CONTROL_HZ as u32, 1)?;
+    handoff_core::media::write_gif(&path, frames, fps, 1)?;
     Ok(relative(&path, root))
 }
 

@@ -318,7 +318,7 @@ fn collect(catalog: &Catalog, c: &Collection, dir: &Path) -> Result<()> {
                 fraction: *fraction,
             }
         }),
-        fps: handoff_sim::CONTROL_HZ as u32,
+        fps: task.control_hz,
         action_space: task.action_space,
         embodiment: c.embodiment,
         kind: c.kind,

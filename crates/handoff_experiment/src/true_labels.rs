@@ -68,7 +68,7 @@ mod tests {
             provenance: None,
             style_gap: None,
             after_subtask: None,
-            fps: handoff_sim::CONTROL_HZ as u32,
+            fps: task.control_hz,
             action_space: task.action_space,
             embodiment: Embodiment::Human,
             kind: EpisodeKind::Demo,

@@ -77,6 +77,9 @@ pub struct TrainedOn {
     pub action_space: ActionSpace,
     /// Its number of episodes.
     pub episodes: usize,
+    /// Its control rate, steps per second (`info.fps`; absent in runs that predate it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fps: Option<u32>,
     /// Each episode's [`Episode::frames_fingerprint`](handoff_core::Episode::frames_fingerprint),
     /// in hex: what tells a copy of this data, or some of its episodes, from data the run has
     /// not seen (absent in runs that predate it).
@@ -102,6 +105,7 @@ impl TrainingData {
                 task: i.dataset.info.task.clone(),
                 action_space: i.dataset.info.action_space,
                 episodes: i.dataset.episodes.len(),
+                fps: Some(i.dataset.info.fps),
                 episode_fingerprints: i
                     .dataset
                     .episodes
@@ -135,6 +139,15 @@ impl TrainingData {
             .iter()
             .filter(|e| trained.contains(fingerprint_hex(e.frames_fingerprint()).as_str()))
             .count()
+    }
+
+    /// The control rate every dataset was recorded at, where all record one and agree.
+    pub fn control_hz(&self) -> Option<u32> {
+        let first = self.datasets.first()?.fps?;
+        self.datasets
+            .iter()
+            .all(|d| d.fps == Some(first))
+            .then_some(first)
     }
 
     /// The tasks trained on, each once, in order of first appearance.

@@ -76,6 +76,8 @@ struct Job {
 pub(crate) struct PolicyInfo {
     pub card: handoff_learn::ModelCard,
     pub trained_tasks: Option<Vec<String>>,
+    /// The control rate its training data was recorded at, where the run records one.
+    pub trained_hz: Option<u32>,
 }
 
 /// The handle on the inference thread; dropping every clone of [`Submitter`] and calling
@@ -158,6 +160,7 @@ fn policy_info(policy: &TrainedPolicy) -> PolicyInfo {
         trained_tasks: policy
             .trained_tasks()
             .map(|t| t.into_iter().map(String::from).collect()),
+        trained_hz: policy.training_data().and_then(|t| t.control_hz()),
     }
 }
 

@@ -90,7 +90,8 @@ pub struct ServeConfig {
     pub max_message_bytes: usize,
     /// Open websocket connections at most; more get HTTP 503.
     pub max_connections: usize,
-    /// The control rate the policy was trained at (sent in the metadata), in Hz.
+    /// The control rate sent in the metadata, in Hz, for a policy whose run does not record the
+    /// rate of its training data (runs do since `training_data.json` has `fps`).
     pub control_rate_hz: f64,
     /// How long shutdown waits for connections to finish their request.
     pub shutdown_grace: Duration,
@@ -99,7 +100,8 @@ pub struct ServeConfig {
 }
 
 impl ServeConfig {
-    /// The defaults at `addr` for a policy trained at `control_rate_hz`: no key, batches of up
+    /// The defaults at `addr`, announcing `control_rate_hz` for a policy whose run does not
+    /// record its data's rate: no key, batches of up
     /// to 8 within 2 ms, 8 MiB messages, 64 connections, 5 s grace, no log.
     pub fn new(addr: SocketAddr, control_rate_hz: f64) -> Self {
         ServeConfig {
@@ -316,7 +318,7 @@ fn metadata(info: &PolicyInfo, config: &ServeConfig, run_dir: &Path) -> Result<M
             .map(String::from)
             .collect(),
         action_horizon: 1,
-        control_rate_hz: config.control_rate_hz,
+        control_rate_hz: info.trained_hz.map_or(config.control_rate_hz, f64::from),
         image_size: policy.encoder.image_size,
         mask_top_fraction: card.mask.top_fraction as f64,
         grasp_state_input: policy.grasp_state,

@@ -3,6 +3,7 @@
 //! prints the fingertips', target's and support's positions every few steps.
 //!
 //! `cargo run --profile dev -p handoff_sim --example demo_failures -- <task> <variant> <robot|human> [episodes]`
+//! (`<task>` a builtin task's name or the path of a task file)
 use handoff_core::hash::{fnv1a_extend, FNV1A_START};
 use handoff_core::{Embodiment, Env};
 use handoff_sim::{measurement_seed, Catalog, DemoStyle, Demonstrator, SimEnv, StyleGap};
@@ -23,8 +24,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "human" => Embodiment::Human,
         other => return Err(format!("embodiment {other:?}: robot or human").into()),
     };
-    let catalog = Catalog::builtin()?;
-    let spec = catalog.task(task)?;
+    let mut catalog = Catalog::builtin()?;
+    let name = catalog.resolve(task, std::path::Path::new("."))?;
+    let spec = catalog.task(&name)?;
     let salt = spec
         .variant_names()
         .iter()

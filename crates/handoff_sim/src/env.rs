@@ -13,10 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::math::{Pose, Rotation, Vec3};
 use std::sync::Arc;
 
-/// Control rate of every task, Hz (the paper's 5 Hz).
+/// Control rate of a task whose file names none, and of every builtin task, Hz (the paper's
+/// 5 Hz); a task file's `control_hz` sets its own ([`TaskSpec::control_period_s`]).
 pub const CONTROL_HZ: f32 = 5.0;
-/// Length of one control step, seconds.
-pub const CONTROL_PERIOD_S: f32 = 1.0 / CONTROL_HZ;
 /// End-effector translation of a full (±1) action component, metres per control step.
 pub const MAX_STEP_M: f32 = 0.045;
 /// End-effector rotation of a full (±1) action component, radians per control step (6-DoF tasks).
@@ -117,7 +116,13 @@ impl SimEnv {
         let objects = variant.objects.len();
         let mut env = SimEnv {
             task: task.clone(),
-            physics: Physics::new(&hand, &[], None, Vec3::new(0.0, 0.0, 0.2), CONTROL_PERIOD_S),
+            physics: Physics::new(
+                &hand,
+                &[],
+                None,
+                Vec3::new(0.0, 0.0, 0.2),
+                task.control_period_s(),
+            ),
             variant,
             embodiment,
             hand,
@@ -346,7 +351,7 @@ impl SimEnv {
             &inits,
             self.variant.background.plate(),
             world_from_tcp,
-            CONTROL_PERIOD_S,
+            self.task.control_period_s(),
         );
         self.world_from_wrist_target = world_from_tcp;
     }
@@ -517,6 +522,29 @@ mod tests {
     fn env(task: &str, variant: &str, embodiment: Embodiment) -> SimEnv {
         let catalog = Catalog::builtin().unwrap();
         SimEnv::new(catalog.task(task).unwrap(), variant, embodiment).unwrap()
+    }
+
+    /// A task's `control_hz` sets how long a step lasts: the robot's fingers, which close at a
+    /// fixed speed, close 5/4 as far in one step at 4 Hz as at 5 Hz.
+    #[test]
+    fn a_control_step_lasts_one_period_of_the_task_rate() {
+        let catalog = Catalog::builtin().unwrap();
+        let closed_after_one_step = |hz: u32| {
+            let mut task = catalog.task("cube_grasping").unwrap().clone();
+            task.control_hz = hz;
+            let mut env = SimEnv::new(&task, "white", Embodiment::Robot).unwrap();
+            env.reset(3).unwrap();
+            let open = env.state().finger_offset_m;
+            env.step(&Action::position([0.0; 3], GRIPPER_CLOSE))
+                .unwrap();
+            open - env.state().finger_offset_m
+        };
+        let (at4, at5) = (closed_after_one_step(4), closed_after_one_step(5));
+        assert!(at5 > 0.0, "the fingers moved at 5 Hz");
+        assert!(
+            (at4 / at5 - 1.25).abs() < 0.02,
+            "one step closed {at4} m at 4 Hz, {at5} m at 5 Hz"
+        );
     }
 
     #[test]

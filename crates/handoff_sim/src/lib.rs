@@ -19,7 +19,8 @@
 //!   hides it.
 //! - **Renderer**: 100×100 ray casting against the scene's primitives, ambient plus directional
 //!   light with cast shadows, edge anti-aliasing, procedural floral cloths.
-//! - **[`SimEnv`]** implements [`handoff_core::Env`] at [`CONTROL_HZ`]; [`SimEnv::state`] gives
+//! - **[`SimEnv`]** implements [`handoff_core::Env`] at its task's `control_hz` ([`CONTROL_HZ`]
+//!   unless the task file says otherwise); [`SimEnv::state`] gives
 //!   privileged state to the scripted [`Demonstrator`] and the [`PlayGenerator`].
 //! - **Collection** ([`collect`], [`collect_each`]): demonstrations or play for a
 //!   [`CollectRequest`], on all cores, identical for identical seeds. Every derived seed comes
@@ -97,8 +98,7 @@ pub use collect::{
 pub use demo::{DemoStyle, Demonstrator, Habits, StyleGap};
 pub use embodiment::camera_info;
 pub use env::{
-    ObjectState, PrivilegedState, SimEnv, CONTROL_HZ, CONTROL_PERIOD_S, MAX_ROTATION_STEP_RAD,
-    MAX_STEP_M,
+    ObjectState, PrivilegedState, SimEnv, CONTROL_HZ, MAX_ROTATION_STEP_RAD, MAX_STEP_M,
 };
 pub use error::{Result, SimError};
 pub use physics::{PHYSICS_DT_S, WORKSPACE_MAX, WORKSPACE_MIN};

@@ -12,6 +12,8 @@
 //! instruction = "Grasp the red cube and lift it off the table."
 //! action_space = "position"            # or "position_rotation"
 //! horizon = 40                         # most control steps of a demonstration
+//! control_hz = 5                       # optional: control steps per second (default 5; a
+//!                                      # divisor of 100, so a step is whole 10 ms physics steps)
 //!
 //! [success]                            # or { kind = "reach", object, max_distance_m }, or
 //!                                      # { kind = "transfer", object, min_lift_m,
@@ -101,6 +103,10 @@ pub struct TaskSpec {
     pub action_space: ActionSpace,
     /// Maximum number of control steps of a demonstration.
     pub horizon: usize,
+    /// Control steps per second: how often the policy acts and the camera records (the
+    /// datasets' `fps`). Absent: [`crate::CONTROL_HZ`], the rate of every builtin task.
+    #[serde(default = "default_control_hz")]
+    pub control_hz: u32,
     /// How success is judged from privileged state.
     pub success: SuccessSpec,
     /// Where the end-effector (the point between the fingertips) starts.
@@ -143,6 +149,11 @@ pub struct StartRotation {
     /// Yaw about the world z axis, degrees.
     #[serde(default)]
     pub yaw_deg: Interval,
+}
+
+/// The control rate of a task file that names none.
+fn default_control_hz() -> u32 {
+    crate::CONTROL_HZ as u32
 }
 
 /// What separates a task's name from a subtask's in the catalog (`cube_stacking.grasp`).
@@ -662,6 +673,11 @@ impl TaskSpec {
             })
     }
 
+    /// The time between two control steps, seconds.
+    pub fn control_period_s(&self) -> f32 {
+        1.0 / self.control_hz as f32
+    }
+
     /// The variant names, in file order.
     pub fn variant_names(&self) -> Vec<&str> {
         self.variants.iter().map(|v| v.name.as_str()).collect()
@@ -686,6 +702,17 @@ impl TaskSpec {
             return Err(bad(
                 "horizon".into(),
                 format!("must be in 1..=10000, got {}", self.horizon),
+            ));
+        }
+        let steps_per_second = (1.0 / crate::PHYSICS_DT_S).round() as u32;
+        if steps_per_second.checked_rem(self.control_hz) != Some(0) {
+            return Err(bad(
+                "control_hz".into(),
+                format!(
+                    "must divide {steps_per_second}, so that a control step is a whole number of                      {} ms physics steps (1, 2, 4, 5, 10, 20, 25 or 50), got {}",
+                    (crate::PHYSICS_DT_S * 1e3).round(),
+                    self.control_hz
+                ),
             ));
         }
         self.success.validate().map_err(|(f, r)| bad(f, r))?;
@@ -1213,6 +1240,26 @@ mod tests {
             stacking.replacen("cube_stacking", "cube.stacking", 1),
             "name",
         );
+    }
+
+    /// Absent, the control rate is 5 Hz; a rate whose period is no whole number of physics
+    /// steps is refused, naming the field and the rates that are.
+    #[test]
+    fn the_control_rate_is_five_hz_unless_the_file_sets_a_whole_number_of_physics_steps() {
+        let text = BUILTIN_TASKS[1].1;
+        let parse = |t: &str| TaskSpec::from_toml_str(t, Path::new("t.toml"));
+        assert_eq!(parse(text).unwrap().control_hz, 5);
+        let with =
+            |hz: &str| text.replacen("horizon = ", &format!("control_hz = {hz}\nhorizon = "), 1);
+        let four = parse(&with("4")).unwrap();
+        assert_eq!((four.control_hz, four.control_period_s()), (4, 0.25));
+        for bad in ["0", "3", "7", "200"] {
+            let err = parse(&with(bad)).unwrap_err().to_string();
+            assert!(
+                err.contains("control_hz") && err.contains("1, 2, 4, 5"),
+                "{err}"
+            );
+        }
     }
 
     #[test]
