@@ -1,6 +1,6 @@
 //! Control steps per second on one core for cube-grasping and toy-packing scenes: each step is
-//! the physics of one 0.2 s control period (20 rapier steps of 10 ms, every task at 5 Hz) plus
-//! one rendered 100×100 frame.
+//! the physics of one control period (at 5 Hz 20 rapier steps of 10 ms; toy packing runs at 4 Hz,
+//! 25) plus one rendered 100×100 frame.
 //!
 //! Run with `cargo bench --profile dev -p handoff_sim`. Besides wall-clock time it reports the
 //! thread's CPU time (from `/proc/thread-self/stat`), which stays meaningful when other work

@@ -131,14 +131,16 @@ pub use task::{
 /// ([`data_revision`]).
 /// 9: physics steps of 10 ms (were 5) with contacts at 45 Hz (were rapier's 30): the same grasps
 /// at 1.3 times the rate; every trajectory moves a little.
-pub const SIM_REVISION: u32 = 9;
+/// 10: toy packing runs at the paper's 4 Hz (`control_hz = 4` in its task file; was 5 Hz, as
+/// every other task still does, whose data keep their bits).
+pub const SIM_REVISION: u32 = 10;
 
 /// Revisions that changed a person's videos alone: robot data and play kept their bits.
 const HUMAN_ONLY_REVISIONS: &[u32] = &[8];
 
 /// The revision of what a collection by `embodiment` yields, for cache keys: [`SIM_REVISION`]
 /// for a person's videos; for robot data and play, the latest revision that was not
-/// [`HUMAN_ONLY_REVISIONS`] (9 now), so any later bump reaches them again.
+/// [`HUMAN_ONLY_REVISIONS`] (10 now), so any later bump reaches them again.
 pub fn data_revision(embodiment: handoff_core::Embodiment) -> u32 {
     match embodiment {
         handoff_core::Embodiment::Human => SIM_REVISION,
@@ -158,7 +160,7 @@ mod tests {
     #[test]
     fn robot_data_skip_only_the_human_only_revisions() {
         assert_eq!(super::data_revision(Embodiment::Human), super::SIM_REVISION);
-        assert_eq!(super::data_revision(Embodiment::Robot), 9);
+        assert_eq!(super::data_revision(Embodiment::Robot), 10);
         assert!(!super::HUMAN_ONLY_REVISIONS.contains(&super::SIM_REVISION));
     }
 }

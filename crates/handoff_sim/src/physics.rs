@@ -16,7 +16,7 @@ use rapier3d::prelude::{
 
 /// Physics time step, seconds (revision 9; was 5 ms). Each step runs four solver iterations of
 /// 2.5 ms, finer than rapier's default of four in 1/60 s, and a 5 Hz control step costs 20
-/// physics steps instead of 40.
+/// physics steps instead of 40 (toy packing's 4 Hz, 25).
 pub const PHYSICS_DT_S: f32 = 0.01;
 /// Natural frequency of the contacts between moving bodies, Hz (rapier's default is 30; a
 /// contact with a fixed body, the table or a plate, is twice as stiff, as in rapier). rapier's

@@ -1513,7 +1513,7 @@ mod tests {
         });
         assert_eq!(
             (crate::SIM_REVISION, hash),
-            (9, 0x5819_c4a7_b14b_537f),
+            (10, 0xf716_e9c6_1ca6_17f0),
             "the builtin task files changed: bump SIM_REVISION and set the pair here to (new revision, {hash:#018x})"
         );
     }
