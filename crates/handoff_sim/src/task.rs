@@ -706,11 +706,17 @@ impl TaskSpec {
         }
         let steps_per_second = (1.0 / crate::PHYSICS_DT_S).round() as u32;
         if steps_per_second.checked_rem(self.control_hz) != Some(0) {
+            let rates: Vec<String> = (1..=steps_per_second)
+                .filter(|&r| steps_per_second.checked_rem(r) == Some(0))
+                .map(|r| r.to_string())
+                .collect();
             return Err(bad(
                 "control_hz".into(),
                 format!(
-                    "must divide {steps_per_second}, so that a control step is a whole number of                      {} ms physics steps (1, 2, 4, 5, 10, 20, 25 or 50), got {}",
+                    "must divide {steps_per_second}, so that a control step is a whole number of \
+                     {} ms physics steps ({}), got {}",
                     (crate::PHYSICS_DT_S * 1e3).round(),
+                    rates.join(", "),
                     self.control_hz
                 ),
             ));

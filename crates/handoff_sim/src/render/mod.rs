@@ -10,7 +10,8 @@
 //! best hit (the larger of the distances to its bounding sphere and box). Shadow rays from a
 //! primitive try only the casters whose rectangle in the light's view overlaps the primitive's,
 //! then reject them by that rectangle and a bounding sphere; a table point tries only the
-//! casters whose footprint's screen rectangle holds its pixel. The edges to re-sample are found once, after the first pass.
+//! casters whose footprint's screen rectangle holds its pixel. The edges to re-sample are found
+//! once, after the first pass.
 //! None of this changes an image: the benchmark's frame hashes and the golden renders check it.
 pub(crate) mod texture;
 
