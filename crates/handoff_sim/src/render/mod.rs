@@ -11,7 +11,10 @@
 //! primitive try only the casters whose rectangle in the light's view overlaps the primitive's,
 //! then reject them by that rectangle and a bounding sphere; a table point tries only the
 //! casters whose footprint's screen rectangle holds its pixel. The edges to re-sample are found
-//! once, after the first pass.
+//! once, after the first pass. What a ray needs of each primitive (rectangle, nearest distance,
+//! the eye in its frame, shape) is gathered once per frame into one array, the casters that may
+//! shadow a primitive are copied into one run, and the screen and light-view rectangle tests
+//! compare all four sides in one vector comparison.
 //! None of this changes an image: the benchmark's frame hashes and the golden renders check it.
 pub(crate) mod texture;
 
@@ -19,6 +22,7 @@ use crate::embodiment::{CameraMount, ColorResponse};
 use crate::shape::Shape;
 use crate::task::Background;
 use handoff_core::Frame;
+use rapier3d::glamx::Vec4;
 use rapier3d::math::{Mat3, Pose, Vec3};
 use std::sync::Arc;
 pub(crate) use texture::Texture;
@@ -131,12 +135,7 @@ impl Prim {
 
     /// [`Prim::light_bounds`] widened by `margin` on every side.
     fn light_bounds_with_margin(&self, margin: f32) -> LightBounds {
-        let mut b = LightBounds {
-            u: [f32::INFINITY, f32::NEG_INFINITY],
-            v: [f32::INFINITY, f32::NEG_INFINITY],
-            towards_light: f32::NEG_INFINITY,
-            away_from_light: f32::INFINITY,
-        };
+        let mut b = LightBounds::EMPTY;
         for p in self.corners() {
             let (u, v, l) = light_coordinates(p);
             b.u = [b.u[0].min(u), b.u[1].max(u)];
@@ -183,15 +182,21 @@ impl Prim {
     /// [`Prim::intersect`] from an origin already in the primitive's frame; the normal stays in it.
     #[inline(always)]
     fn intersect_local(&self, o: Vec3, dir: Vec3) -> Option<(f32, Vec3)> {
-        let d = self.local_from_world * dir;
-        match self.shape {
-            Shape::Box { half_extents_m } => intersect_box(o, d, Vec3::from(half_extents_m)),
-            Shape::Sphere { radius_m } => intersect_sphere(o, d, radius_m),
-            Shape::Cylinder {
-                radius_m,
-                half_height_m,
-            } => intersect_cylinder(o, d, radius_m, half_height_m),
-        }
+        intersect_shape(self.shape, o, self.local_from_world * dir)
+    }
+}
+
+/// Distance along the ray from `o` along `d` (both in the shape's frame) to its first hit on
+/// `shape` in front of `o`, with the normal in that frame.
+#[inline(always)]
+fn intersect_shape(shape: Shape, o: Vec3, d: Vec3) -> Option<(f32, Vec3)> {
+    match shape {
+        Shape::Box { half_extents_m } => intersect_box(o, d, Vec3::from(half_extents_m)),
+        Shape::Sphere { radius_m } => intersect_sphere(o, d, radius_m),
+        Shape::Cylinder {
+            radius_m,
+            half_height_m,
+        } => intersect_cylinder(o, d, radius_m, half_height_m),
     }
 }
 
@@ -428,14 +433,16 @@ impl ResponseLut {
         }
     }
 
-    #[inline]
-    fn map(&self, c: Vec3) -> [u8; 3] {
-        let scaled =
-            (c * (LUT_SIZE - 1) as f32 + 0.5).clamp(Vec3::ZERO, Vec3::splat((LUT_SIZE - 1) as f32));
-        let [r, g, b] = scaled
-            .to_array()
-            .map(|v| v as u32 as usize & (LUT_SIZE - 1));
-        [self.tables[0][r], self.tables[1][g], self.tables[2][b]]
+    /// Maps linear RGB values (three per pixel) to display bytes.
+    fn map_into(&self, linear: &[f32], out: &mut [u8]) {
+        const TOP: f32 = (LUT_SIZE - 1) as f32;
+        for (rgb, bytes) in linear.chunks_exact(3).zip(out.chunks_exact_mut(3)) {
+            for ((&v, byte), table) in rgb.iter().zip(bytes).zip(self.tables.iter()) {
+                // Rounded, clamped into 0..=TOP (a NaN converts to 0) and truncated.
+                let index = (v * TOP + 0.5).clamp(0.0, TOP) as u32 as usize;
+                *byte = table[index & (LUT_SIZE - 1)];
+            }
+        }
     }
 }
 
@@ -474,8 +481,17 @@ struct LightBounds {
 }
 
 impl LightBounds {
-    /// Whether a shadow ray from the point at light coordinates `(u, v, l)` may meet the caster.
-    #[inline]
+    /// Bounds that hold no point.
+    const EMPTY: LightBounds = LightBounds {
+        u: [f32::INFINITY, f32::NEG_INFINITY],
+        v: [f32::INFINITY, f32::NEG_INFINITY],
+        towards_light: f32::NEG_INFINITY,
+        away_from_light: f32::INFINITY,
+    };
+
+    /// Whether a shadow ray from the point at light coordinates `(u, v, l)` may meet the caster
+    /// (the reference for [`Caster::may_block`], which the renderer uses).
+    #[cfg(test)]
     fn may_block(&self, (u, v, l): (f32, f32, f32)) -> bool {
         u >= self.u[0]
             && u <= self.u[1]
@@ -493,10 +509,13 @@ fn light_dir() -> Vec3 {
 #[derive(Clone, Debug)]
 pub(crate) struct Renderer {
     size: usize,
-    linear: Vec<Vec3>,
+    /// Linear colour per pixel (row-major), as arrays so the colour response reads one flat run.
+    linear: Vec<[f32; 3]>,
     ids: Vec<u16>,
     /// What limits the primitives and casters each ray tries, rebuilt per frame.
     cull: Culling,
+    /// Positions in [`Culling::candidates`] of the primitives whose screen rectangle meets the
+    /// current row (band), nearest first.
     row_prims: Vec<u16>,
     /// Casters whose footprint's screen rectangle meets the current row (band).
     row_casters: Vec<u16>,
@@ -519,15 +538,57 @@ struct Culling {
     nearest: Vec<f32>,
     /// Primitive indices, nearest first.
     order: Vec<u16>,
+    /// What a ray tries of each primitive, in `order`.
+    candidates: Vec<Candidate>,
     /// The eye in each primitive's frame.
     eyes: Vec<Vec3>,
     casters: Vec<Caster>,
     /// Per primitive, the range of `receiver_casters` holding the casters that may shadow it.
     receiver_ranges: Vec<[u32; 2]>,
-    /// Caster indices (into `casters`), grouped per receiving primitive.
-    receiver_casters: Vec<u16>,
+    /// The casters, grouped per receiving primitive: copies, so that a shadow ray's test reads
+    /// one contiguous run.
+    receiver_casters: Vec<Caster>,
     /// Per caster, the screen rectangle of its table footprint.
     footprint_rects: Vec<[f32; 4]>,
+}
+
+/// What a ray needs of a primitive it may hit, gathered once per frame so that its test reads
+/// one place.
+#[derive(Clone, Copy, Debug)]
+struct Candidate {
+    /// Index of the primitive in the scene.
+    prim: u16,
+    /// A lower bound on the distance from the eye to any of its points.
+    nearest: f32,
+    /// Its screen rectangle [x0, x1, y0, y1].
+    rect: [f32; 4],
+    /// The same as (x0, −x1, y0, −y1), for [`Candidate::holds`]' one comparison.
+    quad: Vec4,
+    /// The eye in its frame.
+    eye: Vec3,
+    local_from_world: Mat3,
+    shape: Shape,
+}
+
+impl Candidate {
+    fn new(index: u16, prim: &Prim, nearest: f32, rect: [f32; 4], eye: Vec3) -> Candidate {
+        let [x0, x1, y0, y1] = rect;
+        Candidate {
+            prim: index,
+            nearest,
+            rect,
+            quad: Vec4::new(x0, -x1, y0, -y1),
+            eye,
+            local_from_world: prim.local_from_world,
+            shape: prim.shape,
+        }
+    }
+
+    /// [`holds`] of its screen rectangle, for an image point given as (px, −px, py, −py).
+    #[inline(always)]
+    fn holds(&self, at: Vec4) -> bool {
+        at.cmpge(self.quad).all()
+    }
 }
 
 /// A shadow-casting primitive and what it covers in the light's view.
@@ -536,6 +597,27 @@ struct Caster {
     prim: u16,
     footprint: [f32; 4],
     bounds: LightBounds,
+    /// `bounds`' rectangle as (u0, −u1, v0, −v1), for [`Caster::may_block`]'s one comparison.
+    rect: Vec4,
+}
+
+impl Caster {
+    fn new(prim: u16, footprint: [f32; 4], bounds: LightBounds) -> Caster {
+        let rect = Vec4::new(bounds.u[0], -bounds.u[1], bounds.v[0], -bounds.v[1]);
+        Caster {
+            prim,
+            footprint,
+            bounds,
+            rect,
+        }
+    }
+
+    /// [`LightBounds::may_block`] of its bounds, for a point whose light coordinates are
+    /// `(u, −u, v, −v)` in `at` and `l`: all four sides at once.
+    #[inline]
+    fn may_block(&self, at: Vec4, l: f32) -> bool {
+        at.cmpge(self.rect).all() && l <= self.bounds.towards_light
+    }
 }
 
 /// One sample's result: linear colour and hit id (primitive index + 1, table 0, shadow bit).
@@ -549,7 +631,7 @@ impl Renderer {
     pub fn new(size: usize) -> Renderer {
         Renderer {
             size,
-            linear: vec![Vec3::ZERO; size * size],
+            linear: vec![[0.0; 3]; size * size],
             ids: vec![0; size * size],
             cull: Culling::default(),
             row_prims: Vec::new(),
@@ -595,6 +677,18 @@ impl Renderer {
         self.cull
             .order
             .sort_by(|&a, &b| nearest[a as usize].total_cmp(&nearest[b as usize]));
+        let cull = &mut self.cull;
+        cull.candidates.clear();
+        cull.candidates.extend(cull.order.iter().map(|&i| {
+            let k = i as usize;
+            Candidate::new(
+                i,
+                &scene.prims[k],
+                cull.nearest[k],
+                cull.rects[k],
+                cull.eyes[k],
+            )
+        }));
         self.cull.casters.clear();
         for (i, p) in scene
             .prims
@@ -602,19 +696,17 @@ impl Renderer {
             .enumerate()
             .filter(|(_, p)| p.casts_shadow)
         {
-            self.cull.casters.push(Caster {
-                prim: i as u16,
-                footprint: p.shadow_footprint(LIGHT),
-                bounds: p.light_bounds(),
-            });
+            self.cull.casters.push(Caster::new(
+                i as u16,
+                p.shadow_footprint(LIGHT),
+                p.light_bounds(),
+            ));
         }
         self.prepare_shadows(scene, camera);
         self.primary_pass(scene, camera);
         self.edge_pass(scene, camera);
         let mut pixels = vec![0u8; self.size * self.size * 3];
-        for (out, c) in pixels.chunks_exact_mut(3).zip(&self.linear) {
-            out.copy_from_slice(&lut.map(*c));
-        }
+        lut.map_into(self.linear.as_flattened(), &mut pixels);
         let side = self.size as u32;
         Frame::new(side, side, pixels)
     }
@@ -637,8 +729,7 @@ impl Renderer {
                     self.cull
                         .casters
                         .iter()
-                        .enumerate()
-                        .filter(|(_, c)| {
+                        .filter(|c| {
                             let b = &c.bounds;
                             c.prim as usize != i
                                 && b.u[0] <= u1
@@ -647,12 +738,11 @@ impl Renderer {
                                 && b.v[1] >= v0
                                 && b.towards_light >= far_side
                         })
-                        .map(|(k, _)| k as u16),
+                        .copied(),
                 );
             }
-            self.cull
-                .receiver_ranges
-                .push([start, self.cull.receiver_casters.len() as u32]);
+            let end = self.cull.receiver_casters.len() as u32;
+            self.cull.receiver_ranges.push([start, end]);
         }
         let size = self.size as f32;
         self.cull.footprint_rects.clear();
@@ -732,7 +822,7 @@ impl Renderer {
                     let d = self.rays[row * n + col];
                     let dir = camera.right * d.x + camera.up * d.y + camera.forward * d.z;
                     let sample = view.trace(&self.block_prims, px, py, dir);
-                    self.linear[row * n + col] = sample.color;
+                    self.linear[row * n + col] = sample.color.to_array();
                     self.ids[row * n + col] = sample.id;
                 }
             }
@@ -744,12 +834,10 @@ impl Renderer {
     /// `top` to `bottom`.
     fn narrow_to_rows(&mut self, rows: [f32; 2]) {
         let meets = |r: [f32; 4]| meets_rows(r, rows);
-        keep_meeting(
-            self.cull.order.iter().copied(),
-            &self.cull.rects,
-            meets,
-            &mut self.row_prims,
-        );
+        let candidates = &self.cull.candidates;
+        self.row_prims.clear();
+        self.row_prims
+            .extend((0..candidates.len() as u16).filter(|&k| meets(candidates[k as usize].rect)));
         let casters = 0..self.cull.footprint_rects.len() as u16;
         let footprints = &self.cull.footprint_rects;
         keep_meeting(casters, footprints, meets, &mut self.row_casters);
@@ -760,11 +848,13 @@ impl Renderer {
     /// meets no other (the order, nearest first, is kept).
     fn narrow_to_columns(&mut self, cols: [f32; 2]) {
         let meets = |r: [f32; 4]| meets_columns(r, cols);
-        keep_meeting(
-            self.row_prims.iter().copied(),
-            &self.cull.rects,
-            meets,
-            &mut self.block_prims,
+        let candidates = &self.cull.candidates;
+        self.block_prims.clear();
+        self.block_prims.extend(
+            self.row_prims
+                .iter()
+                .copied()
+                .filter(|&k| meets(candidates[k as usize].rect)),
         );
         let footprints = &self.cull.footprint_rects;
         keep_meeting(
@@ -799,14 +889,14 @@ impl Renderer {
                     table_casters: &self.block_casters,
                 };
                 for col in block.filter(|&col| self.edges[row * n + col]) {
-                    let mut sum = self.linear[row * n + col];
+                    let mut sum = Vec3::from(self.linear[row * n + col]);
                     for [dx, dy] in EDGE_SAMPLES {
                         let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
                         sum += view
                             .trace(&self.block_prims, px, py, camera.ray(px, py, n as f32))
                             .color;
                     }
-                    self.linear[row * n + col] = sum / (1 + EDGE_SAMPLES.len()) as f32;
+                    self.linear[row * n + col] = (sum / (1 + EDGE_SAMPLES.len()) as f32).to_array();
                 }
             }
         }
@@ -817,17 +907,32 @@ impl Renderer {
         let n = self.size;
         self.edges.clear();
         self.edges.resize(n * n, false);
+        if n < 2 {
+            return;
+        }
         let ids = &self.ids;
-        for row in 0..n {
-            for col in 0..n {
-                let i = row * n + col;
-                let id = ids[i];
-                let left = if col > 0 { ids[i - 1] } else { id };
-                let right = if col + 1 < n { ids[i + 1] } else { id };
-                let up = if row > 0 { ids[i - n] } else { id };
-                let down = if row + 1 < n { ids[i + n] } else { id };
-                self.edges[i] = (left ^ id) | (right ^ id) | (up ^ id) | (down ^ id) != 0;
+        let row_of = |r: usize| &ids[r * n..(r + 1) * n];
+        for (row, out) in self.edges.chunks_exact_mut(n).enumerate() {
+            // The rows above and below (a border row is its own neighbour: no difference there).
+            let (here, up, down) = (
+                row_of(row),
+                row_of(row.saturating_sub(1)),
+                row_of((row + 1).min(n - 1)),
+            );
+            for (((e, &id), &u), &d) in out.iter_mut().zip(here).zip(up).zip(down) {
+                *e = (u ^ id) | (d ^ id) != 0;
             }
+            // Left and right neighbours: the inner columns in one pass, then the two borders.
+            let inner = out[1..n - 1]
+                .iter_mut()
+                .zip(&here[..n - 2])
+                .zip(&here[1..n - 1])
+                .zip(&here[2..]);
+            for (((e, &l), &id), &r) in inner {
+                *e |= (l ^ id) | (r ^ id) != 0;
+            }
+            out[0] |= here[0] != here[1];
+            out[n - 1] |= here[n - 1] != here[n - 2];
         }
     }
 }
@@ -883,7 +988,7 @@ struct View<'a> {
 
 impl View<'_> {
     /// Traces one primary ray through image point (px, py) among the `candidates` whose rectangle holds it.
-    #[inline]
+    #[inline(always)]
     fn trace(&self, candidates: &[u16], px: f32, py: f32, dir: Vec3) -> Sample {
         let camera = self.camera;
         let mut best_t = if dir.z < -1e-6 {
@@ -892,18 +997,19 @@ impl View<'_> {
             f32::INFINITY
         };
         let mut best: Option<(usize, Vec3)> = None;
+        let at = Vec4::new(px, -px, py, -py);
         // Candidates come nearest first: once one cannot come closer than the best hit, none can.
         // Ties go to the lower index, as if every candidate were tried in index order.
-        for &i in candidates {
-            let i = i as usize;
-            if self.cull.nearest[i] > best_t {
+        for &k in candidates {
+            let c = &self.cull.candidates[k as usize];
+            if c.nearest > best_t {
                 break;
             }
-            let r = self.cull.rects[i];
-            if !holds(r, px, py) {
+            if !c.holds(at) {
                 continue;
             }
-            if let Some((t, n)) = self.scene.prims[i].intersect_local(self.cull.eyes[i], dir) {
+            if let Some((t, n)) = intersect_shape(c.shape, c.eye, c.local_from_world * dir) {
+                let i = c.prim as usize;
                 if t < best_t || (t == best_t && best.is_some_and(|(b, _)| i < b)) {
                     best_t = t;
                     best = Some((i, n));
@@ -990,16 +1096,16 @@ impl View<'_> {
     /// the light from `point`, which lies on (just off) the receiver.
     #[inline]
     fn shadowed(&self, point: Vec3, light: Vec3, receiver: usize) -> bool {
-        let at = light_coordinates(point);
+        let (u, v, l) = light_coordinates(point);
+        let at = Vec4::new(u, -u, v, -v);
         let [start, end] = self.cull.receiver_ranges[receiver];
         self.cull.receiver_casters[start as usize..end as usize]
             .iter()
-            .any(|&k| {
-                let c = &self.cull.casters[k as usize];
-                let p = &self.scene.prims[c.prim as usize];
-                c.bounds.may_block(at)
-                    && p.may_block(point, light)
-                    && p.intersect(point, light).is_some()
+            .any(|c| {
+                c.may_block(at, l) && {
+                    let p = &self.scene.prims[c.prim as usize];
+                    p.may_block(point, light) && p.intersect(point, light).is_some()
+                }
             })
     }
 }
@@ -1205,6 +1311,7 @@ mod tests {
     fn clipped_bounds_cover_every_hit_and_skip_what_is_behind() {
         let (prim, camera) = straddling_box();
         let r = camera.bounds(&prim, 100.0);
+        let candidate = Candidate::new(0, &prim, 0.0, r, Vec3::ZERO);
         assert!(
             r[1] - r[0] < 1e8,
             "a box behind the camera plane was not clipped: {r:?}"
@@ -1213,6 +1320,8 @@ mod tests {
         for row in 0..100 {
             for col in 0..100 {
                 let (px, py) = (col as f32 + 0.5, row as f32 + 0.5);
+                let packed = candidate.holds(Vec4::new(px, -px, py, -py));
+                assert_eq!(packed, holds(r, px, py), "the packed test at ({px}, {py})");
                 if prim
                     .intersect(camera.eye, camera.ray(px, py, 100.0))
                     .is_some()
@@ -1305,7 +1414,7 @@ mod tests {
         let [start, end] = renderer.cull.receiver_ranges[0];
         let listed: Vec<u16> = renderer.cull.receiver_casters[start as usize..end as usize]
             .iter()
-            .map(|&k| renderer.cull.casters[k as usize].prim)
+            .map(|c| c.prim)
             .collect();
         assert_eq!(listed, vec![1], "the low box's casters");
         let mut shaded = 0;
@@ -1327,12 +1436,19 @@ mod tests {
     fn light_bounds_hold_every_shadow_ray_that_meets_the_caster() {
         let (prim, _) = straddling_box();
         let bounds = prim.light_bounds();
+        let caster = Caster::new(0, prim.shadow_footprint(LIGHT), bounds);
         let (mut blocked, mut rejected) = (0, 0);
         for i in 0..60 {
             for j in 0..60 {
                 for z in [0.0, 0.1, 0.3] {
                     let point = Vec3::new(-0.6 + 0.02 * i as f32, -0.6 + 0.02 * j as f32, z);
-                    let may = bounds.may_block(light_coordinates(point));
+                    let (u, v, l) = light_coordinates(point);
+                    let may = bounds.may_block((u, v, l));
+                    assert_eq!(
+                        caster.may_block(Vec4::new(u, -u, v, -v), l),
+                        may,
+                        "the packed test disagrees at {point:?}"
+                    );
                     if prim.intersect(point, LIGHT).is_some() {
                         blocked += 1;
                         assert!(may, "{point:?} is shadowed but outside the bounds");
