@@ -1045,6 +1045,7 @@ impl View<'_> {
         }
     }
 
+    #[inline(always)]
     fn shade_prim(&self, i: usize, point: Vec3, normal: Vec3, albedo: Vec3) -> Sample {
         let prim = &self.scene.prims[i];
         let light = light_dir();
