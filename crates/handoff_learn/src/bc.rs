@@ -7,7 +7,7 @@ use crate::nets::bc::BcPolicyNet;
 use crate::preprocessing::Normalization;
 use crate::run::{self, ModelCard, ModelKind, RunOptions, RunOutcome};
 use crate::train::TrainTask;
-use crate::training_data::InputDataset;
+use crate::training_data::{check_same_rate, InputDataset};
 use burn::prelude::*;
 use handoff_vision::{MaskSpec, ShiftSpec};
 use rand_chacha::ChaCha8Rng;
@@ -82,6 +82,7 @@ pub fn train_bc(
     out_dir: &Path,
     opts: RunOptions,
 ) -> Result<RunOutcome> {
+    check_same_rate(datasets)?;
     let run::Prepared {
         config,
         splits,

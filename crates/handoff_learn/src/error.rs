@@ -79,6 +79,28 @@ pub enum LearnError {
         /// The repeated one.
         second: PathBuf,
     },
+    /// Datasets recorded at different control rates were given to one training run.
+    #[error("{first} was recorded at {first_hz} Hz and {other} at {other_hz} Hz: an action is the motion of one control step, so one network cannot learn from both; collect or import them at one rate (`handoff import ... --fps {first_hz}`)")]
+    MixedRates {
+        /// The first dataset.
+        first: PathBuf,
+        /// Its rate.
+        first_hz: u32,
+        /// The first dataset of another rate.
+        other: PathBuf,
+        /// That one's rate.
+        other_hz: u32,
+    },
+    /// Videos to label run at another rate than the inverse model's training data.
+    #[error("the inverse model in {run} was trained on {model_hz} Hz data, the videos run at {data_hz} Hz: each label would be one {model_hz} Hz step's motion; import the videos at {model_hz} Hz (`handoff import ... --fps {model_hz}`)")]
+    LabelRate {
+        /// The inverse model's run folder.
+        run: PathBuf,
+        /// The rate it was trained at.
+        model_hz: u32,
+        /// The videos' rate.
+        data_hz: u32,
+    },
     /// A run cannot be resumed with the data given.
     #[error("cannot resume {run}: {reason}; train it afresh (overwrite) or give the data it was trained on")]
     ResumeData {

@@ -6,7 +6,7 @@ use crate::nets::idm::InverseModel;
 use crate::preprocessing::Normalization;
 use crate::run::{self, ModelCard, ModelKind, RunOptions, RunOutcome};
 use crate::train::TrainTask;
-use crate::training_data::InputDataset;
+use crate::training_data::{check_same_rate, InputDataset};
 use burn::prelude::*;
 use handoff_vision::{MaskSpec, ShiftSpec};
 use rand_chacha::ChaCha8Rng;
@@ -54,6 +54,7 @@ pub fn train_idm(
     out_dir: &Path,
     opts: RunOptions,
 ) -> Result<RunOutcome> {
+    check_same_rate(play)?;
     let run::Prepared {
         config,
         splits,

@@ -20,7 +20,7 @@ use crate::policy::read_training_data;
 use crate::preprocessing::Preprocessing;
 use crate::run::{ModelCard, ModelKind};
 use crate::run_dir::RunDir;
-use crate::training_data::InputDataset;
+use crate::training_data::{InputDataset, TrainingData};
 use crate::weights::load_weights;
 use burn::prelude::*;
 use handoff_core::{
@@ -135,10 +135,29 @@ pub struct Labeling {
 
 /// Labels every episode of `human` with the inverse model of `run_dir`; also measures label
 /// quality when the episodes carry true actions. Refuses robot data (a robot embodiment, or
-/// any recorded action) and data of another action space.
+/// any recorded action), data of another action space, and videos at another rate than the
+/// model's training data.
 pub fn label(run_dir: &Path, human: &Dataset) -> Result<Labeling> {
     check_human(human)?;
+    check_rate(
+        run_dir,
+        read_training_data(&RunDir::new(run_dir))?.as_ref(),
+        human,
+    )?;
     label_with(&Labeler::load(run_dir)?, human)
+}
+
+/// Refuses `data` when the inverse model of `run_dir` was trained at another control rate (runs
+/// that predate the record of it pass).
+fn check_rate(run_dir: &Path, trained_on: Option<&TrainingData>, data: &Dataset) -> Result<()> {
+    match trained_on.and_then(TrainingData::control_hz) {
+        Some(model_hz) if model_hz != data.info.fps => Err(LearnError::LabelRate {
+            run: run_dir.to_path_buf(),
+            model_hz,
+            data_hz: data.info.fps,
+        }),
+        _ => Ok(()),
+    }
 }
 
 /// What [`check_inverse_model`] measures.
@@ -168,6 +187,7 @@ pub struct IdmCheck {
 /// Refuses a dataset with a step (other than an episode's last) that recorded no action.
 pub fn check_inverse_model(run_dir: &Path, recorded: InputDataset) -> Result<IdmCheck> {
     let trained_on = read_training_data(&RunDir::new(run_dir))?;
+    check_rate(run_dir, trained_on.as_ref(), &recorded.dataset)?;
     let seen_episodes = trained_on
         .as_ref()
         .map_or(0, |t| t.seen_episodes(&recorded));

@@ -47,6 +47,24 @@ pub fn check_distinct(inputs: &[InputDataset]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses datasets of different control rates in one training run: an action is one control
+/// step's motion, so the same move is a larger action at a lower rate.
+pub fn check_same_rate(inputs: &[InputDataset]) -> Result<()> {
+    let Some(first) = inputs.first() else {
+        return Ok(());
+    };
+    let first_hz = first.dataset.info.fps;
+    match inputs.iter().find(|i| i.dataset.info.fps != first_hz) {
+        Some(other) => Err(LearnError::MixedRates {
+            first: first.path.clone(),
+            first_hz,
+            other: other.path.clone(),
+            other_hz: other.dataset.info.fps,
+        }),
+        None => Ok(()),
+    }
+}
+
 /// A fingerprint as `training_data.json` writes it: 16 hex digits (JSON numbers lose a u64's
 /// low bits in most readers).
 fn fingerprint_hex(fingerprint: u64) -> String {

@@ -116,6 +116,55 @@ fn label_refuses_robot_data_as_human_input() {
     assert!(err.contains("`action`"), "{err}");
 }
 
+/// `data` as if recorded at `fps`.
+fn at_rate(mut data: Dataset, fps: u32) -> Dataset {
+    data.info.fps = fps;
+    data
+}
+
+#[test]
+fn datasets_of_two_control_rates_are_refused_naming_both_before_any_file_is_written() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let demos = dataset(4, 10, 2, Embodiment::Robot, EpisodeKind::Demo);
+    let data = [
+        in_memory("five", at_rate(demos.clone(), 5)),
+        in_memory("thirty", at_rate(demos, 30)),
+    ];
+    let err = train_bc(&bc_config(5), &data, &out, opts(OnExisting::Refuse)).unwrap_err();
+    assert!(matches!(err, LearnError::MixedRates { .. }), "{err}");
+    let text = err.to_string();
+    assert!(
+        text.contains("memory/five was recorded at 5 Hz and memory/thirty at 30 Hz"),
+        "{text}"
+    );
+    let plays = [
+        in_memory("a", at_rate(play(6, 20), 5)),
+        in_memory("b", at_rate(play(6, 20), 4)),
+    ];
+    let err = train_idm(&idm_config(5), &plays, &out, opts(OnExisting::Refuse)).unwrap_err();
+    assert!(matches!(err, LearnError::MixedRates { .. }), "{err}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn label_refuses_videos_at_another_rate_than_the_inverse_model_was_trained_at() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("idm");
+    let data = [in_memory("play", play(6, 20))];
+    train_idm(&idm_config(5), &data, &run, opts(OnExisting::Refuse)).unwrap();
+    let human = dataset(2, 6, 3, Embodiment::Human, EpisodeKind::Demo);
+    assert_eq!(human.info.fps, data[0].dataset.info.fps);
+    label(&run, &human).unwrap();
+    let err = label(&run, &at_rate(human, 30)).unwrap_err();
+    assert!(matches!(err, LearnError::LabelRate { .. }), "{err}");
+    assert!(
+        err.to_string()
+            .contains("trained on 10 Hz data, the videos run at 30 Hz"),
+        "{err}"
+    );
+}
+
 #[test]
 fn strides_4_4_4_4_are_refused_naming_the_layer_before_any_file_is_written() {
     let tmp = tempfile::tempdir().unwrap();
