@@ -14,7 +14,10 @@
 //! once, after the first pass. What a ray needs of each primitive (rectangle, nearest distance,
 //! the eye in its frame, shape) is gathered once per frame into one array, the casters that may
 //! shadow a primitive are copied into one run, and the screen and light-view rectangle tests
-//! compare all four sides in one vector comparison.
+//! compare all four sides in one vector comparison. Divisions sit on each ray's critical path,
+//! so those that repeat are done once: the image-plane coordinates of every edge sample when the
+//! field of view is first seen, and the light's direction (and its reciprocal) in each caster's
+//! frame once per frame.
 //! None of this changes an image: the benchmark's frame hashes and the golden renders check it.
 pub(crate) mod texture;
 
@@ -166,8 +169,9 @@ impl Prim {
         to_center.length_squared() - along * along.max(0.0) <= self.bound_radius * self.bound_radius
     }
 
-    /// Distance along the (unit) ray to the first hit in front of `origin`, with the world normal.
-    #[inline(always)]
+    /// Distance along the (unit) ray to the first hit in front of `origin`, with the world normal
+    /// (the tests' reference; the renderer's rays use what [`Candidate`] and [`Caster`] gather).
+    #[cfg(test)]
     fn intersect(&self, origin: Vec3, dir: Vec3) -> Option<(f32, Vec3)> {
         let (t, n) = self.intersect_local(self.local_point(origin), dir)?;
         Some((t, self.world_from_local * n))
@@ -180,7 +184,7 @@ impl Prim {
     }
 
     /// [`Prim::intersect`] from an origin already in the primitive's frame; the normal stays in it.
-    #[inline(always)]
+    #[cfg(test)]
     fn intersect_local(&self, o: Vec3, dir: Vec3) -> Option<(f32, Vec3)> {
         intersect_shape(self.shape, o, self.local_from_world * dir)
     }
@@ -200,8 +204,24 @@ fn intersect_shape(shape: Shape, o: Vec3, d: Vec3) -> Option<(f32, Vec3)> {
     }
 }
 
+/// [`intersect_shape`] along a direction whose reciprocal `inv` (`d.recip()`) is known, as it
+/// is for a shadow ray, whose direction is the same for every point.
+#[inline(always)]
+fn intersect_shape_towards(shape: Shape, o: Vec3, d: Vec3, inv: Vec3) -> Option<(f32, Vec3)> {
+    match shape {
+        Shape::Box { half_extents_m } => intersect_box_with(o, d, inv, Vec3::from(half_extents_m)),
+        _ => intersect_shape(shape, o, d),
+    }
+}
+
+#[inline(always)]
 fn intersect_box(o: Vec3, d: Vec3, h: Vec3) -> Option<(f32, Vec3)> {
-    let inv = d.recip();
+    intersect_box_with(o, d, d.recip(), h)
+}
+
+/// [`intersect_box`] given `inv`, the reciprocal of `d`.
+#[inline(always)]
+fn intersect_box_with(o: Vec3, d: Vec3, inv: Vec3, h: Vec3) -> Option<(f32, Vec3)> {
     let t0 = (-h - o) * inv;
     let t1 = (h - o) * inv;
     let near = t0.min(t1);
@@ -342,10 +362,26 @@ impl Camera {
     }
 
     /// The unit ray direction through image point (px, py), in pixels from the top-left corner.
-    #[inline]
+    #[cfg(test)]
     fn ray(&self, px: f32, py: f32, size: f32) -> Vec3 {
-        let u = (2.0 * px / size - 1.0) * self.tan_half_fov;
-        let v = (1.0 - 2.0 * py / size) * self.tan_half_fov;
+        self.ray_through(self.plane_u(px, size), self.plane_v(py, size))
+    }
+
+    /// The image-plane coordinate across (right) of image column `px` of an image `size` wide.
+    #[inline]
+    fn plane_u(&self, px: f32, size: f32) -> f32 {
+        (2.0 * px / size - 1.0) * self.tan_half_fov
+    }
+
+    /// The image-plane coordinate up of image row `py` of an image `size` high.
+    #[inline]
+    fn plane_v(&self, py: f32, size: f32) -> f32 {
+        (1.0 - 2.0 * py / size) * self.tan_half_fov
+    }
+
+    /// The unit ray direction through image-plane point (u, v).
+    #[inline]
+    fn ray_through(&self, u: f32, v: f32) -> Vec3 {
         (self.forward + self.right * u + self.up * v).normalize()
     }
 
@@ -526,6 +562,10 @@ pub(crate) struct Renderer {
     edges: Vec<bool>,
     /// Unit pixel-centre ray directions in camera coordinates (right, up, forward), for `rays_fov`.
     rays: Vec<Vec3>,
+    /// The image-plane coordinates across, per column, and up, per row, of the four
+    /// [`EDGE_SAMPLES`] of each pixel, for `rays_fov` (they hold two divisions a sample).
+    edge_u: Vec<[f32; 4]>,
+    edge_v: Vec<[f32; 4]>,
     rays_fov: f32,
 }
 
@@ -599,17 +639,40 @@ struct Caster {
     bounds: LightBounds,
     /// `bounds`' rectangle as (u0, −u1, v0, −v1), for [`Caster::may_block`]'s one comparison.
     rect: Vec4,
+    /// The direction towards the light in the primitive's frame, and its reciprocal: the same
+    /// for every shadow ray.
+    light: Vec3,
+    light_recip: Vec3,
 }
 
 impl Caster {
-    fn new(prim: u16, footprint: [f32; 4], bounds: LightBounds) -> Caster {
+    /// Primitive `index`, `prim`, as a caster of shadows from [`LIGHT`].
+    fn new(index: u16, prim: &Prim) -> Caster {
+        let bounds = prim.light_bounds();
         let rect = Vec4::new(bounds.u[0], -bounds.u[1], bounds.v[0], -bounds.v[1]);
+        let light = prim.local_from_world * LIGHT;
         Caster {
-            prim,
-            footprint,
+            prim: index,
+            footprint: prim.shadow_footprint(LIGHT),
             bounds,
             rect,
+            light,
+            light_recip: light.recip(),
         }
+    }
+
+    /// Whether `prim` (the caster's primitive) blocks the light from `point`: what
+    /// `prim.intersect(point, LIGHT).is_some()` says, with the light's direction in its frame
+    /// computed once.
+    #[inline(always)]
+    fn blocks(&self, prim: &Prim, point: Vec3) -> bool {
+        intersect_shape_towards(
+            prim.shape,
+            prim.local_point(point),
+            self.light,
+            self.light_recip,
+        )
+        .is_some()
     }
 
     /// [`LightBounds::may_block`] of its bounds, for a point whose light coordinates are
@@ -640,6 +703,8 @@ impl Renderer {
             block_casters: Vec::new(),
             edges: Vec::new(),
             rays: Vec::new(),
+            edge_u: Vec::new(),
+            edge_v: Vec::new(),
             rays_fov: f32::NAN,
         }
     }
@@ -696,11 +761,7 @@ impl Renderer {
             .enumerate()
             .filter(|(_, p)| p.casts_shadow)
         {
-            self.cull.casters.push(Caster::new(
-                i as u16,
-                p.shadow_footprint(LIGHT),
-                p.light_bounds(),
-            ));
+            self.cull.casters.push(Caster::new(i as u16, p));
         }
         self.prepare_shadows(scene, camera);
         self.primary_pass(scene, camera);
@@ -799,6 +860,14 @@ impl Renderer {
                 .normalize()
             })
             .collect();
+        let offsets = |axis: usize| EDGE_SAMPLES.map(|sample| sample[axis]);
+        let (dx, dy) = (offsets(0), offsets(1));
+        self.edge_u = (0..self.size)
+            .map(|col| dx.map(|d| camera.plane_u(col as f32 + 0.5 + d, size)))
+            .collect();
+        self.edge_v = (0..self.size)
+            .map(|row| dy.map(|d| camera.plane_v(row as f32 + 0.5 + d, size)))
+            .collect();
         self.rays_fov = t;
     }
 
@@ -890,11 +959,11 @@ impl Renderer {
                 };
                 for col in block.filter(|&col| self.edges[row * n + col]) {
                     let mut sum = Vec3::from(self.linear[row * n + col]);
-                    for [dx, dy] in EDGE_SAMPLES {
+                    let (us, vs) = (self.edge_u[col], self.edge_v[row]);
+                    for (k, [dx, dy]) in EDGE_SAMPLES.into_iter().enumerate() {
                         let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
-                        sum += view
-                            .trace(&self.block_prims, px, py, camera.ray(px, py, n as f32))
-                            .color;
+                        let dir = camera.ray_through(us[k], vs[k]);
+                        sum += view.trace(&self.block_prims, px, py, dir).color;
                     }
                     self.linear[row * n + col] = (sum / (1 + EDGE_SAMPLES.len()) as f32).to_array();
                 }
@@ -1076,9 +1145,10 @@ impl View<'_> {
                 && point.x <= f[1]
                 && point.y >= f[2]
                 && point.y <= f[3]
-                && self.scene.prims[c.prim as usize]
-                    .intersect(Vec3::new(point.x, point.y, 1e-4), light)
-                    .is_some()
+                && c.blocks(
+                    &self.scene.prims[c.prim as usize],
+                    Vec3::new(point.x, point.y, 1e-4),
+                )
         });
         if blocked {
             Sample {
@@ -1105,7 +1175,7 @@ impl View<'_> {
             .any(|c| {
                 c.may_block(at, l) && {
                     let p = &self.scene.prims[c.prim as usize];
-                    p.may_block(point, light) && p.intersect(point, light).is_some()
+                    p.may_block(point, light) && c.blocks(p, point)
                 }
             })
     }
@@ -1437,7 +1507,7 @@ mod tests {
     fn light_bounds_hold_every_shadow_ray_that_meets_the_caster() {
         let (prim, _) = straddling_box();
         let bounds = prim.light_bounds();
-        let caster = Caster::new(0, prim.shadow_footprint(LIGHT), bounds);
+        let caster = Caster::new(0, &prim);
         let (mut blocked, mut rejected) = (0, 0);
         for i in 0..60 {
             for j in 0..60 {
@@ -1450,7 +1520,13 @@ mod tests {
                         may,
                         "the packed test disagrees at {point:?}"
                     );
-                    if prim.intersect(point, LIGHT).is_some() {
+                    let hit = prim.intersect(point, LIGHT);
+                    assert_eq!(
+                        caster.blocks(&prim, point),
+                        hit.is_some(),
+                        "the caster's precomputed light direction disagrees at {point:?}"
+                    );
+                    if hit.is_some() {
                         blocked += 1;
                         assert!(may, "{point:?} is shadowed but outside the bounds");
                     } else if !may {
