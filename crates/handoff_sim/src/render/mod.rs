@@ -380,9 +380,25 @@ impl Camera {
     }
 
     /// The unit ray direction through image-plane point (u, v).
-    #[inline]
+    #[cfg(test)]
     fn ray_through(&self, u: f32, v: f32) -> Vec3 {
         (self.forward + self.right * u + self.up * v).normalize()
+    }
+
+    /// [`Camera::ray_through`] of four image-plane points at once, one per vector lane: the same
+    /// operations in the same order on each lane, so the same bits, with the four square roots
+    /// and divisions issued together instead of one after another.
+    #[inline(always)]
+    fn rays_through(&self, u: [f32; 4], v: [f32; 4]) -> [Vec3; 4] {
+        let (u, v) = (Vec4::from_array(u), Vec4::from_array(v));
+        let axis =
+            |f: f32, r: f32, up: f32| Vec4::splat(f) + Vec4::splat(r) * u + Vec4::splat(up) * v;
+        let x = axis(self.forward.x, self.right.x, self.up.x);
+        let y = axis(self.forward.y, self.right.y, self.up.y);
+        let z = axis(self.forward.z, self.right.z, self.up.z);
+        let recip = Vec4::ONE / (x * x + y * y + z * z).sqrt();
+        let (x, y, z) = (x * recip, y * recip, z * recip);
+        std::array::from_fn(|k| Vec3::new(x[k], y[k], z[k]))
     }
 
     /// A conservative pixel rectangle [x0, x1, y0, y1] covering `prim`: the projection of its
@@ -959,10 +975,9 @@ impl Renderer {
                 };
                 for col in block.filter(|&col| self.edges[row * n + col]) {
                     let mut sum = Vec3::from(self.linear[row * n + col]);
-                    let (us, vs) = (self.edge_u[col], self.edge_v[row]);
-                    for (k, [dx, dy]) in EDGE_SAMPLES.into_iter().enumerate() {
+                    let dirs = camera.rays_through(self.edge_u[col], self.edge_v[row]);
+                    for ([dx, dy], dir) in EDGE_SAMPLES.into_iter().zip(dirs) {
                         let (px, py) = (col as f32 + 0.5 + dx, row as f32 + 0.5 + dy);
-                        let dir = camera.ray_through(us[k], vs[k]);
                         sum += view.trace(&self.block_prims, px, py, dir).color;
                     }
                     self.linear[row * n + col] = (sum / (1 + EDGE_SAMPLES.len()) as f32).to_array();
@@ -1334,6 +1349,42 @@ mod tests {
                 mean(g),
                 u[0]
             );
+        }
+    }
+
+    #[test]
+    fn four_lane_edge_rays_are_the_plain_rays_bit_for_bit() {
+        let turns = [
+            (Vec3::X, 0.3),
+            (Vec3::new(1.0, 2.0, -0.5).normalize(), 2.1),
+            (Vec3::Z, -1.2),
+        ];
+        for (axis, angle) in turns {
+            let rotation = Rotation::from_axis_angle(axis, angle);
+            let base = looking_down(0.3);
+            let camera = Camera {
+                right: rotation * base.right,
+                up: rotation * base.up,
+                forward: rotation * base.forward,
+                tan_half_fov: 0.27,
+                ..base
+            };
+            for col in [0usize, 17, 50, 99] {
+                for row in [0usize, 33, 64, 99] {
+                    let px = EDGE_SAMPLES.map(|[dx, _]| col as f32 + 0.5 + dx);
+                    let py = EDGE_SAMPLES.map(|[_, dy]| row as f32 + 0.5 + dy);
+                    let u = px.map(|p| camera.plane_u(p, 100.0));
+                    let v = py.map(|p| camera.plane_v(p, 100.0));
+                    for (k, lane) in camera.rays_through(u, v).into_iter().enumerate() {
+                        let plain = camera.ray(px[k], py[k], 100.0);
+                        assert_eq!(
+                            lane.to_array().map(f32::to_bits),
+                            plain.to_array().map(f32::to_bits),
+                            "sample {k} of pixel ({col}, {row}) at turn {angle}"
+                        );
+                    }
+                }
+            }
         }
     }
 
