@@ -17,7 +17,8 @@
 //! compare all four sides in one vector comparison. Divisions sit on each ray's critical path,
 //! so those that repeat are done once: the image-plane coordinates of every edge sample when the
 //! field of view is first seen, and the light's direction (and its reciprocal) in each caster's
-//! frame once per frame.
+//! frame once per frame; an edge pixel's four extra rays are normalized together, one per vector
+//! lane.
 //! None of this changes an image: the benchmark's frame hashes and the golden renders check it.
 pub(crate) mod texture;
 
