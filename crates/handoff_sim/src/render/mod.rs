@@ -589,16 +589,8 @@ pub(crate) struct Renderer {
 /// Per frame, what each ray needs to try only the primitives and casters that can matter.
 #[derive(Clone, Debug, Default)]
 struct Culling {
-    /// Per primitive, its screen rectangle [x0, x1, y0, y1].
-    rects: Vec<[f32; 4]>,
-    /// Per primitive, a lower bound on the distance from the eye to any of its points.
-    nearest: Vec<f32>,
-    /// Primitive indices, nearest first.
-    order: Vec<u16>,
-    /// What a ray tries of each primitive, in `order`.
+    /// What a ray tries of each primitive, nearest first (ties in index order).
     candidates: Vec<Candidate>,
-    /// The eye in each primitive's frame.
-    eyes: Vec<Vec3>,
     casters: Vec<Caster>,
     /// Per primitive, the range of `receiver_casters` holding the casters that may shadow it.
     receiver_ranges: Vec<[u32; 2]>,
@@ -628,7 +620,16 @@ struct Candidate {
 }
 
 impl Candidate {
-    fn new(index: u16, prim: &Prim, nearest: f32, rect: [f32; 4], eye: Vec3) -> Candidate {
+    /// Primitive `index`, `prim`, as seen from `camera` in an image `size` pixels wide.
+    fn new(index: u16, prim: &Prim, camera: &Camera, size: f32) -> Candidate {
+        let rect = camera.bounds(prim, size);
+        let eye = prim.local_point(camera.eye);
+        // The larger of two lower bounds on the distance: to the bounding sphere and to the
+        // bounding box. A margin far above rounding error keeps it below any hit.
+        let to_sphere = (prim.center - camera.eye).length() - prim.bound_radius;
+        let half = prim.half_box();
+        let to_box = (eye - eye.clamp(-half, half)).length();
+        let nearest = to_sphere.max(to_box) - 1e-4;
         let [x0, x1, y0, y1] = rect;
         Candidate {
             prim: index,
@@ -734,43 +735,15 @@ impl Renderer {
         lut: &ResponseLut,
     ) -> handoff_core::Result<Frame> {
         let size_f = self.size as f32;
-        self.cull.rects.clear();
-        self.cull
-            .rects
-            .extend(scene.prims.iter().map(|p| camera.bounds(p, size_f)));
-        self.cull.eyes.clear();
-        self.cull
-            .eyes
-            .extend(scene.prims.iter().map(|p| p.local_point(camera.eye)));
-        self.cull.nearest.clear();
-        self.cull
-            .nearest
-            .extend(scene.prims.iter().zip(&self.cull.eyes).map(|(p, &eye)| {
-                // The larger of two lower bounds on the distance: to the bounding sphere and to
-                // the bounding box. A margin far above rounding error keeps it below any hit.
-                let to_sphere = (p.center - camera.eye).length() - p.bound_radius;
-                let half = p.half_box();
-                let to_box = (eye - eye.clamp(-half, half)).length();
-                to_sphere.max(to_box) - 1e-4
-            }));
-        self.cull.order.clear();
-        self.cull.order.extend(0..scene.prims.len() as u16);
-        let nearest = &self.cull.nearest;
-        self.cull
-            .order
-            .sort_by(|&a, &b| nearest[a as usize].total_cmp(&nearest[b as usize]));
-        let cull = &mut self.cull;
-        cull.candidates.clear();
-        cull.candidates.extend(cull.order.iter().map(|&i| {
-            let k = i as usize;
-            Candidate::new(
-                i,
-                &scene.prims[k],
-                cull.nearest[k],
-                cull.rects[k],
-                cull.eyes[k],
-            )
-        }));
+        let candidates = &mut self.cull.candidates;
+        candidates.clear();
+        candidates.extend(
+            (0u16..)
+                .zip(&scene.prims)
+                .map(|(i, p)| Candidate::new(i, p, camera, size_f)),
+        );
+        // A stable sort: equally near primitives stay in index order.
+        candidates.sort_by(|a, b| a.nearest.total_cmp(&b.nearest));
         self.cull.casters.clear();
         for (i, p) in scene
             .prims
@@ -869,12 +842,7 @@ impl Renderer {
         self.rays = (0..self.size * self.size)
             .map(|i| {
                 let (px, py) = ((i % self.size) as f32 + 0.5, (i / self.size) as f32 + 0.5);
-                Vec3::new(
-                    (2.0 * px / size - 1.0) * t,
-                    (1.0 - 2.0 * py / size) * t,
-                    1.0,
-                )
-                .normalize()
+                Vec3::new(camera.plane_u(px, size), camera.plane_v(py, size), 1.0).normalize()
             })
             .collect();
         let offsets = |axis: usize| EDGE_SAMPLES.map(|sample| sample[axis]);
@@ -921,12 +889,12 @@ impl Renderer {
     fn narrow_to_rows(&mut self, rows: [f32; 2]) {
         let meets = |r: [f32; 4]| meets_rows(r, rows);
         let candidates = &self.cull.candidates;
-        self.row_prims.clear();
-        self.row_prims
-            .extend((0..candidates.len() as u16).filter(|&k| meets(candidates[k as usize].rect)));
+        let prims = 0..candidates.len() as u16;
+        let rect = |k: u16| candidates[k as usize].rect;
+        keep_meeting(prims, rect, meets, &mut self.row_prims);
         let casters = 0..self.cull.footprint_rects.len() as u16;
-        let footprints = &self.cull.footprint_rects;
-        keep_meeting(casters, footprints, meets, &mut self.row_casters);
+        let footprint = |k: u16| self.cull.footprint_rects[k as usize];
+        keep_meeting(casters, footprint, meets, &mut self.row_casters);
     }
 
     /// Into `block_prims` and `block_casters`, those of `row_prims` and `row_casters` whose
@@ -935,17 +903,17 @@ impl Renderer {
     fn narrow_to_columns(&mut self, cols: [f32; 2]) {
         let meets = |r: [f32; 4]| meets_columns(r, cols);
         let candidates = &self.cull.candidates;
-        self.block_prims.clear();
-        self.block_prims.extend(
-            self.row_prims
-                .iter()
-                .copied()
-                .filter(|&k| meets(candidates[k as usize].rect)),
+        let rect = |k: u16| candidates[k as usize].rect;
+        keep_meeting(
+            self.row_prims.iter().copied(),
+            rect,
+            meets,
+            &mut self.block_prims,
         );
-        let footprints = &self.cull.footprint_rects;
+        let footprint = |k: u16| self.cull.footprint_rects[k as usize];
         keep_meeting(
             self.row_casters.iter().copied(),
-            footprints,
+            footprint,
             meets,
             &mut self.block_casters,
         );
@@ -1022,16 +990,16 @@ impl Renderer {
     }
 }
 
-/// Into `kept`, those of `indices` (into `rects`) whose rectangle `meets` accepts, in their
-/// order.
+/// Into `kept`, those of `indices` whose rectangle (`rect_of` the index) `meets` accepts, in
+/// their order.
 fn keep_meeting(
     indices: impl IntoIterator<Item = u16>,
-    rects: &[[f32; 4]],
+    rect_of: impl Fn(u16) -> [f32; 4],
     meets: impl Fn([f32; 4]) -> bool,
     kept: &mut Vec<u16>,
 ) {
     kept.clear();
-    kept.extend(indices.into_iter().filter(|&i| meets(rects[i as usize])));
+    kept.extend(indices.into_iter().filter(|&i| meets(rect_of(i))));
 }
 
 /// Whether the pixel rectangle `r` ([x0, x1, y0, y1]) holds the image point (px, py).
@@ -1434,7 +1402,8 @@ mod tests {
     fn clipped_bounds_cover_every_hit_and_skip_what_is_behind() {
         let (prim, camera) = straddling_box();
         let r = camera.bounds(&prim, 100.0);
-        let candidate = Candidate::new(0, &prim, 0.0, r, Vec3::ZERO);
+        let candidate = Candidate::new(0, &prim, &camera, 100.0);
+        assert_eq!(candidate.rect, r);
         assert!(
             r[1] - r[0] < 1e8,
             "a box behind the camera plane was not clipped: {r:?}"
